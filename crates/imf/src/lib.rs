@@ -199,9 +199,7 @@ impl ImfWorkspace {
         for c in 0..3 {
             let (row, y) = (&jac[c * n..(c + 1) * n], &mut self.y[c * n..(c + 1) * n]);
             for i in 0..n {
-                let li = &self.l[i * n..i * n + i];
-                let s: f64 = li.iter().zip(&y[..i]).map(|(a, b)| a * b).sum();
-                y[i] = (row[i] - s) / self.l[i * n + i];
+                y[i] = (row[i] - dot(&self.l[i * n..i * n + i], &y[..i])) / self.l[i * n + i];
             }
         }
         let gram = |range: std::ops::Range<usize>| {
@@ -311,23 +309,24 @@ const PIVOT_TOL: f64 = 1e-13;
 fn cholesky_lower(h: &[f64], n: usize, l: &mut [f64]) -> Result<(), ImfError> {
     l.fill(0.0);
     for j in 0..n {
-        let (lj, _) = l[j * n..].split_at(j);
-        let s = h[j * n + j] - lj.iter().map(|v| v * v).sum::<f64>();
+        let (above, rest) = l.split_at_mut((j + 1) * n);
+        let lj = &mut above[j * n..j * n + j + 1];
+        let s = h[j * n + j] - dot(&lj[..j], &lj[..j]);
         if !(s > PIVOT_TOL * h[j * n + j].abs()) {
-            return Err(ImfError::NotPositiveDefinite {
-                what: "H",
-                pivot: j,
-                value: s,
-            });
+            return Err(ImfError::NotPositiveDefinite { what: "H", pivot: j, value: s });
         }
         let d = s.sqrt();
-        l[j * n + j] = d;
-        for i in j + 1..n {
-            let dot: f64 = (0..j).map(|k| l[i * n + k] * l[j * n + k]).sum();
-            l[i * n + j] = (h[i * n + j] - dot) / d;
+        lj[j] = d;
+        for (r, row) in rest.chunks_exact_mut(n).enumerate() {
+            let i = j + 1 + r;
+            row[j] = (h[i * n + j] - dot(&row[..j], &lj[..j])) / d;
         }
     }
     Ok(())
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 fn invert_spd3(m: &Matrix3<f64>, what: &'static str) -> Result<Matrix3<f64>, ImfError> {

@@ -1,1 +1,86 @@
-fn main(){}
+//! `imfloco`: the command line. It parses arguments, loads files and calls the library
+//! crates; the physics and the IMF live in `sim` and `imf`.
+
+mod bench;
+mod imf_cmd;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "imfloco", version, about = "Energy-efficient legged locomotion through impact-mitigation rewards")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Impact Mitigation Factor of a robot's feet: one configuration, or a batch of cases.
+    Imf(ImfArgs),
+    /// Timings, as ratios measured in one run.
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
+}
+
+#[derive(clap::Args)]
+pub struct ImfArgs {
+    /// Robot model (MJCF .xml or URDF .urdf), for one configuration.
+    #[arg(long, conflicts_with_all = ["cases", "models"])]
+    pub model: Option<PathBuf>,
+    /// Named keyframe of the model (MJCF `<key name=...>`), e.g. `stand`.
+    #[arg(long, conflicts_with = "qpos")]
+    pub pose: Option<String>,
+    /// Full configuration: nq comma-separated numbers (base x y z, quaternion w x y z, joints).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub qpos: Option<Vec<f64>>,
+    /// Foot frames (sites, bodies or URDF links); default: frames named *foot (or *toe).
+    #[arg(long, value_delimiter = ',')]
+    pub feet: Option<Vec<String>>,
+    /// Replace the armature of every non-base joint (kg m²).
+    #[arg(long)]
+    pub armature: Option<f64>,
+    /// Batch input: one JSON object per line.
+    #[arg(long, requires = "models")]
+    pub cases: Option<PathBuf>,
+    /// Folder that holds the models the cases name.
+    #[arg(long, requires = "cases")]
+    pub models: Option<PathBuf>,
+    /// Batch output (JSONL); default: standard output.
+    #[arg(long, requires = "cases")]
+    pub out: Option<PathBuf>,
+    /// Floor of 1 − ξ in the reward −log(1 − ξ).
+    #[arg(long, default_value_t = imf::DEFAULT_EPSILON)]
+    pub epsilon: f64,
+}
+
+#[derive(Subcommand)]
+enum BenchWhat {
+    /// µs per 4-foot IMF against one physics step of the same model.
+    Imf {
+        /// Scene to time (a robot with ground); the robot inside must have a `stand` key.
+        #[arg(long, default_value = "models/husky/scene_flat.xml")]
+        model: PathBuf,
+        /// Timed repetitions per sample.
+        #[arg(long, default_value_t = 20000)]
+        iters: usize,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Imf(args) => imf_cmd::run(&args),
+        Command::Bench { what: BenchWhat::Imf { model, iters } } => bench::imf(&model, iters).map(|_| ExitCode::SUCCESS),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

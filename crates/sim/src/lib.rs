@@ -1,1 +1,40 @@
+//! MuJoCo runtime for imfloco: robots from MJCF or URDF, their joint-space inertia matrix and
+//! foot Jacobians, and the IMF of each foot.
+
+pub mod dynamics;
+pub mod robot;
+pub mod urdf;
+
+pub use dynamics::Dynamics;
 pub use mujoco_rs;
+pub use robot::{Foot, FramePoint, Joint, JointKind, Robot, RobotOptions};
+
+use std::path::PathBuf;
+
+/// Errors of the simulation layer; each names what it is about.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("{}: {msg}", path.display())]
+    Model { path: PathBuf, msg: String },
+    #[error("bad state: {0}")]
+    State(String),
+    #[error("IMF: {0}")]
+    Imf(String),
+}
+
+pub mod runtime {
+    //! Process-wide MuJoCo set-up, done once before any model is loaded.
+    use mujoco_rs::prelude::*;
+    use std::sync::Once;
+
+    static INIT: Once = Once::new();
+
+    /// Keeps MuJoCo's warnings on stderr and stops it from writing `MUJOCO_LOG.TXT` into
+    /// the working directory.
+    pub fn init() {
+        INIT.call_once(|| {
+            // SAFETY: runs once, before any model or data exists in this process's use of MuJoCo.
+            unsafe { set_log_config(log_config().with_logto_file(false)) };
+        });
+    }
+}

@@ -1,0 +1,155 @@
+//! The joint-space inertia matrix `H` and foot point Jacobians from MuJoCo's own data, and
+//! the IMF of each foot (the paper's Section IV) through the `imf` crate.
+
+use crate::robot::{FramePoint, Robot};
+use crate::SimError;
+use imf::{FootImf, ImfWorkspace};
+use mujoco_rs::mujoco_c as ffi;
+use mujoco_rs::prelude::*;
+
+/// Per-robot scratch space: one `MjData` and every buffer the IMF needs, allocated once.
+pub struct Dynamics<'r> {
+    robot: &'r Robot,
+    data: MjData<&'r MjModel>,
+    /// `H`, row-major nv × nv.
+    h: Vec<f64>,
+    /// One foot's point Jacobian, row-major 3 × nv.
+    jac: Vec<f64>,
+    ws: ImfWorkspace,
+}
+
+impl<'r> Dynamics<'r> {
+    pub fn new(robot: &'r Robot) -> Self {
+        let nv = robot.nv();
+        Self {
+            robot,
+            data: robot.model.make_data(),
+            h: vec![0.0; nv * nv],
+            jac: vec![0.0; 3 * nv],
+            ws: ImfWorkspace::new(nv).expect("a floating-base model has nv >= 6"),
+        }
+    }
+
+    pub fn robot(&self) -> &'r Robot {
+        self.robot
+    }
+
+    /// Sets the configuration and runs MuJoCo's position stage (kinematics, COM frames, the
+    /// mass matrix and its factorisation), so that `H`, Jacobians and positions all describe
+    /// this `qpos`. The base quaternion is normalised; it must not be zero.
+    pub fn set_qpos(&mut self, qpos: &[f64]) -> Result<(), SimError> {
+        let nq = self.robot.nq();
+        if qpos.len() != nq {
+            return Err(SimError::State(format!("qpos has {} entries, the model has nq = {nq}", qpos.len())));
+        }
+        if let Some(i) = qpos.iter().position(|v| !v.is_finite()) {
+            return Err(SimError::State(format!("qpos[{i}] = {} is not finite", qpos[i])));
+        }
+        let q = self.data.qpos_mut();
+        q.copy_from_slice(qpos);
+        let norm = q[3..7].iter().map(|v| v * v).sum::<f64>().sqrt();
+        if norm < 1e-9 {
+            return Err(SimError::State("the base quaternion (qpos[3..7]) is zero".into()));
+        }
+        q[3..7].iter_mut().for_each(|v| *v /= norm);
+        self.position_stage();
+        Ok(())
+    }
+
+    /// `mj_kinematics`, `mj_comPos`, `mj_makeM`, `mj_factorM`: the minimum after which
+    /// Jacobians, `H` and MuJoCo's factor of it are valid for the current `qpos`.
+    pub fn position_stage(&mut self) {
+        let m = self.robot.ffi();
+        // SAFETY: model and data belong together and stay alive across these calls.
+        unsafe {
+            let d = self.data.ffi_mut();
+            ffi::mj_kinematics(m, d);
+            ffi::mj_comPos(m, d);
+            ffi::mj_makeM(m, d);
+            ffi::mj_factorM(m, d);
+        }
+    }
+
+    /// The MuJoCo data, for reading positions after [`Self::set_qpos`].
+    pub fn data(&self) -> &MjData<&'r MjModel> {
+        &self.data
+    }
+
+    /// `H` (row-major nv × nv, armature included) at the current configuration, from
+    /// MuJoCo's sparse mass matrix (`mj_fullM`).
+    pub fn mass_matrix(&mut self) -> &[f64] {
+        // SAFETY: h holds nv*nv entries; model and data belong together.
+        unsafe { ffi::mj_fullM(self.robot.ffi(), self.data.ffi(), self.h.as_mut_ptr()) };
+        &self.h
+    }
+
+    /// World position of a frame point.
+    pub fn point_position(&self, point: FramePoint) -> [f64; 3] {
+        match point {
+            FramePoint::Site(s) => self.data.site_xpos()[s],
+            FramePoint::Body(b) => self.data.xpos()[b],
+        }
+    }
+
+    /// The 3 × nv linear-velocity Jacobian of a frame point (MuJoCo's `mj_jac`: world-frame
+    /// rows; free-joint columns are world linear then body angular velocity).
+    pub fn point_jacobian(&mut self, point: FramePoint) -> &[f64] {
+        let body = match point {
+            FramePoint::Site(s) => self.robot.model.site_bodyid()[s] as usize,
+            FramePoint::Body(b) => b,
+        };
+        let p = self.point_position(point);
+        // SAFETY: jac holds 3*nv entries; jacr may be null.
+        unsafe {
+            ffi::mj_jac(self.robot.ffi(), self.data.ffi(), self.jac.as_mut_ptr(), std::ptr::null_mut(), &p, body as i32)
+        };
+        &self.jac
+    }
+
+    /// Factors `H` for the IMF; with `armature = Some(a)` every non-base coordinate's
+    /// armature is replaced by `a` (`H + diag(0₆, a − armatureᵢ)`, exact since MuJoCo adds
+    /// armature to the diagonal).
+    pub fn factor(&mut self, armature: Option<f64>) -> Result<(), SimError> {
+        self.mass_matrix();
+        let nv = self.robot.nv();
+        if let Some(a) = armature {
+            if !(a.is_finite() && a >= 0.0) {
+                return Err(SimError::State(format!("armature {a} must be a finite number >= 0")));
+            }
+            let current = self.robot.armature();
+            for i in imf::BASE_DOFS..nv {
+                self.h[i * nv + i] += a - current[i];
+            }
+        }
+        self.ws.factor(&self.h).map_err(|e| SimError::Imf(e.to_string()))
+    }
+
+    /// The IMF of the frame point `point` for the `H` last passed to [`Self::factor`].
+    pub fn point_imf(&mut self, point: FramePoint) -> Result<FootImf, SimError> {
+        self.point_jacobian(point);
+        self.ws.foot(&self.jac).map_err(|e| SimError::Imf(e.to_string()))
+    }
+
+    /// The IMF of every foot of the robot at the current configuration, into `out`.
+    pub fn feet_imf(&mut self, armature: Option<f64>, out: &mut Vec<FootImf>) -> Result<(), SimError> {
+        self.factor(armature)?;
+        out.clear();
+        for f in &self.robot.feet {
+            out.push(self.point_imf(f.point)?);
+        }
+        Ok(())
+    }
+
+    /// `Λ = (J H⁻¹ Jᵀ)⁻¹` through MuJoCo's own factorisation (`mj_solveM`), as a check on
+    /// the `imf` crate's route; row-major 3 × 3.
+    pub fn lambda_via_solve_m(&mut self, point: FramePoint) -> [[f64; 3]; 3] {
+        let nv = self.robot.nv();
+        self.point_jacobian(point);
+        let mut x = vec![0.0; 3 * nv];
+        // SAFETY: x and jac hold 3 rows of nv; mj_factorM ran in the position stage.
+        unsafe { ffi::mj_solveM(self.robot.ffi(), self.data.ffi_mut(), x.as_mut_ptr(), self.jac.as_ptr(), 3) };
+        let a = nalgebra::Matrix3::from_fn(|r, c| (0..nv).map(|k| self.jac[r * nv + k] * x[c * nv + k]).sum::<f64>());
+        let l = a.try_inverse().unwrap_or_else(nalgebra::Matrix3::zeros);
+        [[l[(0, 0)], l[(0, 1)], l[(0, 2)]], [l[(1, 0)], l[(1, 1)], l[(1, 2)]], [l[(2, 0)], l[(2, 1)], l[(2, 2)]]]
+    }
+}
