@@ -36,36 +36,13 @@ pub const DEFAULT_EPSILON: f64 = 1e-6;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ImfError {
     #[error("{what} has shape {got}, expected {expected}")]
-    Shape {
-        what: &'static str,
-        expected: String,
-        got: String,
-    },
+    Shape { what: &'static str, expected: String, got: String },
     #[error("{what} has a non-finite entry ({value}) at row {row}, column {col}")]
-    NonFinite {
-        what: &'static str,
-        row: usize,
-        col: usize,
-        value: f64,
-    },
-    #[error(
-        "H is not symmetric: H[{row}][{col}] = {a} but H[{col}][{row}] = {b} (relative tolerance {tol})"
-    )]
-    NotSymmetric {
-        row: usize,
-        col: usize,
-        a: f64,
-        b: f64,
-        tol: f64,
-    },
-    #[error(
-        "{what} is not positive definite (pivot {pivot} of the Cholesky factorisation is {value})"
-    )]
-    NotPositiveDefinite {
-        what: &'static str,
-        pivot: usize,
-        value: f64,
-    },
+    NonFinite { what: &'static str, row: usize, col: usize, value: f64 },
+    #[error("H is not symmetric: H[{row}][{col}] = {a} but H[{col}][{row}] = {b} (relative tolerance {tol})")]
+    NotSymmetric { row: usize, col: usize, a: f64, b: f64, tol: f64 },
+    #[error("{what} is not positive definite (pivot {pivot} of the Cholesky factorisation is {value})")]
+    NotPositiveDefinite { what: &'static str, pivot: usize, value: f64 },
     #[error("the reward floor epsilon must be in (0, 1), got {0}")]
     Epsilon(f64),
 }
@@ -89,11 +66,8 @@ impl FootImf {
 
     /// The impact mitigation matrix `Ξ = I − Λ Λ_L⁻¹` (eq. 10).
     pub fn mitigation_matrix(&self) -> Matrix3<f64> {
-        let lambda_locked_inv = self
-            .lambda_locked
-            .cholesky()
-            .map(|c| c.inverse())
-            .unwrap_or_else(Matrix3::zeros);
+        let lambda_locked_inv =
+            self.lambda_locked.cholesky().map(|c| c.inverse()).unwrap_or_else(Matrix3::zeros);
         Matrix3::identity() - self.lambda * lambda_locked_inv
     }
 
@@ -121,11 +95,7 @@ pub fn imf_reward(xi: f64, epsilon: f64) -> f64 {
 
 /// Checks a reward floor: `ε ∈ (0, 1)`.
 pub fn check_epsilon(epsilon: f64) -> Result<f64, ImfError> {
-    if epsilon > 0.0 && epsilon < 1.0 {
-        Ok(epsilon)
-    } else {
-        Err(ImfError::Epsilon(epsilon))
-    }
+    if epsilon > 0.0 && epsilon < 1.0 { Ok(epsilon) } else { Err(ImfError::Epsilon(epsilon)) }
 }
 
 /// Reusable scratch space for the IMF of many feet and states with one `nv`: the Cholesky
@@ -151,12 +121,7 @@ impl ImfWorkspace {
                 got: format!("{nv} × {nv}"),
             });
         }
-        Ok(Self {
-            nv,
-            l: vec![0.0; nv * nv],
-            y: vec![0.0; 3 * nv],
-            factored: false,
-        })
+        Ok(Self { nv, l: vec![0.0; nv * nv], y: vec![0.0; 3 * nv], factored: false })
     }
 
     /// Number of velocity coordinates this workspace serves.
@@ -214,11 +179,7 @@ impl ImfWorkspace {
         let lambda_locked = invert_spd3(&lambda_locked_inv, "J_b H_bb⁻¹ J_bᵀ (the locked mobility)")?;
         let lambda = invert_spd3(&lambda_inv, "J H⁻¹ Jᵀ (the foot's mobility)")?;
         let xi = (d.determinant() / lambda_inv.determinant()).clamp(0.0, 1.0);
-        Ok(FootImf {
-            lambda,
-            lambda_locked,
-            xi,
-        })
+        Ok(FootImf { lambda, lambda_locked, xi })
     }
 }
 
@@ -271,12 +232,7 @@ pub fn impact_mitigation_batch(
 fn check_finite(what: &'static str, m: &[f64], ncols: usize) -> Result<(), ImfError> {
     match m.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
-        Some(k) => Err(ImfError::NonFinite {
-            what,
-            row: k / ncols,
-            col: k % ncols,
-            value: m[k],
-        }),
+        Some(k) => Err(ImfError::NonFinite { what, row: k / ncols, col: k % ncols, value: m[k] }),
     }
 }
 
@@ -289,13 +245,7 @@ fn check_symmetric(h: &[f64], n: usize) -> Result<(), ImfError> {
         for j in 0..i {
             let (a, b) = (h[i * n + j], h[j * n + i]);
             if (a - b).abs() > SYMMETRY_TOL * scale {
-                return Err(ImfError::NotSymmetric {
-                    row: i,
-                    col: j,
-                    a,
-                    b,
-                    tol: SYMMETRY_TOL,
-                });
+                return Err(ImfError::NotSymmetric { row: i, col: j, a, b, tol: SYMMETRY_TOL });
             }
         }
     }
@@ -312,7 +262,7 @@ fn cholesky_lower(h: &[f64], n: usize, l: &mut [f64]) -> Result<(), ImfError> {
         let (above, rest) = l.split_at_mut((j + 1) * n);
         let lj = &mut above[j * n..j * n + j + 1];
         let s = h[j * n + j] - dot(&lj[..j], &lj[..j]);
-        if !(s > PIVOT_TOL * h[j * n + j].abs()) {
+        if s.is_nan() || s <= PIVOT_TOL * h[j * n + j].abs() {
             return Err(ImfError::NotPositiveDefinite { what: "H", pivot: j, value: s });
         }
         let d = s.sqrt();
@@ -332,10 +282,6 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 fn invert_spd3(m: &Matrix3<f64>, what: &'static str) -> Result<Matrix3<f64>, ImfError> {
     match m.cholesky() {
         Some(c) => Ok(c.inverse()),
-        None => Err(ImfError::NotPositiveDefinite {
-            what,
-            pivot: 0,
-            value: m.determinant(),
-        }),
+        None => Err(ImfError::NotPositiveDefinite { what, pivot: 0, value: m.determinant() }),
     }
 }

@@ -2,8 +2,7 @@
 //! by hand, invariances, monotonicity in armature, bounds, and the paper's plain formula.
 
 use imf::{
-    FootImf, ImfError, ImfWorkspace, State, impact_mitigation_batch, impact_mitigation_factor,
-    imf_reward,
+    FootImf, ImfError, ImfWorkspace, State, imf_reward, impact_mitigation_batch, impact_mitigation_factor,
 };
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use rand::{Rng, SeedableRng};

@@ -27,7 +27,8 @@ fn time_us(samples: usize, iters: usize, mut f: impl FnMut()) -> f64 {
 /// µs per 4-foot IMF at a fresh state, against one `mj_step` of the same model.
 pub fn imf(scene: &Path, iters: usize) -> Result<()> {
     let robot = Robot::load(scene, &RobotOptions::default())?;
-    let stand = robot.keyframe("stand").with_context(|| format!("{}: no `stand` keyframe", scene.display()))?;
+    let stand =
+        robot.keyframe("stand").with_context(|| format!("{}: no `stand` keyframe", scene.display()))?;
     let mut dynamics = Dynamics::new(&robot);
     let mut feet = Vec::with_capacity(robot.feet.len());
     dynamics.set_qpos(&stand)?;
@@ -51,9 +52,20 @@ pub fn imf(scene: &Path, iters: usize) -> Result<()> {
     }
     let step = time_us(samples, iters, || data.step());
     let n = robot.feet.len();
-    println!("bench imf: {} ({} feet, nv = {}), median of {samples} samples x {iters} calls, one thread", scene.display(), n, robot.nv());
-    println!("  IMF of {n} feet (H, Jacobians, ξ), position stage done   {imf_only:8.3} µs   {:6.1} % of a step", 100.0 * imf_only / step);
-    println!("  IMF of {n} feet including the position stage           {imf_fresh:8.3} µs   {:6.1} % of a step", 100.0 * imf_fresh / step);
+    println!(
+        "bench imf: {} ({} feet, nv = {}), median of {samples} samples x {iters} calls, one thread",
+        scene.display(),
+        n,
+        robot.nv()
+    );
+    println!(
+        "  IMF of {n} feet (H, Jacobians, ξ), position stage done   {imf_only:8.3} µs   {:6.1} % of a step",
+        100.0 * imf_only / step
+    );
+    println!(
+        "  IMF of {n} feet including the position stage           {imf_fresh:8.3} µs   {:6.1} % of a step",
+        100.0 * imf_fresh / step
+    );
     println!("  per foot, including the position stage                 {:8.3} µs", imf_fresh / n as f64);
     println!("  one physics step (mj_step, standing, {} contacts)       {step:8.3} µs", data.ffi().ncon);
     Ok(())

@@ -95,7 +95,9 @@ impl Models {
         let dir = &self.dir;
         let entry = self.loaded.entry(name.to_string()).or_insert_with(|| {
             let path = dir.join(name);
-            if Path::new(name).components().any(|c| matches!(c, std::path::Component::ParentDir)) || Path::new(name).is_absolute() {
+            if Path::new(name).components().any(|c| matches!(c, std::path::Component::ParentDir))
+                || Path::new(name).is_absolute()
+            {
                 return Err(format!("model '{name}' must be a file inside {}", dir.display()));
             }
             // Robots live as long as the command; leaking them lets their data borrow them.
@@ -112,14 +114,20 @@ fn answer(models: &mut Models, case: &Case) -> Result<FootImf, String> {
     let robot = dynamics.robot();
     let joints: Vec<(String, f64)> = case.joints.iter().map(|(k, v)| (k.clone(), *v)).collect();
     let qpos = robot.configuration(case.base_pos, case.base_quat_wxyz, &joints).map_err(|e| e.to_string())?;
-    let foot = robot.frame(&case.foot).ok_or_else(|| format!("foot '{}' is no site, body or link of {}", case.foot, case.model))?;
+    let foot = robot
+        .frame(&case.foot)
+        .ok_or_else(|| format!("foot '{}' is no site, body or link of {}", case.foot, case.model))?;
     dynamics.set_qpos(&qpos).map_err(|e| e.to_string())?;
     dynamics.factor(case.armature).map_err(|e| e.to_string())?;
     dynamics.point_imf(foot.point).map_err(|e| e.to_string())
 }
 
 fn matrix_json(m: &nalgebra::Matrix3<f64>) -> Value {
-    json!([[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]])
+    json!([
+        [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+        [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+        [m[(2, 0)], m[(2, 1)], m[(2, 2)]]
+    ])
 }
 
 fn batch(args: &ImfArgs, cases: &Path, dir: &Path) -> Result<ExitCode> {
@@ -131,7 +139,8 @@ fn batch(args: &ImfArgs, cases: &Path, dir: &Path) -> Result<ExitCode> {
         None => (Box::new(BufWriter::new(std::io::stdout().lock())), None),
         Some(p) => {
             let tmp = p.with_extension("jsonl.partial");
-            let f = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+            let f =
+                std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
             (Box::new(BufWriter::new(f)), Some((tmp, p.clone())))
         }
     };
@@ -143,8 +152,12 @@ fn batch(args: &ImfArgs, cases: &Path, dir: &Path) -> Result<ExitCode> {
         if line.trim().is_empty() {
             continue;
         }
-        let parsed: Result<Case, String> = serde_json::from_str(&line).map_err(|e| format!("not a valid case: {e}"));
-        let id = serde_json::from_str::<Value>(&line).ok().and_then(|v| v.get("id").cloned()).unwrap_or(Value::Null);
+        let parsed: Result<Case, String> =
+            serde_json::from_str(&line).map_err(|e| format!("not a valid case: {e}"));
+        let id = serde_json::from_str::<Value>(&line)
+            .ok()
+            .and_then(|v| v.get("id").cloned())
+            .unwrap_or(Value::Null);
         let result = parsed.and_then(|c| answer(&mut models, &c));
         let row = match result {
             Ok(f) => {
@@ -162,7 +175,8 @@ fn batch(args: &ImfArgs, cases: &Path, dir: &Path) -> Result<ExitCode> {
     out.flush()?;
     drop(out);
     if let Some((tmp, path)) = partial {
-        std::fs::rename(&tmp, &path).with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))?;
+        std::fs::rename(&tmp, &path)
+            .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))?;
     }
     eprintln!("{ok} cases answered, {bad} rejected");
     Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(2) })

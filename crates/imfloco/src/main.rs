@@ -9,7 +9,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "imfloco", version, about = "Energy-efficient legged locomotion through impact-mitigation rewards")]
+#[command(
+    name = "imfloco",
+    version,
+    about = "Energy-efficient legged locomotion through impact-mitigation rewards"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -74,7 +78,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Imf(args) => imf_cmd::run(&args),
-        Command::Bench { what: BenchWhat::Imf { model, iters } } => bench::imf(&model, iters).map(|_| ExitCode::SUCCESS),
+        Command::Bench { what: BenchWhat::Imf { model, iters } } => {
+            bench::imf(&model, iters).map(|_| ExitCode::SUCCESS)
+        }
     };
     match result {
         Ok(code) => code,

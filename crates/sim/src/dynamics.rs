@@ -1,8 +1,8 @@
 //! The joint-space inertia matrix `H` and foot point Jacobians from MuJoCo's own data, and
 //! the IMF of each foot (the paper's Section IV) through the `imf` crate.
 
-use crate::robot::{FramePoint, Robot};
 use crate::SimError;
+use crate::robot::{FramePoint, Robot};
 use imf::{FootImf, ImfWorkspace};
 use mujoco_rs::mujoco_c as ffi;
 use mujoco_rs::prelude::*;
@@ -101,7 +101,14 @@ impl<'r> Dynamics<'r> {
         let p = self.point_position(point);
         // SAFETY: jac holds 3*nv entries; jacr may be null.
         unsafe {
-            ffi::mj_jac(self.robot.ffi(), self.data.ffi(), self.jac.as_mut_ptr(), std::ptr::null_mut(), &p, body as i32)
+            ffi::mj_jac(
+                self.robot.ffi(),
+                self.data.ffi(),
+                self.jac.as_mut_ptr(),
+                std::ptr::null_mut(),
+                &p,
+                body as i32,
+            )
         };
         &self.jac
     }
@@ -117,8 +124,8 @@ impl<'r> Dynamics<'r> {
                 return Err(SimError::State(format!("armature {a} must be a finite number >= 0")));
             }
             let current = self.robot.armature();
-            for i in imf::BASE_DOFS..nv {
-                self.h[i * nv + i] += a - current[i];
+            for (i, armature) in current.iter().enumerate().skip(imf::BASE_DOFS) {
+                self.h[i * nv + i] += a - armature;
             }
         }
         self.ws.factor(&self.h).map_err(|e| SimError::Imf(e.to_string()))
@@ -147,9 +154,17 @@ impl<'r> Dynamics<'r> {
         self.point_jacobian(point);
         let mut x = vec![0.0; 3 * nv];
         // SAFETY: x and jac hold 3 rows of nv; mj_factorM ran in the position stage.
-        unsafe { ffi::mj_solveM(self.robot.ffi(), self.data.ffi_mut(), x.as_mut_ptr(), self.jac.as_ptr(), 3) };
-        let a = nalgebra::Matrix3::from_fn(|r, c| (0..nv).map(|k| self.jac[r * nv + k] * x[c * nv + k]).sum::<f64>());
+        unsafe {
+            ffi::mj_solveM(self.robot.ffi(), self.data.ffi_mut(), x.as_mut_ptr(), self.jac.as_ptr(), 3)
+        };
+        let a = nalgebra::Matrix3::from_fn(|r, c| {
+            (0..nv).map(|k| self.jac[r * nv + k] * x[c * nv + k]).sum::<f64>()
+        });
         let l = a.try_inverse().unwrap_or_else(nalgebra::Matrix3::zeros);
-        [[l[(0, 0)], l[(0, 1)], l[(0, 2)]], [l[(1, 0)], l[(1, 1)], l[(1, 2)]], [l[(2, 0)], l[(2, 1)], l[(2, 2)]]]
+        [
+            [l[(0, 0)], l[(0, 1)], l[(0, 2)]],
+            [l[(1, 0)], l[(1, 1)], l[(1, 2)]],
+            [l[(2, 0)], l[(2, 1)], l[(2, 2)]],
+        ]
     }
 }

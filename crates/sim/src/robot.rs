@@ -63,7 +63,11 @@ pub struct Robot {
 
 impl std::fmt::Debug for Robot {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Robot").field("path", &self.path).field("feet", &self.feet).field("joints", &self.joints).finish()
+        f.debug_struct("Robot")
+            .field("path", &self.path)
+            .field("feet", &self.feet)
+            .field("joints", &self.joints)
+            .finish()
     }
 }
 
@@ -78,7 +82,8 @@ impl Robot {
         let (model, warnings) = if is_urdf {
             let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
             let conv = urdf::urdf_to_mjcf(path, &text).map_err(err)?;
-            let model = MjModel::from_xml_string(&conv.mjcf).map_err(|e| err(format!("MuJoCo rejected the converted model: {e}")))?;
+            let model = MjModel::from_xml_string(&conv.mjcf)
+                .map_err(|e| err(format!("MuJoCo rejected the converted model: {e}")))?;
             (model, conv.warnings)
         } else {
             if !path.is_file() {
@@ -86,16 +91,27 @@ impl Robot {
             }
             (MjModel::from_xml(path).map_err(|e| err(e.to_string()))?, Vec::new())
         };
-        let mut robot = Self { model, path: path.to_path_buf(), base_body: 0, feet: Vec::new(), joints: Vec::new(), warnings };
+        let mut robot = Self {
+            model,
+            path: path.to_path_buf(),
+            base_body: 0,
+            feet: Vec::new(),
+            joints: Vec::new(),
+            warnings,
+        };
         robot.describe(opts, is_urdf).map_err(err)?;
         Ok(robot)
     }
 
     fn describe(&mut self, opts: &RobotOptions, is_urdf: bool) -> Result<(), String> {
         let m = &self.model;
-        let free: Vec<usize> = (0..m.ffi().njnt as usize).filter(|&j| m.jnt_type()[j] == MjtJoint::mjJNT_FREE).collect();
+        let free: Vec<usize> =
+            (0..m.ffi().njnt as usize).filter(|&j| m.jnt_type()[j] == MjtJoint::mjJNT_FREE).collect();
         let [base_joint] = free.as_slice() else {
-            return Err(format!("the IMF needs exactly one floating base (free joint); the model has {}", free.len()));
+            return Err(format!(
+                "the IMF needs exactly one floating base (free joint); the model has {}",
+                free.len()
+            ));
         };
         if m.jnt_dofadr()[*base_joint] != 0 {
             return Err("the free joint must be the model's first joint (base coordinates first)".into());
@@ -116,19 +132,41 @@ impl Robot {
                 MjtJoint::mjJNT_FREE => continue,
                 MjtJoint::mjJNT_HINGE => JointKind::Hinge,
                 MjtJoint::mjJNT_SLIDE => JointKind::Slide,
-                _ => return Err(format!("joint {j} is a ball joint; only hinge and slide joints are supported below the base")),
+                _ => {
+                    return Err(format!(
+                        "joint {j} is a ball joint; only hinge and slide joints are supported below the base"
+                    ));
+                }
             };
             let name = m.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or("").to_string();
-            let actuated = if is_urdf { !opts.passive.contains(&name) } else { actuated_joints.contains(&j) && !opts.passive.contains(&name) };
-            joints.push(Joint { name, kind, qpos_adr: m.jnt_qposadr()[j] as usize, dof_adr: m.jnt_dofadr()[j] as usize, actuated });
+            let actuated = if is_urdf {
+                !opts.passive.contains(&name)
+            } else {
+                actuated_joints.contains(&j) && !opts.passive.contains(&name)
+            };
+            joints.push(Joint {
+                name,
+                kind,
+                qpos_adr: m.jnt_qposadr()[j] as usize,
+                dof_adr: m.jnt_dofadr()[j] as usize,
+                actuated,
+            });
         }
         self.joints = joints;
         self.feet = match &opts.feet {
-            Some(names) => names.iter().map(|n| self.frame(n).ok_or_else(|| format!("foot '{n}' is neither a site nor a body of the model"))).collect::<Result<_, _>>()?,
+            Some(names) => names
+                .iter()
+                .map(|n| {
+                    self.frame(n)
+                        .ok_or_else(|| format!("foot '{n}' is neither a site nor a body of the model"))
+                })
+                .collect::<Result<_, _>>()?,
             None => self.default_feet(),
         };
         if self.feet.is_empty() && opts.feet.is_none() {
-            return Err("no feet found (no site or body named *foot, no link named *foot or *toe): name them".into());
+            return Err(
+                "no feet found (no site or body named *foot, no link named *foot or *toe): name them".into(),
+            );
         }
         Ok(())
     }
@@ -156,11 +194,17 @@ impl Robot {
     pub fn frame(&self, name: &str) -> Option<Foot> {
         let m = &self.model;
         if let Some(s) = m.name_to_id(MjtObjBase::mjOBJ_SITE, name) {
-            return Some(Foot { name: name.into(), point: FramePoint::Site(s), body: m.site_bodyid()[s] as usize });
+            return Some(Foot {
+                name: name.into(),
+                point: FramePoint::Site(s),
+                body: m.site_bodyid()[s] as usize,
+            });
         }
-        m.name_to_id(MjtObjBase::mjOBJ_BODY, name)
-            .filter(|&b| b > 0)
-            .map(|b| Foot { name: name.into(), point: FramePoint::Body(b), body: b })
+        m.name_to_id(MjtObjBase::mjOBJ_BODY, name).filter(|&b| b > 0).map(|b| Foot {
+            name: name.into(),
+            point: FramePoint::Body(b),
+            body: b,
+        })
     }
 
     /// A joint by name.
@@ -199,13 +243,21 @@ impl Robot {
     }
 
     /// A configuration from a base pose and named joint values; joints not named are 0.
-    pub fn configuration(&self, base_pos: [f64; 3], base_quat_wxyz: [f64; 4], joints: &[(String, f64)]) -> Result<Vec<f64>, SimError> {
+    pub fn configuration(
+        &self,
+        base_pos: [f64; 3],
+        base_quat_wxyz: [f64; 4],
+        joints: &[(String, f64)],
+    ) -> Result<Vec<f64>, SimError> {
         let mut q = vec![0.0; self.nq()];
         q[..3].copy_from_slice(&base_pos);
         q[3..7].copy_from_slice(&base_quat_wxyz);
         for (name, value) in joints {
             let j = self.joint(name).ok_or_else(|| {
-                SimError::State(format!("unknown joint '{name}' (the model's joints: {})", self.joint_names().join(", ")))
+                SimError::State(format!(
+                    "unknown joint '{name}' (the model's joints: {})",
+                    self.joint_names().join(", ")
+                ))
             })?;
             if !value.is_finite() {
                 return Err(SimError::State(format!("joint '{name}' = {value} is not finite")));

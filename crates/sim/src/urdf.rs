@@ -116,9 +116,11 @@ fn attr_f64(n: roxmltree::Node, key: &str, default: Option<f64>) -> Result<f64, 
 
 fn vec3(n: roxmltree::Node, key: &str, default: [f64; 3]) -> Result<Vector3<f64>, String> {
     let Some(s) = n.attribute(key) else { return Ok(Vector3::from(default)) };
-    let v: Vec<f64> = s.split_whitespace().map(|t| t.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| {
-        format!("<{}> attribute {key}=\"{s}\" is not three numbers", n.tag_name().name())
-    })?;
+    let v: Vec<f64> = s
+        .split_whitespace()
+        .map(|t| t.parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("<{}> attribute {key}=\"{s}\" is not three numbers", n.tag_name().name()))?;
     match v.as_slice() {
         [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok(Vector3::new(*x, *y, *z)),
         _ => Err(format!("<{}> attribute {key}=\"{s}\" is not three finite numbers", n.tag_name().name())),
@@ -132,10 +134,7 @@ fn origin(parent: roxmltree::Node) -> Result<Isometry3<f64>, String> {
     };
     let xyz = vec3(o, "xyz", [0.0; 3])?;
     let rpy = vec3(o, "rpy", [0.0; 3])?;
-    Ok(Isometry3::from_parts(
-        Translation3::from(xyz),
-        UnitQuaternion::from_euler_angles(rpy.x, rpy.y, rpy.z),
-    ))
+    Ok(Isometry3::from_parts(Translation3::from(xyz), UnitQuaternion::from_euler_angles(rpy.x, rpy.y, rpy.z)))
 }
 
 fn child<'a>(n: roxmltree::Node<'a, 'a>, tag: &str) -> Option<roxmltree::Node<'a, 'a>> {
@@ -157,7 +156,8 @@ fn parse_link(l: roxmltree::Node, warnings: &mut Vec<String>) -> Result<Link, St
                 None => Matrix3::zeros(),
                 Some(t) => {
                     let g = |k| attr_f64(t, k, Some(0.0)).map_err(ctx);
-                    let (xx, yy, zz, xy, xz, yz) = (g("ixx")?, g("iyy")?, g("izz")?, g("ixy")?, g("ixz")?, g("iyz")?);
+                    let (xx, yy, zz, xy, xz, yz) =
+                        (g("ixx")?, g("iyy")?, g("izz")?, g("ixy")?, g("ixz")?, g("iyz")?);
                     Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz)
                 }
             };
@@ -200,29 +200,41 @@ fn parse_joint(
         "continuous" => JointKind::Continuous,
         "prismatic" => JointKind::Prismatic,
         "floating" => JointKind::Floating,
-        other => return Err(ctx(format!("type \"{other}\" is not supported (fixed, revolute, continuous, prismatic, floating)"))),
+        other => {
+            return Err(ctx(format!(
+                "type \"{other}\" is not supported (fixed, revolute, continuous, prismatic, floating)"
+            )));
+        }
     };
     let link_of = |tag: &str| -> Result<usize, String> {
-        let l = child(j, tag).and_then(|n| n.attribute("link")).ok_or_else(|| ctx(format!("no <{tag} link=...>")))?;
+        let l = child(j, tag)
+            .and_then(|n| n.attribute("link"))
+            .ok_or_else(|| ctx(format!("no <{tag} link=...>")))?;
         index.get(l).copied().ok_or_else(|| ctx(format!("<{tag}> names unknown link '{l}'")))
     };
     let axis = match child(j, "axis") {
         None => Vector3::x(),
         Some(a) => vec3(a, "xyz", [1.0, 0.0, 0.0]).map_err(ctx)?,
     };
-    if axis.norm() < 1e-12 && matches!(kind, JointKind::Revolute | JointKind::Continuous | JointKind::Prismatic) {
+    if axis.norm() < 1e-12
+        && matches!(kind, JointKind::Revolute | JointKind::Continuous | JointKind::Prismatic)
+    {
         return Err(ctx("<axis> is zero".into()));
     }
     let limit = match (kind, child(j, "limit")) {
-        (JointKind::Revolute | JointKind::Prismatic, Some(l)) => {
-            Some((attr_f64(l, "lower", Some(0.0)).map_err(ctx)?, attr_f64(l, "upper", Some(0.0)).map_err(ctx)?))
-        }
+        (JointKind::Revolute | JointKind::Prismatic, Some(l)) => Some((
+            attr_f64(l, "lower", Some(0.0)).map_err(ctx)?,
+            attr_f64(l, "upper", Some(0.0)).map_err(ctx)?,
+        )),
         _ => None,
     }
     .filter(|(lo, hi)| lo < hi);
     let (damping, friction) = match child(j, "dynamics") {
         None => (0.0, 0.0),
-        Some(d) => (attr_f64(d, "damping", Some(0.0)).map_err(ctx)?, attr_f64(d, "friction", Some(0.0)).map_err(ctx)?),
+        Some(d) => (
+            attr_f64(d, "damping", Some(0.0)).map_err(ctx)?,
+            attr_f64(d, "friction", Some(0.0)).map_err(ctx)?,
+        ),
     };
     if child(j, "mimic").is_some() {
         warnings.push(format!("joint '{name}': <mimic> is ignored (the joint is independent)"));
@@ -249,7 +261,11 @@ struct MassProps {
 }
 
 impl MassProps {
-    const ZERO: Self = Self { mass: 0.0, com: Vector3::new(0.0, 0.0, 0.0), inertia: Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) };
+    const ZERO: Self = Self {
+        mass: 0.0,
+        com: Vector3::new(0.0, 0.0, 0.0),
+        inertia: Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    };
 
     /// The sum of two rigidly joined parts (parallel-axis theorem).
     fn add(self, other: Self) -> Self {
@@ -313,7 +329,10 @@ impl Tree {
         let mut stack = vec![self.root];
         while let Some(l) = stack.pop() {
             if std::mem::replace(&mut seen[l], true) {
-                return Err(format!("link '{}' is reached twice: the joints form a loop", self.links[l].name));
+                return Err(format!(
+                    "link '{}' is reached twice: the joints form a loop",
+                    self.links[l].name
+                ));
             }
             stack.extend(self.children[l].iter().map(|&j| self.joints[j].child));
         }
@@ -336,7 +355,11 @@ impl Tree {
         if let Some(i) = &self.links[link].inertial {
             let frame = pose * i.origin;
             let r = frame.rotation.to_rotation_matrix();
-            let part = MassProps { mass: i.mass, com: frame.translation.vector, inertia: r * i.inertia * r.transpose() };
+            let part = MassProps {
+                mass: i.mass,
+                com: frame.translation.vector,
+                inertia: r * i.inertia * r.transpose(),
+            };
             self.merged[owner] = self.merged[owner].add(part);
         }
         for k in self.children[link].clone() {
@@ -374,7 +397,11 @@ impl Emitter<'_> {
     fn emit_model(&mut self, name: &str, path: &Path) -> Result<(), String> {
         let t = self.tree;
         let _ = writeln!(self.out, "<mujoco model=\"{}\">", xml_escape(name));
-        let _ = writeln!(self.out, "  <!-- converted by imfloco from {} -->", xml_escape(&path.display().to_string()));
+        let _ = writeln!(
+            self.out,
+            "  <!-- converted by imfloco from {} -->",
+            xml_escape(&path.display().to_string())
+        );
         self.out.push_str("  <compiler angle=\"radian\" inertiafromgeom=\"false\" autolimits=\"true\"/>\n");
         self.out.push_str("  <worldbody>\n");
         // A massless root (`world`) with one floating or fixed child hands the base on to it.
@@ -398,7 +425,14 @@ impl Emitter<'_> {
         Ok(())
     }
 
-    fn emit_body(&mut self, link: usize, pose: Isometry3<f64>, mut carried: Vec<Carried>, depth: usize, is_base: bool) -> Result<(), String> {
+    fn emit_body(
+        &mut self,
+        link: usize,
+        pose: Isometry3<f64>,
+        mut carried: Vec<Carried>,
+        depth: usize,
+        is_base: bool,
+    ) -> Result<(), String> {
         let t = self.tree;
         let own = t.parent_joint[link].filter(|_| !is_base && t.is_moving(link));
         if let Some(j) = own {
@@ -422,7 +456,14 @@ impl Emitter<'_> {
             let _ = writeln!(
                 self.out,
                 "{pad}  <inertial pos=\"{}\" mass=\"{}\" fullinertia=\"{} {} {} {} {} {}\"/>",
-                fmt_v(&m.com), m.mass, i[(0, 0)], i[(1, 1)], i[(2, 2)], i[(0, 1)], i[(0, 2)], i[(1, 2)]
+                fmt_v(&m.com),
+                m.mass,
+                i[(0, 0)],
+                i[(1, 1)],
+                i[(2, 2)],
+                i[(0, 1)],
+                i[(0, 2)],
+                i[(1, 2)]
             );
         }
         self.emit_collisions(link, depth + 1);
@@ -439,7 +480,13 @@ impl Emitter<'_> {
 
     /// A massless moving link cannot be a MuJoCo body; its joint(s) go on into its single
     /// moving child, expressed in that child's frame, which leaves the kinematics unchanged.
-    fn fold_massless(&mut self, link: usize, pose: Isometry3<f64>, carried: Vec<Carried>, depth: usize) -> Result<(), String> {
+    fn fold_massless(
+        &mut self,
+        link: usize,
+        pose: Isometry3<f64>,
+        carried: Vec<Carried>,
+        depth: usize,
+    ) -> Result<(), String> {
         let t = self.tree;
         let name = &t.links[link].name;
         let kids = &t.children[link];
@@ -451,10 +498,16 @@ impl Emitter<'_> {
         };
         let j = &t.joints[*k];
         if j.kind == JointKind::Fixed || j.kind == JointKind::Floating {
-            return Err(format!("link '{name}' moves but has no mass, and its child '{}' is welded to it", t.links[j.child].name));
+            return Err(format!(
+                "link '{name}' moves but has no mass, and its child '{}' is welded to it",
+                t.links[j.child].name
+            ));
         }
         if !t.links[link].collisions.is_empty() {
-            self.warnings.push(format!("link '{name}': massless moving link folded into '{}'; its collision geometry is skipped", t.links[j.child].name));
+            self.warnings.push(format!(
+                "link '{name}': massless moving link folded into '{}'; its collision geometry is skipped",
+                t.links[j.child].name
+            ));
         }
         let to_child = j.origin.inverse();
         let carried = carried.into_iter().map(|(jj, f)| (jj, to_child * f)).collect();
@@ -469,7 +522,9 @@ impl Emitter<'_> {
         let axis = frame.rotation * joint.axis;
         let mut s = format!(
             "{pad}<joint name=\"{}\" type=\"{kind}\" pos=\"{}\" axis=\"{}\"",
-            xml_escape(&joint.name), fmt_v(&anchor.coords), fmt_v(&axis)
+            xml_escape(&joint.name),
+            fmt_v(&anchor.coords),
+            fmt_v(&axis)
         );
         if let Some((lo, hi)) = joint.limit {
             let _ = write!(s, " range=\"{lo} {hi}\"");
@@ -491,14 +546,17 @@ impl Emitter<'_> {
         for (o, g) in &l.collisions {
             let shape = match g {
                 Geometry::Box(s) => format!("type=\"box\" size=\"{}\"", fmt_v(&(s / 2.0))),
-                Geometry::Cylinder { radius, length } => format!("type=\"cylinder\" size=\"{radius} {}\"", length / 2.0),
+                Geometry::Cylinder { radius, length } => {
+                    format!("type=\"cylinder\" size=\"{radius} {}\"", length / 2.0)
+                }
                 Geometry::Sphere(r) => format!("type=\"sphere\" size=\"{r}\""),
                 Geometry::Mesh(f) => {
                     self.warnings.push(format!("link '{}': collision mesh '{f}' skipped", l.name));
                     continue;
                 }
             };
-            let _ = writeln!(self.out, "{pad}<geom {shape} {} contype=\"1\" conaffinity=\"0\"/>", fmt_pose(o));
+            let _ =
+                writeln!(self.out, "{pad}<geom {shape} {} contype=\"1\" conaffinity=\"0\"/>", fmt_pose(o));
         }
     }
 }

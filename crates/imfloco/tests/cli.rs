@@ -1,0 +1,108 @@
+//! The `imfloco imf` command as a user runs it.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+fn imfloco(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_imfloco")).args(args).current_dir(ROOT).output().unwrap()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("imfloco-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// ξ per foot as `imfloco imf --model` prints it.
+fn printed_xi(out: &str) -> Vec<(String, f64)> {
+    out.lines()
+        .filter(|l| l.contains("_foot "))
+        .map(|l| {
+            let mut w = l.split_whitespace();
+            (w.next().unwrap().to_string(), w.next().unwrap().parse().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn single_configuration_prints_every_foot() {
+    let out = imfloco(&["imf", "--model", "models/husky/husky.xml", "--pose", "stand"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let xi = printed_xi(&text);
+    assert_eq!(
+        xi.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(),
+        ["FL_foot", "FR_foot", "RL_foot", "RR_foot"]
+    );
+    assert!(xi.iter().all(|(_, x)| (0.0..1.0).contains(x) && *x > 0.0));
+    // Left and right legs mirror each other in the stand pose.
+    assert!((xi[0].1 - xi[1].1).abs() < 1e-12 && (xi[2].1 - xi[3].1).abs() < 1e-12);
+}
+
+#[test]
+fn unknown_pose_is_a_clear_error() {
+    let out = imfloco(&["imf", "--model", "models/husky/husky.xml", "--pose", "crouch"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("husky.xml") && err.contains("crouch"), "{err}");
+}
+
+#[test]
+fn batch_answers_good_lines_and_reports_bad_ones_by_number() {
+    let dir = temp_dir("batch");
+    std::fs::copy(Path::new(ROOT).join("models/husky/husky.xml"), dir.join("husky.xml")).unwrap();
+    std::fs::copy(Path::new(ROOT).join("crates/sim/tests/data/quirky_leg.urdf"), dir.join("leg.urdf"))
+        .unwrap();
+    let stand = r#""base_pos":[0,0,0.3219],"base_quat_wxyz":[1,0,0,0],"joints":{"FL_hip_pitch":0.6,"FL_knee":-1.2,"FR_hip_pitch":0.6,"FR_knee":-1.2,"RL_hip_pitch":0.6,"RL_knee":-1.2,"RR_hip_pitch":0.6,"RR_knee":-1.2}"#;
+    let lines = [
+        format!(r#"{{"id":"a","model":"husky.xml",{stand},"foot":"FL_foot"}}"#),
+        r#"{"id":"b","model":"husky.xml","base_pos":[0,0,0.3],"base_quat_wxyz":[1,0,0,0],"joints":{"FL_elbow":1},"foot":"FL_foot"}"#.into(),
+        "this is not json".into(),
+        r#"{"id":"d","model":"leg.urdf","base_pos":[0,0,0.5],"base_quat_wxyz":[0.9,0.1,0,0.2],"joints":{"knee":-1.0},"foot":"foot","armature":0.01}"#.into(),
+        r#"{"id":"e","model":"husky.xml","base_pos":[0,0,0.3],"base_quat_wxyz":[1,0,0,0],"foot":"FL_hand"}"#.into(),
+        r#"{"id":"f","model":"nothere.xml","base_pos":[0,0,0.3],"base_quat_wxyz":[1,0,0,0],"foot":"x"}"#.into(),
+        format!(r#"{{"id":7,"model":"husky.xml",{stand},"foot":"RL_foot"}}"#),
+    ];
+    let cases = dir.join("cases.jsonl");
+    std::fs::write(&cases, lines.join("\n") + "\n").unwrap();
+    let out_path = dir.join("out.jsonl");
+    let out = imfloco(&[
+        "imf",
+        "--cases",
+        cases.to_str().unwrap(),
+        "--models",
+        dir.to_str().unwrap(),
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "bad lines give a non-zero exit");
+    let err = String::from_utf8(out.stderr).unwrap();
+    for (n, needle) in
+        [(2, "unknown joint 'FL_elbow'"), (3, "not a valid case"), (5, "FL_hand"), (6, "nothere.xml")]
+    {
+        assert!(err.contains(&format!("cases.jsonl:{n}: ")) && err.contains(needle), "line {n}: {err}");
+    }
+    assert!(!dir.join("out.jsonl.partial").exists());
+    let rows: Vec<serde_json::Value> = std::fs::read_to_string(&out_path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 7, "one output line per input line");
+    let ids: Vec<String> = rows.iter().map(|r| r["id"].to_string()).collect();
+    assert_eq!(ids, [r#""a""#, r#""b""#, "null", r#""d""#, r#""e""#, r#""f""#, "7"]);
+    for k in [0, 3, 6] {
+        let xi = rows[k]["xi"].as_f64().unwrap();
+        assert!((0.0..1.0).contains(&xi));
+        assert!((rows[k]["reward"].as_f64().unwrap() + (1.0 - xi).ln()).abs() < 1e-12);
+        assert_eq!(rows[k]["Lambda"].as_array().unwrap().len(), 3);
+    }
+    assert_eq!(rows[1]["line"], 2);
+    // The batch agrees with the single-configuration mode at the stand pose.
+    let single = imfloco(&["imf", "--model", "models/husky/husky.xml", "--pose", "stand"]);
+    let xi = printed_xi(&String::from_utf8(single.stdout).unwrap());
+    assert!((rows[0]["xi"].as_f64().unwrap() - xi[0].1).abs() < 1e-6 * xi[0].1);
+    assert!((rows[6]["xi"].as_f64().unwrap() - xi[2].1).abs() < 1e-6 * xi[2].1);
+}
