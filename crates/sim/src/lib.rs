@@ -3,11 +3,15 @@
 
 pub mod dynamics;
 pub mod robot;
+pub mod scene;
+pub mod terrain;
 pub mod urdf;
 
 pub use dynamics::Dynamics;
 pub use mujoco_rs;
 pub use robot::{Foot, FramePoint, Joint, JointKind, Robot, RobotOptions};
+pub use scene::Ground;
+pub use terrain::{Terrain, TerrainConfig, TerrainKind};
 
 use std::path::PathBuf;
 

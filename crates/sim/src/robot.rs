@@ -1,6 +1,7 @@
 //! A robot as the rest of imfloco sees it: a compiled MuJoCo model plus its description
 //! (floating base, feet, actuated and passive joints).
 
+use crate::scene::{self, Ground};
 use crate::{SimError, runtime, urdf};
 use mujoco_rs::mujoco_c as ffi;
 use mujoco_rs::prelude::*;
@@ -75,21 +76,36 @@ impl Robot {
     /// Loads an MJCF (`.xml`) or URDF (`.urdf`) robot; the model must have a floating base
     /// (URDF: one is added at the root).
     pub fn load(path: impl AsRef<Path>, opts: &RobotOptions) -> Result<Self, SimError> {
+        Self::load_on(path, opts, Ground::AsInFile)
+    }
+
+    /// Loads a robot and puts it on `ground` (a plane or a generated height field).
+    pub fn load_on(path: impl AsRef<Path>, opts: &RobotOptions, ground: Ground) -> Result<Self, SimError> {
         runtime::init();
         let path = path.as_ref();
         let err = |msg: String| SimError::Model { path: path.to_path_buf(), msg };
         let is_urdf = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("urdf"));
-        let (model, warnings) = if is_urdf {
-            let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
-            let conv = urdf::urdf_to_mjcf(path, &text).map_err(err)?;
-            let model = MjModel::from_xml_string(&conv.mjcf)
-                .map_err(|e| err(format!("MuJoCo rejected the converted model: {e}")))?;
-            (model, conv.warnings)
-        } else {
-            if !path.is_file() {
-                return Err(err("no such file".into()));
+        if !path.is_file() {
+            return Err(err("no such file".into()));
+        }
+        let mut warnings = Vec::new();
+        let model = match (is_urdf, ground) {
+            (false, Ground::AsInFile) => MjModel::from_xml(path).map_err(|e| err(e.to_string()))?,
+            _ => {
+                let mut spec = if is_urdf {
+                    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+                    let conv = urdf::urdf_to_mjcf(path, &text).map_err(err)?;
+                    warnings = conv.warnings;
+                    MjSpec::from_xml_string(&conv.mjcf)
+                        .map_err(|e| err(format!("MuJoCo rejected the converted model: {e}")))?
+                } else {
+                    MjSpec::from_xml(path).map_err(|e| err(e.to_string()))?
+                };
+                scene::add_ground(&mut spec, ground);
+                let mut model = spec.compile().map_err(|e| err(format!("MuJoCo rejected the model: {e}")))?;
+                scene::fill_height_field(&mut model, ground);
+                model
             }
-            (MjModel::from_xml(path).map_err(|e| err(e.to_string()))?, Vec::new())
         };
         let mut robot = Self {
             model,
