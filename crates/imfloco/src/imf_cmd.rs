@@ -87,11 +87,13 @@ struct Case {
 /// Models compiled once per file; a file that fails to load keeps its error for every line.
 struct Models {
     dir: PathBuf,
-    loaded: HashMap<String, Result<Dynamics<'static>, String>>,
+    loaded: HashMap<String, Result<Loaded, String>>,
 }
 
+type Loaded = (&'static Robot, Dynamics<&'static sim::mujoco_rs::prelude::MjModel>);
+
 impl Models {
-    fn get(&mut self, name: &str) -> Result<&mut Dynamics<'static>, String> {
+    fn get(&mut self, name: &str) -> Result<&mut Loaded, String> {
         let dir = &self.dir;
         let entry = self.loaded.entry(name.to_string()).or_insert_with(|| {
             let path = dir.join(name);
@@ -103,15 +105,15 @@ impl Models {
             // Robots live as long as the command; leaking them lets their data borrow them.
             let robot = Robot::load(&path, &RobotOptions { feet: Some(Vec::new()), passive: Vec::new() })
                 .map_err(|e| e.to_string())?;
-            Ok(Dynamics::new(Box::leak(Box::new(robot))))
+            let robot: &'static Robot = Box::leak(Box::new(robot));
+            Ok((robot, Dynamics::new(robot)))
         });
         entry.as_mut().map_err(|e| e.clone())
     }
 }
 
 fn answer(models: &mut Models, case: &Case) -> Result<FootImf, String> {
-    let dynamics = models.get(&case.model)?;
-    let robot = dynamics.robot();
+    let (robot, dynamics) = models.get(&case.model)?;
     let joints: Vec<(String, f64)> = case.joints.iter().map(|(k, v)| (k.clone(), *v)).collect();
     let qpos = robot.configuration(case.base_pos, case.base_quat_wxyz, &joints).map_err(|e| e.to_string())?;
     let foot = robot

@@ -6,11 +6,14 @@ use crate::robot::{FramePoint, Robot};
 use imf::{FootImf, ImfWorkspace};
 use mujoco_rs::mujoco_c as ffi;
 use mujoco_rs::prelude::*;
+use mujoco_rs::wrappers::mj_model::traits::ModelType;
 
-/// Per-robot scratch space: one `MjData` and every buffer the IMF needs, allocated once.
-pub struct Dynamics<'r> {
-    robot: &'r Robot,
-    data: MjData<&'r MjModel>,
+/// Per-world scratch space: one `MjData` and every buffer the IMF needs, allocated once.
+/// `M` is how the data holds its model (`&MjModel` for one robot, `Arc<MjModel>` for worlds).
+pub struct Dynamics<M: ModelType> {
+    data: MjData<M>,
+    /// The robot's feet, in its order.
+    feet: Vec<FramePoint>,
     /// `H`, row-major nv × nv.
     h: Vec<f64>,
     /// One foot's point Jacobian, row-major 3 × nv.
@@ -18,27 +21,41 @@ pub struct Dynamics<'r> {
     ws: ImfWorkspace,
 }
 
-impl<'r> Dynamics<'r> {
+impl<'r> Dynamics<&'r MjModel> {
+    /// Scratch space on the robot's own model.
     pub fn new(robot: &'r Robot) -> Self {
+        Self::with_data(robot.model.make_data(), robot)
+    }
+}
+
+impl<M: ModelType> Dynamics<M> {
+    /// Scratch space around `data`, whose model must be `robot`'s (or a copy of it with other
+    /// parameters, as domain randomisation makes).
+    pub fn with_data(data: MjData<M>, robot: &Robot) -> Self {
         let nv = robot.nv();
+        assert_eq!(data.model().nv() as usize, nv, "the data belongs to another model");
         Self {
-            robot,
-            data: robot.model.make_data(),
+            data,
+            feet: robot.feet.iter().map(|f| f.point).collect(),
             h: vec![0.0; nv * nv],
             jac: vec![0.0; 3 * nv],
             ws: ImfWorkspace::new(nv).expect("a floating-base model has nv >= 6"),
         }
     }
 
-    pub fn robot(&self) -> &'r Robot {
-        self.robot
+    fn model_ptr(&self) -> *const ffi::mjModel {
+        self.data.model().ffi()
+    }
+
+    fn nv(&self) -> usize {
+        self.data.model().nv() as usize
     }
 
     /// Sets the configuration and runs MuJoCo's position stage (kinematics, COM frames, the
     /// mass matrix and its factorisation), so that `H`, Jacobians and positions all describe
     /// this `qpos`. The base quaternion is normalised; it must not be zero.
     pub fn set_qpos(&mut self, qpos: &[f64]) -> Result<(), SimError> {
-        let nq = self.robot.nq();
+        let nq = self.data.model().nq() as usize;
         if qpos.len() != nq {
             return Err(SimError::State(format!("qpos has {} entries, the model has nq = {nq}", qpos.len())));
         }
@@ -59,7 +76,7 @@ impl<'r> Dynamics<'r> {
     /// `mj_kinematics`, `mj_comPos`, `mj_makeM`, `mj_factorM`: the minimum after which
     /// Jacobians, `H` and MuJoCo's factor of it are valid for the current `qpos`.
     pub fn position_stage(&mut self) {
-        let m = self.robot.ffi();
+        let m = self.model_ptr();
         // SAFETY: model and data belong together and stay alive across these calls.
         unsafe {
             let d = self.data.ffi_mut();
@@ -71,16 +88,27 @@ impl<'r> Dynamics<'r> {
     }
 
     /// The MuJoCo data, for reading positions after [`Self::set_qpos`].
-    pub fn data(&self) -> &MjData<&'r MjModel> {
+    pub fn data(&self) -> &MjData<M> {
         &self.data
+    }
+
+    /// The MuJoCo data, to step or change; run [`Self::position_stage`] before reading `H`
+    /// or Jacobians after a change of `qpos`.
+    pub fn data_mut(&mut self) -> &mut MjData<M> {
+        &mut self.data
     }
 
     /// `H` (row-major nv × nv, armature included) at the current configuration, from
     /// MuJoCo's sparse mass matrix (`mj_fullM`).
     pub fn mass_matrix(&mut self) -> &[f64] {
         // SAFETY: h holds nv*nv entries; model and data belong together.
-        unsafe { ffi::mj_fullM(self.robot.ffi(), self.data.ffi(), self.h.as_mut_ptr()) };
+        unsafe { ffi::mj_fullM(self.model_ptr(), self.data.ffi(), self.h.as_mut_ptr()) };
         &self.h
+    }
+
+    /// World positions of the robot's feet, in its order.
+    pub fn foot_positions(&self) -> Vec<[f64; 3]> {
+        self.feet.iter().map(|&p| self.point_position(p)).collect()
     }
 
     /// World position of a frame point.
@@ -95,14 +123,14 @@ impl<'r> Dynamics<'r> {
     /// rows; free-joint columns are world linear then body angular velocity).
     pub fn point_jacobian(&mut self, point: FramePoint) -> &[f64] {
         let body = match point {
-            FramePoint::Site(s) => self.robot.model.site_bodyid()[s] as usize,
+            FramePoint::Site(s) => self.data.model().site_bodyid()[s] as usize,
             FramePoint::Body(b) => b,
         };
         let p = self.point_position(point);
         // SAFETY: jac holds 3*nv entries; jacr may be null.
         unsafe {
             ffi::mj_jac(
-                self.robot.ffi(),
+                self.model_ptr(),
                 self.data.ffi(),
                 self.jac.as_mut_ptr(),
                 std::ptr::null_mut(),
@@ -118,12 +146,12 @@ impl<'r> Dynamics<'r> {
     /// armature to the diagonal).
     pub fn factor(&mut self, armature: Option<f64>) -> Result<(), SimError> {
         self.mass_matrix();
-        let nv = self.robot.nv();
+        let nv = self.nv();
         if let Some(a) = armature {
             if !(a.is_finite() && a >= 0.0) {
                 return Err(SimError::State(format!("armature {a} must be a finite number >= 0")));
             }
-            let current = self.robot.armature();
+            let current = self.data.model().dof_armature();
             for (i, armature) in current.iter().enumerate().skip(imf::BASE_DOFS) {
                 self.h[i * nv + i] += a - armature;
             }
@@ -141,8 +169,8 @@ impl<'r> Dynamics<'r> {
     pub fn feet_imf(&mut self, armature: Option<f64>, out: &mut Vec<FootImf>) -> Result<(), SimError> {
         self.factor(armature)?;
         out.clear();
-        for f in &self.robot.feet {
-            out.push(self.point_imf(f.point)?);
+        for k in 0..self.feet.len() {
+            out.push(self.point_imf(self.feet[k])?);
         }
         Ok(())
     }
@@ -150,12 +178,12 @@ impl<'r> Dynamics<'r> {
     /// `Λ = (J H⁻¹ Jᵀ)⁻¹` through MuJoCo's own factorisation (`mj_solveM`), as a check on
     /// the `imf` crate's route; row-major 3 × 3.
     pub fn lambda_via_solve_m(&mut self, point: FramePoint) -> [[f64; 3]; 3] {
-        let nv = self.robot.nv();
+        let nv = self.nv();
         self.point_jacobian(point);
         let mut x = vec![0.0; 3 * nv];
         // SAFETY: x and jac hold 3 rows of nv; mj_factorM ran in the position stage.
         unsafe {
-            ffi::mj_solveM(self.robot.ffi(), self.data.ffi_mut(), x.as_mut_ptr(), self.jac.as_ptr(), 3)
+            ffi::mj_solveM(self.model_ptr(), self.data.ffi_mut(), x.as_mut_ptr(), self.jac.as_ptr(), 3)
         };
         let a = nalgebra::Matrix3::from_fn(|r, c| {
             (0..nv).map(|k| self.jac[r * nv + k] * x[c * nv + k]).sum::<f64>()

@@ -6,12 +6,14 @@ pub mod robot;
 pub mod scene;
 pub mod terrain;
 pub mod urdf;
+pub mod worlds;
 
 pub use dynamics::Dynamics;
 pub use mujoco_rs;
 pub use robot::{Foot, FramePoint, Joint, JointKind, Robot, RobotOptions};
 pub use scene::Ground;
 pub use terrain::{Terrain, TerrainConfig, TerrainKind};
+pub use worlds::{Blowup, DomainRandConfig, Power, SimConfig, World, Worlds};
 
 use std::path::PathBuf;
 

@@ -3,7 +3,6 @@
 
 use crate::scene::{self, Ground};
 use crate::{SimError, runtime, urdf};
-use mujoco_rs::mujoco_c as ffi;
 use mujoco_rs::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -58,6 +57,8 @@ pub struct Robot {
     pub base_body: usize,
     pub feet: Vec<Foot>,
     pub joints: Vec<Joint>,
+    /// For each actuator, in model order, the index into `joints` of the joint it drives.
+    pub actuators: Vec<usize>,
     /// What the loader left out or changed (skipped collision meshes, ignored mimics).
     pub warnings: Vec<String>,
 }
@@ -113,6 +114,7 @@ impl Robot {
             base_body: 0,
             feet: Vec::new(),
             joints: Vec::new(),
+            actuators: Vec::new(),
             warnings,
         };
         robot.describe(opts, is_urdf).map_err(err)?;
@@ -167,6 +169,21 @@ impl Robot {
                 dof_adr: m.jnt_dofadr()[j] as usize,
                 actuated,
             });
+        }
+        self.actuators = actuated_joints
+            .iter()
+            .map(|&j| {
+                let name = m.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or("");
+                joints
+                    .iter()
+                    .position(|x| x.name == name)
+                    .ok_or_else(|| format!("an actuator drives the base joint '{name}'"))
+            })
+            .collect::<Result<_, _>>()?;
+        if actuated_joints.len() != m.nu() as usize {
+            return Err(
+                "every actuator must drive a joint (tendon and site transmissions are not supported)".into(),
+            );
         }
         self.joints = joints;
         self.feet = match &opts.feet {
@@ -286,10 +303,5 @@ impl Robot {
     /// Names of the joints below the base, in model order.
     pub fn joint_names(&self) -> Vec<&str> {
         self.joints.iter().map(|j| j.name.as_str()).collect()
-    }
-
-    /// A raw pointer for the C API.
-    pub(crate) fn ffi(&self) -> *const ffi::mjModel {
-        self.model.ffi()
     }
 }

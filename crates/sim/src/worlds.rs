@@ -1,0 +1,390 @@
+//! N worlds of one robot, stepped in parallel: joint-position targets through the model's
+//! position servos (PD with torque limits, gains from config), several physics steps per
+//! control step, blow-ups detected and counted, domain randomisation by model variants.
+
+use crate::dynamics::Dynamics;
+use crate::robot::Robot;
+use mujoco_rs::mujoco_c as ffi;
+use mujoco_rs::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Physics and actuation settings; defaults: 200 Hz physics, 50 Hz control (the paper's
+/// environment), the husky servo gains and the XH540-W270's 10.6 N·m stall torque.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Physics step, s.
+    pub timestep: f64,
+    /// Physics steps per control step.
+    pub decimation: usize,
+    /// Servo stiffness, N·m/rad, and damping, N·m·s/rad.
+    pub kp: f64,
+    pub kd: f64,
+    /// Servo torque limit, N·m.
+    pub torque_limit: f64,
+    /// Worker threads for stepping the worlds; 0: one per core.
+    pub threads: usize,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self { timestep: 0.005, decimation: 4, kp: 20.0, kd: 0.5, torque_limit: 10.6, threads: 0 }
+    }
+}
+
+impl SimConfig {
+    /// Control period, s.
+    pub fn control_dt(&self) -> f64 {
+        self.timestep * self.decimation as f64
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [("timestep", self.timestep), ("kp", self.kp), ("torque_limit", self.torque_limit)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("sim.{name} = {v} must be > 0"));
+            }
+        }
+        if !(self.kd.is_finite() && self.kd >= 0.0) {
+            return Err(format!("sim.kd = {} must be >= 0", self.kd));
+        }
+        if self.decimation == 0 {
+            return Err("sim.decimation must be >= 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// Domain randomisation as legged-robot users expect it; `enabled = false` (evaluation)
+/// leaves every world nominal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DomainRandConfig {
+    pub enabled: bool,
+    /// Sliding friction of every geom, uniform in this range.
+    pub friction: [f64; 2],
+    /// Mass added to the base, kg.
+    pub added_base_mass: [f64; 2],
+    /// Scale of the servo gains kp and kd.
+    pub gain_scale: [f64; 2],
+    /// Random pushes: every `push_interval` s, a base velocity kick of up to `push_velocity`
+    /// m/s in x and y. `push_interval = 0` turns pushes off.
+    pub push_interval: f64,
+    pub push_velocity: f64,
+    /// Number of randomised model copies the worlds draw from at each reset.
+    pub variants: usize,
+}
+
+impl Default for DomainRandConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            friction: [0.5, 1.25],
+            added_base_mass: [-0.5, 1.0],
+            gain_scale: [0.9, 1.1],
+            push_interval: 15.0,
+            push_velocity: 0.5,
+            variants: 8,
+        }
+    }
+}
+
+/// Mechanical power of the actuators, W: Σ|τ q̇| (the primary figure), the positive part
+/// Σ max(τ q̇, 0), and the signed Σ τ q̇ — over every joint the actuators drive.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Power {
+    pub abs: f64,
+    pub positive: f64,
+    pub signed: f64,
+}
+
+impl Power {
+    /// The power of the actuator generalised forces `qfrc_actuator` at velocities `qvel`,
+    /// over the joint coordinates (the base's six are skipped: no actuator drives them).
+    pub fn of(qfrc_actuator: &[f64], qvel: &[f64]) -> Self {
+        let mut p = Self::default();
+        for (f, v) in qfrc_actuator.iter().zip(qvel).skip(imf::BASE_DOFS) {
+            let w = f * v;
+            p.abs += w.abs();
+            p.positive += w.max(0.0);
+            p.signed += w;
+        }
+        p
+    }
+}
+
+/// Why a world stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Blowup {
+    /// MuJoCo flagged a bad acceleration or velocity, or the state went non-finite.
+    Unstable,
+}
+
+/// One world: its data and scratch space, random stream and counters.
+pub struct World {
+    pub dynamics: Dynamics<Arc<MjModel>>,
+    pub rng: ChaCha8Rng,
+    /// Index of the model variant this world uses.
+    pub variant: usize,
+    /// Times this world blew up and was reset.
+    pub blowups: u64,
+    /// Time since the last push, s.
+    push_clock: f64,
+}
+
+impl World {
+    /// Steps `decimation` physics steps holding the servo targets `targets` (one per
+    /// actuator) and returns the mean actuator power over them (each step's torques at the
+    /// velocities they act on). Returns `Err` at the first unstable step; the caller resets
+    /// the world.
+    pub fn step_control(&mut self, targets: &[f64], decimation: usize) -> Result<Power, Blowup> {
+        let data = self.dynamics.data_mut();
+        data.ctrl_mut().copy_from_slice(targets);
+        let mut mean = Power::default();
+        for _ in 0..decimation {
+            // mj_step computes the forces at the current state, then integrates: the power of
+            // that step is those forces times the velocities before integration.
+            let qvel_before: [f64; 64] = copy_prefix(data.qvel());
+            data.step();
+            if is_unstable(data) {
+                self.blowups += 1;
+                return Err(Blowup::Unstable);
+            }
+            let p = Power::of(data.qfrc_actuator(), &qvel_before[..data.qvel().len()]);
+            mean.abs += p.abs;
+            mean.positive += p.positive;
+            mean.signed += p.signed;
+        }
+        let n = decimation as f64;
+        Ok(Power { abs: mean.abs / n, positive: mean.positive / n, signed: mean.signed / n })
+    }
+
+    /// Puts the world in state (`qpos`, `qvel`), forgetting everything else (warnings too).
+    pub fn reset(&mut self, qpos: &[f64], qvel: &[f64]) {
+        let data = self.dynamics.data_mut();
+        data.reset();
+        data.qpos_mut().copy_from_slice(qpos);
+        data.qvel_mut().copy_from_slice(qvel);
+        data.forward();
+        self.push_clock = 0.0;
+    }
+
+    /// Applies a random base velocity kick when the push interval has passed.
+    pub fn maybe_push(&mut self, dr: &DomainRandConfig, dt: f64) {
+        if !dr.enabled || dr.push_interval <= 0.0 {
+            return;
+        }
+        self.push_clock += dt;
+        if self.push_clock >= dr.push_interval {
+            self.push_clock = 0.0;
+            let (vx, vy) = (self.rng.gen_range(-1.0..=1.0), self.rng.gen_range(-1.0..=1.0));
+            let qvel = self.dynamics.data_mut().qvel_mut();
+            qvel[0] = vx * dr.push_velocity;
+            qvel[1] = vy * dr.push_velocity;
+        }
+    }
+}
+
+/// The first up-to-64 entries of `v` (robots here have nv ≤ 64; checked at start-up).
+fn copy_prefix(v: &[f64]) -> [f64; 64] {
+    let mut out = [0.0; 64];
+    out[..v.len()].copy_from_slice(v);
+    out
+}
+
+fn is_unstable(data: &MjData<Arc<MjModel>>) -> bool {
+    let w = data.warning();
+    w[ffi::mjtWarning::mjWARN_BADQACC as usize].number > 0
+        || w[ffi::mjtWarning::mjWARN_BADQVEL as usize].number > 0
+        || w[ffi::mjtWarning::mjWARN_BADQPOS as usize].number > 0
+        || data.qpos().iter().chain(data.qvel()).any(|v| !v.is_finite())
+}
+
+/// N worlds of one robot.
+pub struct Worlds {
+    pub robot: Robot,
+    pub sim: SimConfig,
+    pub domain_rand: DomainRandConfig,
+    variants: Vec<Arc<MjModel>>,
+    pub worlds: Vec<World>,
+    pool: rayon::ThreadPool,
+}
+
+impl std::fmt::Debug for Worlds {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Worlds")
+            .field("n", &self.worlds.len())
+            .field("variants", &self.variants.len())
+            .finish()
+    }
+}
+
+impl Worlds {
+    /// `n` worlds of `robot`, world `i` seeded from `(seed, i)`.
+    pub fn new(
+        robot: Robot,
+        n: usize,
+        sim: SimConfig,
+        domain_rand: DomainRandConfig,
+        seed: u64,
+    ) -> Result<Self, String> {
+        sim.validate()?;
+        check_position_servos(&robot)?;
+        if robot.nv() > 64 {
+            return Err(format!(
+                "{}: nv = {} exceeds the 64 velocities worlds support",
+                robot.path.display(),
+                robot.nv()
+            ));
+        }
+        if n == 0 {
+            return Err("the number of worlds must be >= 1".into());
+        }
+        let threads = if sim.threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            sim.threads
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("imfloco-world-{i}"))
+            .build()
+            .map_err(|e| format!("cannot start {threads} threads: {e}"))?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0005_EED0_F51D);
+        let count = if domain_rand.enabled { domain_rand.variants.max(1) } else { 1 };
+        let variants: Vec<Arc<MjModel>> = (0..count)
+            .map(|k| {
+                let mut m = robot.model.clone();
+                configure(
+                    &mut m,
+                    &robot,
+                    &sim,
+                    (domain_rand.enabled && k > 0).then_some((&domain_rand, &mut rng)),
+                );
+                Arc::new(m)
+            })
+            .collect();
+        let worlds = (0..n)
+            .map(|i| {
+                let mut rng = ChaCha8Rng::seed_from_u64(
+                    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(i as u64),
+                );
+                let variant = rng.gen_range(0..variants.len());
+                let data = MjData::new(variants[variant].clone());
+                World {
+                    dynamics: Dynamics::with_data(data, &robot),
+                    rng,
+                    variant,
+                    blowups: 0,
+                    push_clock: 0.0,
+                }
+            })
+            .collect();
+        Ok(Self { robot, sim, domain_rand, variants, worlds, pool })
+    }
+
+    pub fn len(&self) -> usize {
+        self.worlds.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.worlds.is_empty()
+    }
+
+    /// Threads the worlds are stepped on.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    /// Total blow-ups over all worlds.
+    pub fn blowups(&self) -> u64 {
+        self.worlds.iter().map(|w| w.blowups).sum()
+    }
+
+    /// Draws a new model variant for world `i` (at a reset; a no-op without randomisation).
+    pub fn redraw_variant(&mut self, i: usize) {
+        if self.variants.len() < 2 {
+            return;
+        }
+        let w = &mut self.worlds[i];
+        let k = w.rng.gen_range(0..self.variants.len());
+        if k != w.variant {
+            w.variant = k;
+            w.dynamics.data_mut().swap_model(self.variants[k].clone());
+        }
+    }
+
+    /// Runs `f` on every world together with its item of `per_world`, over the thread pool.
+    /// Each world's work depends only on that world, so results do not depend on threads.
+    pub fn par_for_each<T: Send>(
+        &mut self,
+        per_world: &mut [T],
+        f: impl Fn(usize, &mut World, &mut T) + Sync,
+    ) {
+        assert_eq!(per_world.len(), self.worlds.len());
+        let worlds = &mut self.worlds;
+        self.pool.install(|| {
+            worlds.par_iter_mut().zip(per_world.par_iter_mut()).enumerate().for_each(|(i, (w, t))| f(i, w, t))
+        });
+    }
+}
+
+fn check_position_servos(robot: &Robot) -> Result<(), String> {
+    let m = &robot.model;
+    for a in 0..m.nu() as usize {
+        if m.actuator_gaintype()[a] != MjtGain::mjGAIN_FIXED
+            || m.actuator_biastype()[a] != MjtBias::mjBIAS_AFFINE
+        {
+            let name = m.id_to_name(MjtObjBase::mjOBJ_ACTUATOR, a).unwrap_or("?");
+            return Err(format!(
+                "{}: actuator '{name}' is not a position servo (<position>)",
+                robot.path.display()
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Sets the servo gains, torque limits and integration step of a model copy, and with
+/// randomisation its friction, base mass and gain scale.
+fn configure(
+    m: &mut MjModel,
+    robot: &Robot,
+    sim: &SimConfig,
+    dr: Option<(&DomainRandConfig, &mut ChaCha8Rng)>,
+) {
+    let (mut scale, mut friction, mut added) = (1.0, None, 0.0);
+    if let Some((dr, rng)) = dr {
+        scale = rng.gen_range(dr.gain_scale[0]..=dr.gain_scale[1]);
+        friction = Some(rng.gen_range(dr.friction[0]..=dr.friction[1]));
+        added = rng.gen_range(dr.added_base_mass[0]..=dr.added_base_mass[1]);
+    }
+    m.opt_mut().timestep = sim.timestep;
+    // Blow-ups are handled by the caller, who resets to a valid state, not to qpos0.
+    m.opt_mut().disableflags |= ffi::mjtDisableBit::mjDSBL_AUTORESET as i32;
+    let (kp, kd) = (sim.kp * scale, sim.kd * scale);
+    for a in 0..m.nu() as usize {
+        // A MuJoCo position servo: force = kp·ctrl − kp·q − kd·q̇, clamped to the torque limit.
+        // SAFETY: plain parameter writes into arrays of the model's own size; the husky's
+        // actuators are position servos (affine gain and bias), for which these entries mean
+        // exactly the gains.
+        unsafe {
+            m.actuator_gainprm_mut()[a][0] = kp;
+            let bias = &mut m.actuator_biasprm_mut()[a];
+            bias[0] = 0.0;
+            bias[1] = -kp;
+            bias[2] = -kd;
+        }
+        m.actuator_forcerange_mut()[a] = [-sim.torque_limit, sim.torque_limit];
+        m.actuator_forcelimited_mut()[a] = true;
+    }
+    if let Some(f) = friction {
+        for g in m.geom_friction_mut() {
+            g[0] = f;
+        }
+    }
+    m.body_mass_mut()[robot.base_body] += added;
+}

@@ -1,0 +1,324 @@
+//! Every number of the task, one `serde` struct per section; `Default` is the paper's value
+//! (or, where the paper is silent, the legged_gym value a user of the field expects). A TOML
+//! file overrides only what differs.
+
+use serde::{Deserialize, Serialize};
+use sim::{DomainRandConfig, SimConfig, TerrainConfig};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The whole task configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct TaskConfig {
+    pub robot: RobotConfig,
+    pub env: EnvConfig,
+    pub sim: SimConfig,
+    pub terrain: TerrainConfig,
+    pub domain_rand: DomainRandConfig,
+    pub commands: CommandConfig,
+    pub observations: ObservationConfig,
+    pub rewards: RewardConfig,
+    pub termination: TerminationConfig,
+}
+
+impl TaskConfig {
+    /// Reads a TOML file; errors name the file and the offending key.
+    pub fn from_file(path: &Path) -> Result<Self, String> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// Parses TOML text and checks every section.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let cfg: Self = toml::from_str(text).map_err(|e| e.to_string())?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks ranges and names; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        self.sim.validate()?;
+        self.terrain.validate()?;
+        self.commands.validate()?;
+        self.rewards.validate()?;
+        if self.env.num_worlds == 0 {
+            return Err("env.num_worlds must be >= 1".into());
+        }
+        positive("env.episode_length_s", self.env.episode_length_s)
+    }
+
+    /// The effective configuration as TOML (`imfloco train --print-config`).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("the config serialises")
+    }
+}
+
+fn positive(name: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("{name} = {v} must be a number > 0")) }
+}
+
+/// The robot and its nominal pose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotConfig {
+    /// MJCF or URDF file, relative to the working directory.
+    pub model: PathBuf,
+    /// Keyframe of the default pose: action 0 holds it, resets start near it.
+    pub default_pose: String,
+    /// Foot frames; empty: the model's frames named *foot.
+    pub feet: Vec<String>,
+    /// Bodies whose ground contact is penalised (name substrings), Table I's "limb contact".
+    pub undesired_contact_bodies: Vec<String>,
+    /// Bodies whose ground contact ends the episode (name substrings).
+    pub termination_contact_bodies: Vec<String>,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        Self {
+            model: "models/husky/husky.xml".into(),
+            default_pose: "stand".into(),
+            feet: Vec::new(),
+            undesired_contact_bodies: vec!["thigh".into(), "calf".into()],
+            termination_contact_bodies: vec!["base".into()],
+        }
+    }
+}
+
+/// Worlds, episodes and seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    pub num_worlds: usize,
+    pub episode_length_s: f64,
+    pub seed: u64,
+    /// Scale of the default joint angles at a reset, uniform in this range.
+    pub reset_joint_scale: [f64; 2],
+    /// Largest base linear and angular speed at a reset, m/s and rad/s.
+    pub reset_base_velocity: f64,
+    /// Largest random offset of the spawn point in x and y, m.
+    pub reset_xy_offset: f64,
+    /// Terrain curriculum: worlds start on levels up to this one.
+    pub max_initial_level: usize,
+    pub curriculum: bool,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            num_worlds: 64,
+            episode_length_s: 20.0,
+            seed: 1,
+            reset_joint_scale: [0.9, 1.1],
+            reset_base_velocity: 0.2,
+            reset_xy_offset: 0.3,
+            max_initial_level: 1,
+            curriculum: true,
+        }
+    }
+}
+
+/// Velocity commands `(v_x, v_y, ω_z)` in the base frame, uniform in the ranges, resampled
+/// every `resampling_time` s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CommandConfig {
+    pub lin_vel_x: [f64; 2],
+    pub lin_vel_y: [f64; 2],
+    pub ang_vel_yaw: [f64; 2],
+    pub resampling_time: f64,
+    /// Planar commands slower than this are set to zero (the robot learns to stand).
+    pub zero_below: f64,
+}
+
+impl Default for CommandConfig {
+    fn default() -> Self {
+        Self {
+            lin_vel_x: [0.0, 2.0],
+            lin_vel_y: [-0.5, 0.5],
+            ang_vel_yaw: [-1.0, 1.0],
+            resampling_time: 10.0,
+            zero_below: 0.2,
+        }
+    }
+}
+
+impl CommandConfig {
+    fn validate(&self) -> Result<(), String> {
+        for (name, r) in
+            [("lin_vel_x", self.lin_vel_x), ("lin_vel_y", self.lin_vel_y), ("ang_vel_yaw", self.ang_vel_yaw)]
+        {
+            if r[0].is_nan() || r[1].is_nan() || r[0] > r[1] {
+                return Err(format!("commands.{name} = {r:?}: the lower bound exceeds the upper"));
+            }
+        }
+        positive("commands.resampling_time", self.resampling_time)
+    }
+}
+
+/// Which observation the policy gets (the paper's Section VI).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyObservation {
+    /// 56: v_b, ω_b, g_b, command, 16 θ, 16 θ̇, 12 previous actions (hand-crafted reward).
+    Full,
+    /// 50: the same without v_b and ω_b (the AMP policy).
+    Amp,
+}
+
+/// Observation scales and noise (legged_gym's values).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObservationConfig {
+    pub policy: PolicyObservation,
+    pub lin_vel_scale: f64,
+    pub ang_vel_scale: f64,
+    pub dof_pos_scale: f64,
+    pub dof_vel_scale: f64,
+    /// Joint targets are default + `action_scale` · action.
+    pub action_scale: f64,
+    /// Actions are clipped to ± this.
+    pub clip_actions: f64,
+    pub noise: bool,
+    /// Uniform noise amplitudes before scaling: lin vel, ang vel, gravity, dof pos, dof vel.
+    pub noise_lin_vel: f64,
+    pub noise_ang_vel: f64,
+    pub noise_gravity: f64,
+    pub noise_dof_pos: f64,
+    pub noise_dof_vel: f64,
+}
+
+impl Default for ObservationConfig {
+    fn default() -> Self {
+        Self {
+            policy: PolicyObservation::Full,
+            lin_vel_scale: 2.0,
+            ang_vel_scale: 0.25,
+            dof_pos_scale: 1.0,
+            dof_vel_scale: 0.05,
+            action_scale: 0.25,
+            clip_actions: 100.0,
+            noise: false,
+            noise_lin_vel: 0.1,
+            noise_ang_vel: 0.2,
+            noise_gravity: 0.05,
+            noise_dof_pos: 0.01,
+            noise_dof_vel: 1.5,
+        }
+    }
+}
+
+/// Which feet the IMF reward averages over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImfFeet {
+    All,
+    /// Feet not in contact: the ones about to strike the ground.
+    Swing,
+}
+
+/// The reward table: a weight per named term (terms with weight 0 are dropped at start-up)
+/// and the terms' parameters. `Default` is the paper's hand-crafted structure (Table I)
+/// without the IMF term.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardConfig {
+    pub weights: BTreeMap<String, f64>,
+    /// Multiply every weight by the control period (legged_gym's convention).
+    pub scale_by_dt: bool,
+    /// σ² of the exponential tracking terms of Table I.
+    pub tracking_sigma: f64,
+    /// H_desired of the height penalty, m above the ground under the base.
+    pub base_height_target: f64,
+    /// `thr` of the air-time reward, s.
+    pub air_time_threshold: f64,
+    /// Joint limits for the penalty are this fraction of the model's ranges.
+    pub soft_dof_pos_limit: f64,
+    /// Planar command below which the stand-still term applies, m/s.
+    pub stand_still_below: f64,
+    pub imf_feet: ImfFeet,
+    /// Floor of 1 − ξ in −log(1 − ξ).
+    pub imf_epsilon: f64,
+    /// Armature used for the IMF (kg m²), replacing the model's on every joint; none: the model's.
+    pub imf_armature: Option<f64>,
+}
+
+/// Table I of the paper: the hand-crafted terms and their weights.
+pub const HAND_CRAFTED_WEIGHTS: [(&str, f64); 13] = [
+    ("tracking_lin_vel", 1.5),
+    ("tracking_ang_vel", 0.75),
+    ("lin_vel_z", -2.0),
+    ("ang_vel_xy", -0.05),
+    ("orientation", -0.5),
+    ("base_height", -2.0),
+    ("torques", -1e-5),
+    ("dof_acc", -1e-7),
+    ("dof_pos_limits", -2.0),
+    ("action_rate", -0.01),
+    ("collision", -1.0),
+    ("feet_air_time", 0.01),
+    ("stand_still", -0.5),
+];
+
+/// The paper's AMP task reward (eq. 15) weights: w_v = 2.5, w_ω = 1.5 (the style weight 2.0
+/// belongs to the learner, which computes the style reward).
+pub const AMP_TASK_WEIGHTS: [(&str, f64); 2] = [("task_lin_vel", 2.5), ("task_ang_vel", 1.5)];
+
+/// IMF weights of the paper's Results section.
+pub const IMF_WEIGHT_AMP: f64 = 10.0;
+pub const IMF_WEIGHT_HAND_CRAFTED_FLAT: f64 = 0.15;
+pub const IMF_WEIGHT_HAND_CRAFTED_ROUGH: f64 = 1.5;
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self {
+            weights: HAND_CRAFTED_WEIGHTS.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+            scale_by_dt: true,
+            tracking_sigma: 0.25,
+            base_height_target: 0.33,
+            air_time_threshold: 0.5,
+            soft_dof_pos_limit: 0.9,
+            stand_still_below: 0.1,
+            imf_feet: ImfFeet::All,
+            imf_epsilon: imf::DEFAULT_EPSILON,
+            imf_armature: None,
+        }
+    }
+}
+
+impl RewardConfig {
+    fn validate(&self) -> Result<(), String> {
+        for (name, w) in &self.weights {
+            if !crate::rewards::TERMS.iter().any(|t| t.0 == name) {
+                let known: Vec<&str> = crate::rewards::TERMS.iter().map(|t| t.0).collect();
+                return Err(format!(
+                    "rewards.weights.{name}: no such reward term (known: {})",
+                    known.join(", ")
+                ));
+            }
+            if !w.is_finite() {
+                return Err(format!("rewards.weights.{name} = {w} is not finite"));
+            }
+        }
+        imf::check_epsilon(self.imf_epsilon).map_err(|e| format!("rewards.imf_epsilon: {e}"))?;
+        positive("rewards.tracking_sigma", self.tracking_sigma)
+    }
+}
+
+/// When an episode ends early.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TerminationConfig {
+    /// End the episode when the base tilts beyond this angle from upright, rad.
+    pub max_tilt: f64,
+    /// End the episode when a termination body touches the ground.
+    pub on_contact: bool,
+}
+
+impl Default for TerminationConfig {
+    fn default() -> Self {
+        Self { max_tilt: 1.0, on_contact: true }
+    }
+}

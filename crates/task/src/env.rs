@@ -1,0 +1,626 @@
+//! The locomotion environment: N worlds, commands, observations, the reward table, termination
+//! and time-outs kept apart, randomised resets and the terrain curriculum.
+
+use crate::config::{ImfFeet, TaskConfig};
+use crate::metrics::{MetricsAccumulator, StepMetrics};
+use crate::observations::{self, BaseState};
+use crate::rewards::{RewardInputs, RewardTable};
+use crate::{Step, VecEnv};
+use imf::FootImf;
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::Rng;
+use sim::mujoco_rs::prelude::*;
+use sim::{Ground, Robot, RobotOptions, Terrain, TerrainKind, World, Worlds};
+
+/// Fixed facts about the robot the task needs, gathered once.
+struct Layout {
+    /// qpos / dof address of every joint below the base.
+    qpos_adr: Vec<usize>,
+    dof_adr: Vec<usize>,
+    /// For each action (actuator), the index of its joint in the joint list.
+    actuated: Vec<usize>,
+    default_qpos: Vec<f64>,
+    default_dof_pos: Vec<f64>,
+    soft_limits: Vec<[f64; 2]>,
+    /// Body of each foot frame and the geoms' bodies classes.
+    foot_bodies: Vec<usize>,
+    undesired_bodies: Vec<bool>,
+    termination_bodies: Vec<bool>,
+    ground_geom: usize,
+    mass: f64,
+    /// Default base height above the ground (from the default pose's soles).
+    stand_height: f64,
+}
+
+/// Per-world task state.
+#[derive(Debug, Clone)]
+pub struct WorldTask {
+    pub command: [f64; 3],
+    command_clock: f64,
+    pub actions: Vec<f64>,
+    pub last_actions: Vec<f64>,
+    last_dof_vel: Vec<f64>,
+    /// Per foot: time in the air so far, contact at the last step.
+    air_time: Vec<f64>,
+    last_contact: Vec<bool>,
+    pub episode_steps: usize,
+    /// Sum of each active term over the current episode.
+    pub episode_sums: Vec<f64>,
+    per_term: Vec<f64>,
+    pub level: usize,
+    pub column: usize,
+    spawn: Vector3<f64>,
+    pub obs: Vec<f32>,
+    pub amp_state: Vec<f32>,
+    pub reward: f64,
+    pub terminated: bool,
+    pub timeout: bool,
+    pub blew_up: bool,
+    pub metrics: StepMetrics,
+    imf: Vec<FootImf>,
+    /// The finished episode's term sums and length, when this step ended one.
+    pub finished: Option<(Vec<f64>, usize)>,
+}
+
+/// The environment.
+pub struct LocomotionEnv {
+    pub cfg: TaskConfig,
+    pub worlds: Worlds,
+    pub terrain: Option<Terrain>,
+    layout: Layout,
+    table: RewardTable,
+    pub tasks: Vec<WorldTask>,
+    obs_dim: usize,
+    amp_dim: usize,
+    obs: Vec<f32>,
+    amp: Vec<f32>,
+    rewards: Vec<f32>,
+    dones: Vec<bool>,
+    timeouts: Vec<bool>,
+    /// Metrics of every world and step since the last [`Self::take_metrics`].
+    metrics: MetricsAccumulator,
+}
+
+impl LocomotionEnv {
+    /// Builds the worlds from the config (the robot file is read relative to the working
+    /// directory) and resets every world.
+    pub fn new(cfg: TaskConfig) -> Result<Self, String> {
+        cfg.validate()?;
+        let terrain = match cfg.terrain.kind {
+            TerrainKind::Flat => None,
+            TerrainKind::Rough => Some(Terrain::generate(&cfg.terrain)?),
+        };
+        let ground = terrain.as_ref().map_or(Ground::Flat, Ground::Terrain);
+        let feet = (!cfg.robot.feet.is_empty()).then(|| cfg.robot.feet.clone());
+        let robot = Robot::load_on(&cfg.robot.model, &RobotOptions { feet, passive: Vec::new() }, ground)
+            .map_err(|e| e.to_string())?;
+        let layout = Layout::new(&robot, &cfg)?;
+        let table = RewardTable::new(&cfg.rewards, cfg.sim.control_dt());
+        let n = cfg.env.num_worlds;
+        let worlds = Worlds::new(robot, n, cfg.sim.clone(), cfg.domain_rand.clone(), cfg.env.seed)?;
+        let (nj, na, nf) = (layout.qpos_adr.len(), layout.actuated.len(), layout.foot_bodies.len());
+        let obs_dim = observations::policy_dim(cfg.observations.policy, nj, na);
+        let amp_dim = observations::amp_state_dim(nj, nf);
+        let levels = cfg.terrain.levels;
+        let columns = cfg.terrain.columns;
+        let tasks = (0..n)
+            .map(|i| WorldTask {
+                command: [0.0; 3],
+                command_clock: 0.0,
+                actions: vec![0.0; na],
+                last_actions: vec![0.0; na],
+                last_dof_vel: vec![0.0; nj],
+                air_time: vec![0.0; nf],
+                last_contact: vec![false; nf],
+                episode_steps: 0,
+                episode_sums: vec![0.0; table.names().len()],
+                per_term: vec![0.0; table.names().len()],
+                level: (i / columns) % (cfg.env.max_initial_level.min(levels - 1) + 1),
+                column: i % columns,
+                spawn: Vector3::zeros(),
+                obs: vec![0.0; obs_dim],
+                amp_state: vec![0.0; amp_dim],
+                reward: 0.0,
+                terminated: false,
+                timeout: false,
+                blew_up: false,
+                metrics: StepMetrics {
+                    contact: vec![false; nf],
+                    xi: vec![f64::NAN; nf],
+                    ..Default::default()
+                },
+                imf: Vec::with_capacity(nf),
+                finished: None,
+            })
+            .collect();
+        let mut env = Self {
+            cfg,
+            worlds,
+            terrain,
+            layout,
+            table,
+            tasks,
+            obs_dim,
+            amp_dim,
+            obs: vec![0.0; n * obs_dim],
+            amp: vec![0.0; n * amp_dim],
+            rewards: vec![0.0; n],
+            dones: vec![false; n],
+            timeouts: vec![false; n],
+            metrics: MetricsAccumulator::default(),
+        };
+        env.reset_all();
+        Ok(env)
+    }
+
+    /// Names of the active reward terms (the order of `WorldTask::episode_sums`).
+    pub fn reward_names(&self) -> &[&'static str] {
+        self.table.names()
+    }
+
+    pub fn amp_dim(&self) -> usize {
+        self.amp_dim
+    }
+
+    /// Discriminator states after the last step (before any reset: the true s_{t+1}).
+    pub fn amp_states(&self) -> &[f32] {
+        &self.amp
+    }
+
+    /// Robot mass, kg (for CoT).
+    pub fn mass(&self) -> f64 {
+        self.layout.mass
+    }
+
+    /// Metrics gathered since the last call.
+    pub fn take_metrics(&mut self) -> MetricsAccumulator {
+        std::mem::take(&mut self.metrics)
+    }
+
+    /// Sets every world's command (evaluation: a fixed command, no resampling until
+    /// `resampling_time`).
+    pub fn set_commands(&mut self, command: [f64; 3]) {
+        for t in &mut self.tasks {
+            t.command = command;
+            t.command_clock = 0.0;
+        }
+    }
+
+    /// Resets every world and writes the first observations.
+    pub fn reset_all(&mut self) {
+        let (cfg, layout, terrain) = (&self.cfg, &self.layout, self.terrain.as_ref());
+        self.worlds.par_for_each(&mut self.tasks, |_, world, task| {
+            reset_world(cfg, layout, terrain, world, task, false);
+            observe(cfg, layout, terrain, world, task);
+        });
+        self.gather();
+    }
+
+    fn gather(&mut self) {
+        for (i, t) in self.tasks.iter().enumerate() {
+            self.obs[i * self.obs_dim..(i + 1) * self.obs_dim].copy_from_slice(&t.obs);
+            self.amp[i * self.amp_dim..(i + 1) * self.amp_dim].copy_from_slice(&t.amp_state);
+            self.rewards[i] = t.reward as f32;
+            self.dones[i] = t.terminated || t.timeout;
+            self.timeouts[i] = t.timeout && !t.terminated;
+        }
+    }
+
+    /// One control step of every world.
+    pub fn step_worlds(&mut self, actions: &[f32]) {
+        let na = self.layout.actuated.len();
+        assert_eq!(actions.len(), self.tasks.len() * na, "actions: expected {} × {na}", self.tasks.len());
+        for (t, a) in self.tasks.iter_mut().zip(actions.chunks_exact(na)) {
+            let clip = self.cfg.observations.clip_actions;
+            for (dst, src) in t.actions.iter_mut().zip(a) {
+                *dst = f64::from(*src).clamp(-clip, clip);
+            }
+        }
+        let (cfg, layout, terrain, table) = (&self.cfg, &self.layout, self.terrain.as_ref(), &self.table);
+        self.worlds.par_for_each(&mut self.tasks, |_, world, task| {
+            step_world(cfg, layout, terrain, table, world, task);
+        });
+        for t in &self.tasks {
+            if !t.blew_up {
+                self.metrics.add(&t.metrics);
+            }
+        }
+        // Redraw the randomised model of every world that reset (a no-op without DR).
+        for i in 0..self.tasks.len() {
+            if self.tasks[i].terminated || self.tasks[i].timeout {
+                self.worlds.redraw_variant(i);
+            }
+        }
+        self.gather();
+    }
+}
+
+impl VecEnv for LocomotionEnv {
+    fn num_envs(&self) -> usize {
+        self.tasks.len()
+    }
+    fn num_obs(&self) -> usize {
+        self.obs_dim
+    }
+    fn num_actions(&self) -> usize {
+        self.layout.actuated.len()
+    }
+    fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+    fn step(&mut self, actions: &[f32]) -> Step<'_> {
+        self.step_worlds(actions);
+        Step { obs: &self.obs, rewards: &self.rewards, dones: &self.dones, timeouts: &self.timeouts }
+    }
+}
+
+impl Layout {
+    fn new(robot: &Robot, cfg: &TaskConfig) -> Result<Self, String> {
+        let m = &robot.model;
+        let default_qpos = robot.keyframe(&cfg.robot.default_pose).ok_or_else(|| {
+            format!(
+                "{}: no keyframe named '{}' (robot.default_pose)",
+                robot.path.display(),
+                cfg.robot.default_pose
+            )
+        })?;
+        let qpos_adr: Vec<usize> = robot.joints.iter().map(|j| j.qpos_adr).collect();
+        let dof_adr: Vec<usize> = robot.joints.iter().map(|j| j.dof_adr).collect();
+        let default_dof_pos: Vec<f64> = qpos_adr.iter().map(|&a| default_qpos[a]).collect();
+        let soft = cfg.rewards.soft_dof_pos_limit;
+        let soft_limits = robot
+            .joints
+            .iter()
+            .map(|j| {
+                let jid = m.name_to_id(MjtObjBase::mjOBJ_JOINT, &j.name).expect("the joint is in the model");
+                let [lo, hi] = m.jnt_range()[jid];
+                if m.jnt_limited()[jid] {
+                    let (mid, half) = ((lo + hi) / 2.0, (hi - lo) / 2.0 * soft);
+                    [mid - half, mid + half]
+                } else {
+                    [f64::NEG_INFINITY, f64::INFINITY]
+                }
+            })
+            .collect();
+        let names = |patterns: &[String]| -> Vec<bool> {
+            (0..m.ffi().nbody as usize)
+                .map(|b| {
+                    let name = m.id_to_name(MjtObjBase::mjOBJ_BODY, b).unwrap_or("");
+                    patterns.iter().any(|p| name.contains(p.as_str()))
+                })
+                .collect()
+        };
+        let ground_geom =
+            m.name_to_id(MjtObjBase::mjOBJ_GEOM, sim::scene::GROUND).ok_or("the scene has no ground geom")?;
+        // Stand height: base z minus the lowest foot in the default pose.
+        let mut d = m.make_data();
+        d.qpos_mut().copy_from_slice(&default_qpos);
+        d.forward();
+        let lowest = robot
+            .feet
+            .iter()
+            .map(|f| match f.point {
+                sim::FramePoint::Site(s) => d.site_xpos()[s][2],
+                sim::FramePoint::Body(b) => d.xpos()[b][2],
+            })
+            .fold(f64::INFINITY, f64::min);
+        Ok(Self {
+            actuated: robot.actuators.clone(),
+            qpos_adr,
+            dof_adr,
+            default_dof_pos,
+            soft_limits,
+            foot_bodies: robot.feet.iter().map(|f| f.body).collect(),
+            undesired_bodies: names(&cfg.robot.undesired_contact_bodies),
+            termination_bodies: names(&cfg.robot.termination_contact_bodies),
+            ground_geom,
+            mass: robot.mass(),
+            stand_height: default_qpos[2] - lowest,
+            default_qpos,
+        })
+    }
+}
+
+/// Height of the lowest sole above the ground at a reset, m.
+const SPAWN_CLEARANCE: f64 = 0.01;
+
+fn ground_height(terrain: Option<&Terrain>, x: f64, y: f64) -> f64 {
+    terrain.map_or(0.0, |t| t.height_at(x, y))
+}
+
+fn sample_command(cfg: &TaskConfig, world: &mut World) -> [f64; 3] {
+    let c = &cfg.commands;
+    let mut draw = |r: [f64; 2]| if r[0] < r[1] { world.rng.gen_range(r[0]..r[1]) } else { r[0] };
+    let mut cmd = [draw(c.lin_vel_x), draw(c.lin_vel_y), draw(c.ang_vel_yaw)];
+    if cmd[0].hypot(cmd[1]) < c.zero_below {
+        cmd[0] = 0.0;
+        cmd[1] = 0.0;
+    }
+    cmd
+}
+
+/// A randomised reset near the default pose, on the world's terrain tile.
+fn reset_world(
+    cfg: &TaskConfig,
+    layout: &Layout,
+    terrain: Option<&Terrain>,
+    world: &mut World,
+    task: &mut WorldTask,
+    curriculum: bool,
+) {
+    let env = &cfg.env;
+    if let Some(t) = terrain {
+        if curriculum && env.curriculum {
+            let qpos = world.dynamics.data().qpos();
+            let walked =
+                (Vector3::new(qpos[0], qpos[1], 0.0) - Vector3::new(task.spawn.x, task.spawn.y, 0.0)).norm();
+            let commanded = task.command[0].hypot(task.command[1]) * env.episode_length_s;
+            if walked > t.config.tile_size / 2.0 {
+                task.level += 1;
+                if task.level >= t.config.levels {
+                    task.level = world.rng.gen_range(0..t.config.levels);
+                }
+            } else if walked < 0.5 * commanded && task.level > 0 {
+                task.level -= 1;
+            }
+        }
+        let [x, y, _] = t.tile_center(task.level, task.column);
+        task.spawn = Vector3::new(x, y, 0.0);
+    }
+    let rng = &mut world.rng;
+    let off = env.reset_xy_offset;
+    let (dx, dy) = if off > 0.0 { (rng.gen_range(-off..off), rng.gen_range(-off..off)) } else { (0.0, 0.0) };
+    let (x, y) = (task.spawn.x + dx, task.spawn.y + dy);
+    let mut qpos = layout.default_qpos.clone();
+    qpos[0] = x;
+    qpos[1] = y;
+    qpos[2] = ground_height(terrain, x, y) + layout.stand_height + SPAWN_CLEARANCE;
+    let yaw = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+    let q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+    qpos[3..7].copy_from_slice(&[q.w, q.i, q.j, q.k]);
+    let [lo, hi] = env.reset_joint_scale;
+    for (&a, d) in layout.qpos_adr.iter().zip(&layout.default_dof_pos) {
+        qpos[a] = d * if lo < hi { rng.gen_range(lo..hi) } else { lo };
+    }
+    let mut qvel = vec![0.0; world.dynamics.data().qvel().len()];
+    let v = env.reset_base_velocity;
+    if v > 0.0 {
+        for q in &mut qvel[..6] {
+            *q = rng.gen_range(-v..v);
+        }
+    }
+    world.reset(&qpos, &qvel);
+    // Lift (or lower) the robot so that its lowest sole is 1 cm above the ground under it.
+    let clearance = world
+        .dynamics
+        .foot_positions()
+        .iter()
+        .map(|p| p[2] - ground_height(terrain, p[0], p[1]))
+        .fold(f64::INFINITY, f64::min);
+    if clearance.is_finite() {
+        qpos[2] += SPAWN_CLEARANCE - clearance;
+        world.reset(&qpos, &qvel);
+    }
+    task.command = sample_command(cfg, world);
+    task.command_clock = 0.0;
+    task.actions.fill(0.0);
+    task.last_actions.fill(0.0);
+    task.last_dof_vel.iter_mut().zip(&layout.dof_adr).for_each(|(l, &a)| *l = qvel[a]);
+    task.air_time.fill(0.0);
+    task.last_contact.fill(false);
+    task.episode_steps = 0;
+    task.episode_sums.fill(0.0);
+}
+
+/// Ground contacts of the feet, of penalised bodies and of termination bodies.
+fn contacts<M: sim::mujoco_rs::wrappers::mj_model::traits::ModelType>(
+    layout: &Layout,
+    data: &MjData<M>,
+    feet: &mut [bool],
+) -> (bool, bool) {
+    feet.fill(false);
+    let (mut undesired, mut terminal) = (false, false);
+    let geom_body = data.model().geom_bodyid();
+    for c in data.contact() {
+        let [g1, g2] = [c.geom[0] as usize, c.geom[1] as usize];
+        let other = if g1 == layout.ground_geom {
+            g2
+        } else if g2 == layout.ground_geom {
+            g1
+        } else {
+            continue;
+        };
+        let body = geom_body[other] as usize;
+        for (k, &fb) in layout.foot_bodies.iter().enumerate() {
+            if fb == body {
+                feet[k] = true;
+            }
+        }
+        undesired |= layout.undesired_bodies[body];
+        terminal |= layout.termination_bodies[body];
+    }
+    (undesired, terminal)
+}
+
+fn step_world(
+    cfg: &TaskConfig,
+    layout: &Layout,
+    terrain: Option<&Terrain>,
+    table: &RewardTable,
+    world: &mut World,
+    task: &mut WorldTask,
+) {
+    let dt = cfg.sim.control_dt();
+    task.finished = None;
+    task.blew_up = false;
+    let targets: Vec<f64> = layout
+        .actuated
+        .iter()
+        .zip(&task.actions)
+        .map(|(&j, a)| layout.default_dof_pos[j] + cfg.observations.action_scale * a)
+        .collect();
+    world.maybe_push(&cfg.domain_rand, dt);
+    let power = match world.step_control(&targets, cfg.sim.decimation) {
+        Ok(p) => p,
+        Err(_) => {
+            // A blow-up: count it (World did), end the episode, and never let it reach the batch.
+            task.blew_up = true;
+            task.terminated = true;
+            task.timeout = false;
+            task.reward = 0.0;
+            task.finished = Some((task.episode_sums.clone(), task.episode_steps));
+            reset_world(cfg, layout, terrain, world, task, false);
+            observe(cfg, layout, terrain, world, task);
+            return;
+        }
+    };
+    world.dynamics.position_stage();
+    task.episode_steps += 1;
+    task.command_clock += dt;
+
+    let data = world.dynamics.data();
+    let (qpos, qvel) = (data.qpos(), data.qvel());
+    let base = BaseState::from_free_joint(qpos, qvel);
+    let dof_pos: Vec<f64> = layout.qpos_adr.iter().map(|&a| qpos[a]).collect();
+    let dof_vel: Vec<f64> = layout.dof_adr.iter().map(|&a| qvel[a]).collect();
+    let dof_acc: Vec<f64> = dof_vel.iter().zip(&task.last_dof_vel).map(|(v, l)| (v - l) / dt).collect();
+    let torques: Vec<f64> = data.actuator_force().to_vec();
+    let nf = layout.foot_bodies.len();
+    let mut contact = vec![false; nf];
+    let (undesired, terminal_contact) = contacts(layout, data, &mut contact);
+    let mut first_contact = vec![false; nf];
+    let mut air = vec![0.0; nf];
+    for k in 0..nf {
+        task.air_time[k] += dt;
+        first_contact[k] = contact[k] && !task.last_contact[k];
+        air[k] = task.air_time[k];
+        if contact[k] {
+            task.air_time[k] = 0.0;
+        }
+    }
+    task.last_contact.copy_from_slice(&contact);
+    let base_height = base.pos.z - ground_height(terrain, base.pos.x, base.pos.y);
+
+    // IMF of each foot from this world's H and Jacobians (the paper's Section IV).
+    let mut imf_reward = 0.0;
+    task.metrics.xi.fill(f64::NAN);
+    if table.uses_imf() {
+        let r = &cfg.rewards;
+        match world.dynamics.feet_imf(r.imf_armature, &mut task.imf) {
+            Ok(()) => {
+                let (mut sum, mut count) = (0.0, 0usize);
+                for (k, f) in task.imf.iter().enumerate() {
+                    task.metrics.xi[k] = f.xi;
+                    if r.imf_feet == ImfFeet::All || !contact[k] {
+                        sum += f.reward(r.imf_epsilon);
+                        count += 1;
+                    }
+                }
+                imf_reward = if count > 0 { sum / count as f64 } else { 0.0 };
+            }
+            Err(_) => imf_reward = 0.0,
+        }
+    }
+
+    let inputs = RewardInputs {
+        lin_vel_b: base.lin_vel_b,
+        ang_vel_b: base.ang_vel_b,
+        gravity_b: base.gravity_b,
+        command: task.command,
+        base_height,
+        torques: &torques,
+        dof_pos: &dof_pos,
+        default_dof_pos: &layout.default_dof_pos,
+        dof_acc: &dof_acc,
+        soft_limits: &layout.soft_limits,
+        actions: &task.actions,
+        last_actions: &task.last_actions,
+        undesired_contact: undesired,
+        first_contact: &first_contact,
+        air_time: &air,
+        imf: imf_reward,
+    };
+    task.reward = table.evaluate(&inputs, &cfg.rewards, &mut task.per_term);
+    for (s, v) in task.episode_sums.iter_mut().zip(&task.per_term) {
+        *s += v;
+    }
+
+    let m = &mut task.metrics;
+    m.power = power;
+    m.speed_xy = base.lin_vel_w.x.hypot(base.lin_vel_w.y);
+    m.velocity_error = [
+        base.lin_vel_b.x - task.command[0],
+        base.lin_vel_b.y - task.command[1],
+        base.ang_vel_b.x,
+        base.ang_vel_b.y,
+        base.ang_vel_b.z - task.command[2],
+    ];
+    m.speed_error = m.speed_xy - task.command[0].hypot(task.command[1]);
+    m.contact.copy_from_slice(&contact);
+
+    task.last_actions.copy_from_slice(&task.actions);
+    task.last_dof_vel.copy_from_slice(&dof_vel);
+
+    task.terminated =
+        (cfg.termination.on_contact && terminal_contact) || base.tilt() > cfg.termination.max_tilt;
+    task.timeout = task.episode_steps as f64 * dt >= cfg.env.episode_length_s - 1e-9;
+    if task.command_clock >= cfg.commands.resampling_time {
+        task.command = sample_command(cfg, world);
+        task.command_clock = 0.0;
+    }
+    // The discriminator's s_{t+1} is the state the step reached, before any reset.
+    write_amp_state(layout, terrain, world, task);
+    if task.terminated || task.timeout {
+        task.finished = Some((task.episode_sums.clone(), task.episode_steps));
+        reset_world(cfg, layout, terrain, world, task, true);
+    }
+    write_policy_obs(cfg, layout, world, task);
+}
+
+/// Observations at the current state (after a reset).
+fn observe(
+    cfg: &TaskConfig,
+    layout: &Layout,
+    terrain: Option<&Terrain>,
+    world: &mut World,
+    task: &mut WorldTask,
+) {
+    world.dynamics.position_stage();
+    write_amp_state(layout, terrain, world, task);
+    write_policy_obs(cfg, layout, world, task);
+}
+
+fn write_amp_state(layout: &Layout, terrain: Option<&Terrain>, world: &World, task: &mut WorldTask) {
+    let data = world.dynamics.data();
+    let (qpos, qvel) = (data.qpos(), data.qvel());
+    let base = BaseState::from_free_joint(qpos, qvel);
+    let dof_pos: Vec<f64> = layout.qpos_adr.iter().map(|&a| qpos[a]).collect();
+    let dof_vel: Vec<f64> = layout.dof_adr.iter().map(|&a| qvel[a]).collect();
+    let inv = base.orientation.inverse();
+    let feet_b: Vec<Vector3<f64>> =
+        world.dynamics.foot_positions().iter().map(|p| inv * (Vector3::from(*p) - base.pos)).collect();
+    let height = base.pos.z - ground_height(terrain, base.pos.x, base.pos.y);
+    observations::amp_state(&dof_pos, &dof_vel, &feet_b, &base, height, &mut task.amp_state);
+}
+
+fn write_policy_obs(cfg: &TaskConfig, layout: &Layout, world: &mut World, task: &mut WorldTask) {
+    let data = world.dynamics.data();
+    let (qpos, qvel) = (data.qpos(), data.qvel());
+    let base = BaseState::from_free_joint(qpos, qvel);
+    let dof_pos: Vec<f64> = layout.qpos_adr.iter().map(|&a| qpos[a]).collect();
+    let dof_vel: Vec<f64> = layout.dof_adr.iter().map(|&a| qvel[a]).collect();
+    let rng = &mut world.rng;
+    let mut draw = || rng.gen_range(-1.0..=1.0);
+    let noise: observations::Noise = if cfg.observations.noise { Some(&mut draw) } else { None };
+    observations::policy_observation(
+        &cfg.observations,
+        &base,
+        &task.command,
+        &dof_pos,
+        &layout.default_dof_pos,
+        &dof_vel,
+        &task.last_actions,
+        noise,
+        &mut task.obs,
+    );
+}

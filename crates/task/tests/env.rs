@@ -1,0 +1,249 @@
+//! The locomotion environment on hand-set states.
+
+use nalgebra::{UnitQuaternion, Vector3};
+use task::config::{PolicyObservation, RewardConfig, TaskConfig};
+use task::metrics::{MetricsAccumulator, Power, StepMetrics, cost_of_transport};
+use task::rewards::{self, RewardInputs, RewardTable};
+use task::{LocomotionEnv, VecEnv};
+
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+fn config(n: usize) -> TaskConfig {
+    let mut cfg = TaskConfig::default();
+    cfg.robot.model = format!("{ROOT}/models/husky/husky.xml").into();
+    cfg.env.num_worlds = n;
+    cfg.sim.threads = 2;
+    cfg
+}
+
+/// A hand-set reward input: standing upright, still, on a zero command.
+fn still<'a>(
+    zeros: &'a [f64],
+    limits: &'a [[f64; 2]],
+    contact: &'a [bool],
+    air: &'a [f64],
+) -> RewardInputs<'a> {
+    RewardInputs {
+        lin_vel_b: Vector3::zeros(),
+        ang_vel_b: Vector3::zeros(),
+        gravity_b: Vector3::new(0.0, 0.0, -1.0),
+        command: [0.0; 3],
+        base_height: 0.33,
+        torques: zeros,
+        dof_pos: zeros,
+        default_dof_pos: zeros,
+        dof_acc: zeros,
+        soft_limits: limits,
+        actions: zeros,
+        last_actions: zeros,
+        undesired_contact: false,
+        first_contact: contact,
+        air_time: air,
+        imf: 0.0,
+    }
+}
+
+#[test]
+fn reward_terms_on_hand_set_states() {
+    let c = RewardConfig::default();
+    let zeros = [0.0; 16];
+    let limits = [[-1.0, 1.0]; 16];
+    let (no_contact, air) = ([false; 4], [0.0; 4]);
+    let s = still(&zeros, &limits, &no_contact, &air);
+    // Standing still on a zero command: no tracking error, nothing to penalise.
+    assert_eq!(rewards::tracking_lin_vel(&s, &c), 1.0);
+    assert_eq!(rewards::tracking_ang_vel(&s, &c), 1.0);
+    assert_eq!(rewards::task_lin_vel(&s, &c), 1.0);
+    for f in [
+        rewards::lin_vel_z,
+        rewards::ang_vel_xy,
+        rewards::orientation,
+        rewards::dof_pos_limits,
+        rewards::stand_still,
+    ] {
+        assert_eq!(f(&s, &c), 0.0);
+    }
+    // A known tilt θ about x: gravity in the base frame is (0, −sin θ, −cos θ) rotated, so the
+    // orientation penalty is sin θ.
+    let theta: f64 = 0.3;
+    let tilted = RewardInputs {
+        gravity_b: UnitQuaternion::from_euler_angles(theta, 0.0, 0.0).inverse()
+            * Vector3::new(0.0, 0.0, -1.0),
+        ..s.clone()
+    };
+    assert!((rewards::orientation(&tilted, &c) - theta.sin()).abs() < 1e-12);
+    // First contact of two feet after 0.8 s and 0.3 s in the air: (0.8 − 0.5) + (0.3 − 0.5).
+    let (first, t_air) = ([true, false, true, false], [0.8, 0.6, 0.3, 0.0]);
+    let landing = RewardInputs { first_contact: &first, air_time: &t_air, ..s.clone() };
+    assert!((rewards::feet_air_time(&landing, &c) - (0.3 - 0.2)).abs() < 1e-12);
+    // Tracking error 0.5 m/s in x: Table I's exp(−e²/σ²) and eq. 15's exp(−|e|).
+    let moving =
+        RewardInputs { lin_vel_b: Vector3::new(1.5, 0.0, 0.0), command: [1.0, 0.0, 0.0], ..s.clone() };
+    assert!((rewards::tracking_lin_vel(&moving, &c) - (-0.25f64 / 0.25).exp()).abs() < 1e-12);
+    assert!((rewards::task_lin_vel(&moving, &c) - (-0.5f64).exp()).abs() < 1e-12);
+    // A joint 0.2 rad past its soft upper limit.
+    let mut q = [0.0; 16];
+    q[3] = 1.2;
+    let over = RewardInputs { dof_pos: &q, ..s.clone() };
+    assert!((rewards::dof_pos_limits(&over, &c) - 0.2).abs() < 1e-12);
+}
+
+#[test]
+fn reward_table_drops_zero_weights_and_scales_by_dt() {
+    let mut c = RewardConfig::default();
+    c.weights.insert("torques".into(), 0.0);
+    c.weights.insert("imf".into(), 0.15);
+    let t = RewardTable::new(&c, 0.02);
+    assert!(!t.names().contains(&"torques"));
+    assert!(t.uses_imf());
+    let zeros = [0.0; 16];
+    let limits = [[-1.0, 1.0]; 16];
+    let (contact, air) = ([false; 4], [0.0; 4]);
+    let s = RewardInputs { imf: 0.5, ..still(&zeros, &limits, &contact, &air) };
+    let mut per = vec![0.0; t.names().len()];
+    let total = t.evaluate(&s, &c, &mut per);
+    // Standing still: the two tracking terms (1.5 + 0.75) and the IMF term (0.15 × 0.5), × dt.
+    assert!((total - 0.02 * (1.5 + 0.75 + 0.15 * 0.5)).abs() < 1e-12, "{total}");
+    let unknown = TaskConfig::from_toml("[rewards.weights]\nfeet_slip = 1.0\n").unwrap_err();
+    assert!(
+        unknown.contains("rewards.weights.feet_slip") && unknown.contains("tracking_lin_vel"),
+        "{unknown}"
+    );
+}
+
+#[test]
+fn observation_dimensions_and_layout() {
+    let env = LocomotionEnv::new(config(2)).unwrap();
+    assert_eq!(env.num_obs(), 56);
+    assert_eq!(env.num_actions(), 12);
+    assert_eq!(env.amp_dim(), 51);
+    let mut amp = config(2);
+    amp.observations.policy = PolicyObservation::Amp;
+    assert_eq!(LocomotionEnv::new(amp).unwrap().num_obs(), 50);
+    // Layout: [v_b ×2, ω_b ×0.25, g_b, command (×2, ×2, ×0.25), θ − θ₀, θ̇ ×0.05, a_prev].
+    let base = task::observations::BaseState::from_free_joint(
+        &[0.0, 0.0, 0.3, std::f64::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2],
+        &[1.0, 0.0, 0.0, 0.0, 0.0, 0.4],
+    );
+    let cfg = task::config::ObservationConfig::default();
+    let (q, q0, qd, a) = ([0.5; 16], [0.25; 16], [2.0; 16], [0.1; 12]);
+    let mut obs = vec![0.0f32; 56];
+    task::observations::policy_observation(&cfg, &base, &[1.0, 0.0, 0.5], &q, &q0, &qd, &a, None, &mut obs);
+    let close =
+        |i: usize, v: f64| assert!((f64::from(obs[i]) - v).abs() < 1e-6, "obs[{i}] = {} not {v}", obs[i]);
+    // Yawed by +90°, a world-x velocity is −y in the base frame.
+    close(0, 0.0);
+    close(1, -2.0);
+    close(5, 0.4 * 0.25);
+    close(8, -1.0);
+    close(9, 2.0);
+    close(11, 0.125);
+    close(12, 0.25);
+    close(28, 0.1);
+    close(44, 0.1);
+}
+
+#[test]
+fn same_seed_same_observations() {
+    let run = |seed: u64| {
+        let mut cfg = config(8);
+        cfg.env.seed = seed;
+        let mut env = LocomotionEnv::new(cfg).unwrap();
+        let actions: Vec<f32> = (0..8 * 12).map(|k| ((k as f32) * 0.37).sin() * 0.5).collect();
+        for _ in 0..30 {
+            env.step(&actions);
+        }
+        env.observations().to_vec()
+    };
+    let (a, b, c) = (run(3), run(3), run(4));
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+}
+
+#[test]
+fn standing_still_on_a_zero_command_tracks_it() {
+    let mut cfg = config(4);
+    cfg.env.reset_base_velocity = 0.0;
+    cfg.env.reset_joint_scale = [1.0, 1.0];
+    let mut env = LocomotionEnv::new(cfg).unwrap();
+    env.set_commands([0.0; 3]);
+    let zeros = vec![0.0f32; 4 * 12];
+    for _ in 0..100 {
+        let s = env.step(&zeros);
+        assert!(s.dones.iter().all(|d| !d), "a standing robot fell");
+    }
+    let k = env.reward_names().iter().position(|n| *n == "tracking_lin_vel").unwrap();
+    for t in &env.tasks {
+        // 100 steps of weight 1.5 × dt 0.02 = 3.0 when the error is zero throughout.
+        assert!(t.episode_sums[k] > 0.97 * 3.0, "tracking sum {}", t.episode_sums[k]);
+    }
+    assert_eq!(env.worlds.blowups(), 0);
+}
+
+#[test]
+fn spawned_worlds_stand_on_the_generated_terrain() {
+    let mut cfg = config(10);
+    cfg.terrain.kind = sim::TerrainKind::Rough;
+    cfg.terrain.levels = 3;
+    cfg.terrain.columns = 5;
+    cfg.env.max_initial_level = 2;
+    cfg.env.reset_joint_scale = [1.0, 1.0];
+    let env = LocomotionEnv::new(cfg).unwrap();
+    let t = env.terrain.as_ref().unwrap();
+    let mut on_platform = 0;
+    for (w, task) in env.worlds.worlds.iter().zip(&env.tasks) {
+        // Every world spawns on its own tile, its lowest sole 1 cm above the generator's height.
+        let [cx, cy, _] = t.tile_center(task.level, task.column);
+        let base = w.dynamics.data().qpos();
+        assert!((base[0] - cx).abs() <= 0.3 + 1e-9 && (base[1] - cy).abs() <= 0.3 + 1e-9);
+        let clearance: Vec<f64> =
+            w.dynamics.foot_positions().iter().map(|p| p[2] - t.height_at(p[0], p[1])).collect();
+        let lowest = clearance.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!((lowest - 0.01).abs() < 1e-9, "lowest sole {lowest}");
+        // On the flat platform, with the default pose, all four soles are at that height.
+        if clearance.iter().all(|c| (c - 0.01).abs() < 1e-6) {
+            on_platform += 1;
+        }
+    }
+    assert!(on_platform >= 5, "only {on_platform} of 10 worlds had all feet on the platform");
+}
+
+#[test]
+fn a_world_with_a_nan_state_is_reset_and_counted() {
+    let mut env = LocomotionEnv::new(config(3)).unwrap();
+    env.worlds.worlds[1].dynamics.data_mut().qvel_mut()[8] = f64::NAN;
+    let zeros = vec![0.0f32; 3 * 12];
+    let s = env.step(&zeros);
+    assert!(s.dones[1] && !s.timeouts[1]);
+    assert!(!s.dones[0] && !s.dones[2]);
+    assert!(s.obs.iter().all(|v| v.is_finite()) && s.rewards.iter().all(|v| v.is_finite()));
+    assert_eq!(env.worlds.blowups(), 1);
+    assert_eq!(env.worlds.worlds[1].blowups, 1);
+    let s = env.step(&zeros);
+    assert!(!s.dones[1], "the reset world runs on");
+}
+
+#[test]
+fn energy_metrics_of_a_known_power_history() {
+    // qfrc_actuator · qvel over the joint coordinates (the base's six are skipped).
+    let f = [9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 2.0, -3.0, 0.5];
+    let v = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.5, 2.0, -4.0];
+    let p = Power::of(&f, &v);
+    assert_eq!(p, Power { abs: 3.0 + 6.0 + 2.0, positive: 3.0, signed: 3.0 - 6.0 - 2.0 });
+    // CoT with the measured speed: mean power 20 W over speeds 1 and 2 m/s, 6.7 kg.
+    let mut acc = MetricsAccumulator::default();
+    for (w, s) in [(10.0, 1.0), (30.0, 2.0)] {
+        let m = StepMetrics {
+            power: Power { abs: w, positive: w, signed: w },
+            speed_xy: s,
+            velocity_error: [0.1, -0.2, 0.0, 0.3, 0.0],
+            speed_error: s - 1.5,
+            ..Default::default()
+        };
+        acc.add(&m);
+    }
+    assert!((acc.cost_of_transport(6.7) - 20.0 / (6.7 * 9.81 * 1.5)).abs() < 1e-12);
+    assert_eq!(acc.velocity_rmse(), [0.1, 0.2, 0.0, 0.3, 0.0].map(|x: f64| (x * x).sqrt()));
+    assert!((acc.speed_rmse() - 0.5).abs() < 1e-12);
+    assert!(cost_of_transport(10.0, 6.7, 0.0).is_nan());
+}
