@@ -131,6 +131,17 @@ impl ImfWorkspace {
 
     /// Factors `H` (row-major nv × nv, symmetric positive definite, base coordinates first).
     pub fn factor(&mut self, h: &[f64]) -> Result<(), ImfError> {
+        self.factor_impl(h, true)
+    }
+
+    /// [`Self::factor`] for an `H` known to be exactly symmetric (a simulator's mass matrix,
+    /// as MuJoCo's `mj_fullM` writes it): skips the symmetry check; only the lower triangle
+    /// is read. Non-finite or indefinite input is still an error.
+    pub fn factor_symmetric(&mut self, h: &[f64]) -> Result<(), ImfError> {
+        self.factor_impl(h, false)
+    }
+
+    fn factor_impl(&mut self, h: &[f64], check_symmetry: bool) -> Result<(), ImfError> {
         self.factored = false;
         let n = self.nv;
         if h.len() != n * n {
@@ -141,7 +152,9 @@ impl ImfWorkspace {
             });
         }
         check_finite("H", h, n)?;
-        check_symmetric(h, n)?;
+        if check_symmetry {
+            check_symmetric(h, n)?;
+        }
         cholesky_lower(h, n, &mut self.l)?;
         self.factored = true;
         Ok(())
@@ -150,36 +163,69 @@ impl ImfWorkspace {
     /// The IMF of the foot whose point Jacobian is `jac` (row-major 3 × nv, rows = world
     /// x, y, z of the foot point's velocity), for the `H` last passed to [`Self::factor`].
     pub fn foot(&mut self, jac: &[f64]) -> Result<FootImf, ImfError> {
+        let mut out = [FootImf { lambda: Matrix3::zeros(), lambda_locked: Matrix3::zeros(), xi: 0.0 }];
+        self.feet(jac, &mut out)?;
+        Ok(out[0])
+    }
+
+    /// The IMF of `out.len()` feet at once: `jacs` holds their point Jacobians one after the
+    /// other (each row-major 3 × nv). One forward substitution serves them all.
+    pub fn feet(&mut self, jacs: &[f64], out: &mut [FootImf]) -> Result<(), ImfError> {
         let n = self.nv;
-        assert!(self.factored, "ImfWorkspace::foot called before a successful factor()");
-        if jac.len() != 3 * n {
+        assert!(self.factored, "ImfWorkspace::feet called before a successful factor()");
+        let m = 3 * out.len();
+        if jacs.len() != m * n {
             return Err(ImfError::Shape {
                 what: "J",
-                expected: format!("3 × {n} = {} entries", 3 * n),
-                got: format!("{} entries", jac.len()),
+                expected: format!("{} feet × 3 × {n} = {} entries", out.len(), m * n),
+                got: format!("{} entries", jacs.len()),
             });
         }
-        check_finite("J", jac, n)?;
-        // Y = L⁻¹ Jᵀ by forward substitution, one column per row of J.
-        for c in 0..3 {
-            let (row, y) = (&jac[c * n..(c + 1) * n], &mut self.y[c * n..(c + 1) * n]);
-            for i in 0..n {
-                y[i] = (row[i] - dot(&self.l[i * n..i * n + i], &y[..i])) / self.l[i * n + i];
-            }
+        check_finite("J", jacs, n)?;
+        // Y = L⁻¹ Jᵀ by forward substitution, row-major nv × m: row i of Y holds entry i of
+        // every right-hand side, so the inner update is one contiguous axpy.
+        if self.y.len() < n * m {
+            self.y.resize(n * m, 0.0);
         }
-        let gram = |range: std::ops::Range<usize>| {
-            Matrix3::from_fn(|a, b| {
-                let (ya, yb) = (&self.y[a * n..(a + 1) * n], &self.y[b * n..(b + 1) * n]);
-                range.clone().map(|i| ya[i] * yb[i]).sum()
-            })
-        };
-        let lambda_locked_inv = gram(0..BASE_DOFS);
-        let d = gram(BASE_DOFS..n);
-        let lambda_inv = lambda_locked_inv + d;
-        let lambda_locked = invert_spd3(&lambda_locked_inv, "J_b H_bb⁻¹ J_bᵀ (the locked mobility)")?;
-        let lambda = invert_spd3(&lambda_inv, "J H⁻¹ Jᵀ (the foot's mobility)")?;
-        let xi = (d.determinant() / lambda_inv.determinant()).clamp(0.0, 1.0);
-        Ok(FootImf { lambda, lambda_locked, xi })
+        let y = &mut self.y[..n * m];
+        for i in 0..n {
+            let (done, rest) = y.split_at_mut(i * m);
+            let yi = &mut rest[..m];
+            for (c, v) in yi.iter_mut().enumerate() {
+                *v = jacs[c * n + i];
+            }
+            for (k, &lik) in self.l[i * n..i * n + i].iter().enumerate() {
+                for (v, yk) in yi.iter_mut().zip(&done[k * m..(k + 1) * m]) {
+                    *v -= lik * yk;
+                }
+            }
+            let d = self.l[i * n + i];
+            yi.iter_mut().for_each(|v| *v /= d);
+        }
+        for (f, slot) in out.iter_mut().enumerate() {
+            let gram = |rows: std::ops::Range<usize>| {
+                // The six distinct entries of the symmetric 3 × 3 Gram matrix, in one pass.
+                let mut g = [0.0; 6];
+                for i in rows {
+                    let r = &y[i * m + 3 * f..i * m + 3 * f + 3];
+                    g[0] += r[0] * r[0];
+                    g[1] += r[0] * r[1];
+                    g[2] += r[0] * r[2];
+                    g[3] += r[1] * r[1];
+                    g[4] += r[1] * r[2];
+                    g[5] += r[2] * r[2];
+                }
+                Matrix3::new(g[0], g[1], g[2], g[1], g[3], g[4], g[2], g[4], g[5])
+            };
+            let lambda_locked_inv = gram(0..BASE_DOFS);
+            let d = gram(BASE_DOFS..n);
+            let lambda_inv = lambda_locked_inv + d;
+            let lambda_locked = invert_spd3(&lambda_locked_inv, "J_b H_bb⁻¹ J_bᵀ (the locked mobility)")?;
+            let lambda = invert_spd3(&lambda_inv, "J H⁻¹ Jᵀ (the foot's mobility)")?;
+            let xi = (d.determinant() / lambda_inv.determinant()).clamp(0.0, 1.0);
+            *slot = FootImf { lambda, lambda_locked, xi };
+        }
+        Ok(())
     }
 }
 
@@ -275,8 +321,17 @@ fn cholesky_lower(h: &[f64], n: usize, l: &mut [f64]) -> Result<(), ImfError> {
     Ok(())
 }
 
+/// Dot product with four independent partial sums (no serial dependency chain).
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let mut acc = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 fn invert_spd3(m: &Matrix3<f64>, what: &'static str) -> Result<Matrix3<f64>, ImfError> {

@@ -37,7 +37,18 @@ pub fn imf(scene: &Path, iters: usize) -> Result<()> {
     let imf_only = time_us(samples, iters, || {
         dynamics.feet_imf(None, &mut feet).expect("the stand pose is valid");
     });
-    // The same plus the position stage a fresh qpos needs (kinematics, COM, M, factor).
+    // Its parts: MuJoCo's dense H, the foot Jacobians, H's factorisation (fullM included).
+    let full_m = time_us(samples, iters, || {
+        dynamics.mass_matrix();
+    });
+    let points: Vec<_> = robot.feet.iter().map(|f| f.point).collect();
+    let jacobians = time_us(samples, iters, || {
+        for &p in &points {
+            dynamics.point_jacobian(p);
+        }
+    });
+    let factor = time_us(samples, iters, || dynamics.factor(None).expect("the stand pose is valid"));
+    // The same plus the position stage a fresh qpos needs (kinematics, COM, M).
     let imf_fresh = time_us(samples, iters, || {
         dynamics.position_stage();
         dynamics.feet_imf(None, &mut feet).expect("the stand pose is valid");
@@ -67,6 +78,85 @@ pub fn imf(scene: &Path, iters: usize) -> Result<()> {
         100.0 * imf_fresh / step
     );
     println!("  per foot, including the position stage                 {:8.3} µs", imf_fresh / n as f64);
+    println!("    of which: mj_fullM (dense H)                           {full_m:8.3} µs");
+    println!("              {n} foot Jacobians (mj_jac)                    {jacobians:8.3} µs");
+    println!("              H's Cholesky factor (mj_fullM included)      {factor:8.3} µs");
     println!("  one physics step (mj_step, standing, {} contacts)       {step:8.3} µs", data.ffi().ncon);
     Ok(())
+}
+
+/// Control steps per second of `steps` steps of `n` worlds: the full environment (with or
+/// without the IMF term) against a raw `mj_step` loop over the same model and substeps.
+pub fn env(config: Option<&Path>, sizes: &[usize], steps: usize) -> Result<()> {
+    let base = match config {
+        Some(p) => task::TaskConfig::from_file(p).map_err(anyhow::Error::msg)?,
+        None => task::TaskConfig::default(),
+    };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!("bench env: {} control steps per case after 10 warm-up steps, {cores} cores, decimation {}", steps, base.sim.decimation);
+    println!("{:>6} {:>8} {:>14} {:>14} {:>14} {:>9} {:>9} {:>10}", "worlds", "threads", "raw mj_step", "env, no IMF", "env + IMF", "no IMF", "+ IMF", "IMF cost");
+    let run = |n: usize, threads: usize| -> Result<[f64; 3]> {
+        let mut cfg = base.clone();
+        cfg.env.num_worlds = n;
+        cfg.sim.threads = threads;
+        let mut without = cfg.clone();
+        without.rewards.weights.insert("imf".into(), 0.0);
+        let mut with = cfg.clone();
+        let w = with.rewards.weights.get("imf").copied().unwrap_or(0.0);
+        with.rewards.weights.insert("imf".into(), if w == 0.0 { task::config::IMF_WEIGHT_HAND_CRAFTED_FLAT } else { w });
+        let raw = raw_rate(&without, steps)?;
+        Ok([raw, env_rate(without, steps)?, env_rate(with, steps)?])
+    };
+    for &n in sizes {
+        for threads in [1, cores].into_iter().collect::<std::collections::BTreeSet<_>>() {
+            let [raw, plain, imf] = run(n, threads)?;
+            println!(
+                "{n:>6} {threads:>8} {raw:>12.0}/s {plain:>12.0}/s {imf:>12.0}/s {:>8.2}x {:>8.2}x {:>9.1}%",
+                plain / raw,
+                imf / raw,
+                100.0 * (1.0 / imf - 1.0 / plain) * plain,
+            );
+        }
+    }
+    println!("columns: control steps/s (worlds × steps / wall s); ratios to the raw loop; IMF cost = extra time per env step");
+    Ok(())
+}
+
+fn env_rate(cfg: task::TaskConfig, steps: usize) -> Result<f64> {
+    use task::VecEnv;
+    let n = cfg.env.num_worlds;
+    let mut env = task::LocomotionEnv::new(cfg).map_err(anyhow::Error::msg)?;
+    let actions = vec![0.0f32; n * env.num_actions()];
+    for _ in 0..10 {
+        env.step(&actions);
+    }
+    let start = Instant::now();
+    for _ in 0..steps {
+        env.step(&actions);
+    }
+    Ok((n * steps) as f64 / start.elapsed().as_secs_f64())
+}
+
+/// The same worlds stepped by `mj_step` alone, holding the default pose.
+fn raw_rate(cfg: &task::TaskConfig, steps: usize) -> Result<f64> {
+    let env = task::LocomotionEnv::new(cfg.clone()).map_err(anyhow::Error::msg)?;
+    let mut worlds = env.worlds;
+    let robot = &worlds.robot;
+    let stand = robot.keyframe(&cfg.robot.default_pose).context("no default pose")?;
+    let targets: Vec<f64> = robot.actuators.iter().map(|&j| stand[robot.joints[j].qpos_adr]).collect();
+    let decimation = cfg.sim.decimation;
+    let mut unit = vec![(); worlds.len()];
+    let mut go = |worlds: &mut sim::Worlds, count: usize| {
+        worlds.par_for_each(&mut unit, |_, w, _| {
+            let d = w.dynamics.data_mut();
+            d.ctrl_mut().copy_from_slice(&targets);
+            for _ in 0..count * decimation {
+                d.step();
+            }
+        })
+    };
+    go(&mut worlds, 10);
+    let start = Instant::now();
+    go(&mut worlds, steps);
+    Ok((worlds.len() * steps) as f64 / start.elapsed().as_secs_f64())
 }

@@ -72,6 +72,18 @@ enum BenchWhat {
         #[arg(long, default_value_t = 20000)]
         iters: usize,
     },
+    /// Control steps per second of the environment against raw physics stepping.
+    Env {
+        /// Task config (TOML); default: the built-in hand-crafted flat configuration.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Numbers of worlds.
+        #[arg(long, value_delimiter = ',', default_values_t = [64, 256, 1024])]
+        worlds: Vec<usize>,
+        /// Timed control steps per case.
+        #[arg(long, default_value_t = 50)]
+        steps: usize,
+    },
 }
 
 fn main() -> ExitCode {
@@ -80,6 +92,9 @@ fn main() -> ExitCode {
         Command::Imf(args) => imf_cmd::run(&args),
         Command::Bench { what: BenchWhat::Imf { model, iters } } => {
             bench::imf(&model, iters).map(|_| ExitCode::SUCCESS)
+        }
+        Command::Bench { what: BenchWhat::Env { config, worlds, steps } } => {
+            bench::env(config.as_deref(), &worlds, steps).map(|_| ExitCode::SUCCESS)
         }
     };
     match result {

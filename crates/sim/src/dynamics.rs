@@ -18,6 +18,8 @@ pub struct Dynamics<M: ModelType> {
     h: Vec<f64>,
     /// One foot's point Jacobian, row-major 3 × nv.
     jac: Vec<f64>,
+    /// Every foot's point Jacobian, one after the other.
+    feet_jac: Vec<f64>,
     ws: ImfWorkspace,
 }
 
@@ -39,6 +41,7 @@ impl<M: ModelType> Dynamics<M> {
             feet: robot.feet.iter().map(|f| f.point).collect(),
             h: vec![0.0; nv * nv],
             jac: vec![0.0; 3 * nv],
+            feet_jac: Vec::new(),
             ws: ImfWorkspace::new(nv).expect("a floating-base model has nv >= 6"),
         }
     }
@@ -73,8 +76,8 @@ impl<M: ModelType> Dynamics<M> {
         Ok(())
     }
 
-    /// `mj_kinematics`, `mj_comPos`, `mj_makeM`, `mj_factorM`: the minimum after which
-    /// Jacobians, `H` and MuJoCo's factor of it are valid for the current `qpos`.
+    /// `mj_kinematics`, `mj_comPos`, `mj_makeM`: the minimum after which positions,
+    /// Jacobians and `H` are valid for the current `qpos`.
     pub fn position_stage(&mut self) {
         let m = self.model_ptr();
         // SAFETY: model and data belong together and stay alive across these calls.
@@ -83,7 +86,6 @@ impl<M: ModelType> Dynamics<M> {
             ffi::mj_kinematics(m, d);
             ffi::mj_comPos(m, d);
             ffi::mj_makeM(m, d);
-            ffi::mj_factorM(m, d);
         }
     }
 
@@ -109,6 +111,18 @@ impl<M: ModelType> Dynamics<M> {
     /// World positions of the robot's feet, in its order.
     pub fn foot_positions(&self) -> Vec<[f64; 3]> {
         self.feet.iter().map(|&p| self.point_position(p)).collect()
+    }
+
+    /// World position of foot `k`.
+    pub fn foot_position(&self, k: usize) -> [f64; 3] {
+        self.point_position(self.feet[k])
+    }
+
+    /// `mj_kinematics` alone: positions and orientations, no mass matrix.
+    pub fn kinematics(&mut self) {
+        let m = self.model_ptr();
+        // SAFETY: model and data belong together.
+        unsafe { ffi::mj_kinematics(m, self.data.ffi_mut()) };
     }
 
     /// World position of a frame point.
@@ -156,7 +170,7 @@ impl<M: ModelType> Dynamics<M> {
                 self.h[i * nv + i] += a - armature;
             }
         }
-        self.ws.factor(&self.h).map_err(|e| SimError::Imf(e.to_string()))
+        self.ws.factor_symmetric(&self.h).map_err(|e| SimError::Imf(e.to_string()))
     }
 
     /// The IMF of the frame point `point` for the `H` last passed to [`Self::factor`].
@@ -168,11 +182,15 @@ impl<M: ModelType> Dynamics<M> {
     /// The IMF of every foot of the robot at the current configuration, into `out`.
     pub fn feet_imf(&mut self, armature: Option<f64>, out: &mut Vec<FootImf>) -> Result<(), SimError> {
         self.factor(armature)?;
-        out.clear();
-        for k in 0..self.feet.len() {
-            out.push(self.point_imf(self.feet[k])?);
+        let nv = self.nv();
+        let nf = self.feet.len();
+        self.feet_jac.resize(3 * nv * nf, 0.0);
+        for k in 0..nf {
+            self.point_jacobian(self.feet[k]);
+            self.feet_jac[3 * nv * k..3 * nv * (k + 1)].copy_from_slice(&self.jac);
         }
-        Ok(())
+        out.resize(nf, FootImf { lambda: Default::default(), lambda_locked: Default::default(), xi: 0.0 });
+        self.ws.feet(&self.feet_jac, out).map_err(|e| SimError::Imf(e.to_string()))
     }
 
     /// `Λ = (J H⁻¹ Jᵀ)⁻¹` through MuJoCo's own factorisation (`mj_solveM`), as a check on
@@ -181,8 +199,9 @@ impl<M: ModelType> Dynamics<M> {
         let nv = self.nv();
         self.point_jacobian(point);
         let mut x = vec![0.0; 3 * nv];
-        // SAFETY: x and jac hold 3 rows of nv; mj_factorM ran in the position stage.
+        // SAFETY: x and jac hold 3 rows of nv; mj_factorM factors the M of the position stage.
         unsafe {
+            ffi::mj_factorM(self.model_ptr(), self.data.ffi_mut());
             ffi::mj_solveM(self.model_ptr(), self.data.ffi_mut(), x.as_mut_ptr(), self.jac.as_ptr(), 3)
         };
         let a = nalgebra::Matrix3::from_fn(|r, c| {

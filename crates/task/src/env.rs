@@ -32,6 +32,44 @@ struct Layout {
     stand_height: f64,
 }
 
+/// Per-world buffers of the hot path, allocated once.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    targets: Vec<f64>,
+    dof_pos: Vec<f64>,
+    dof_vel: Vec<f64>,
+    dof_acc: Vec<f64>,
+    torques: Vec<f64>,
+    contact: Vec<bool>,
+    first_contact: Vec<bool>,
+    air: Vec<f64>,
+    feet_b: Vec<Vector3<f64>>,
+}
+
+impl Scratch {
+    fn new(nj: usize, na: usize, nf: usize) -> Self {
+        Self {
+            targets: vec![0.0; na],
+            dof_pos: vec![0.0; nj],
+            dof_vel: vec![0.0; nj],
+            dof_acc: vec![0.0; nj],
+            torques: vec![0.0; na],
+            contact: vec![false; nf],
+            first_contact: vec![false; nf],
+            air: vec![0.0; nf],
+            feet_b: vec![Vector3::zeros(); nf],
+        }
+    }
+
+    /// Joint angles and velocities of the current state.
+    fn read_joints(&mut self, layout: &Layout, qpos: &[f64], qvel: &[f64]) {
+        for (k, (&a, &v)) in layout.qpos_adr.iter().zip(&layout.dof_adr).enumerate() {
+            self.dof_pos[k] = qpos[a];
+            self.dof_vel[k] = qvel[v];
+        }
+    }
+}
+
 /// Per-world task state.
 #[derive(Debug, Clone)]
 pub struct WorldTask {
@@ -60,6 +98,7 @@ pub struct WorldTask {
     imf: Vec<FootImf>,
     /// The finished episode's term sums and length, when this step ended one.
     pub finished: Option<(Vec<f64>, usize)>,
+    scratch: Scratch,
 }
 
 /// The environment.
@@ -131,6 +170,7 @@ impl LocomotionEnv {
                 },
                 imf: Vec::with_capacity(nf),
                 finished: None,
+                scratch: Scratch::new(nj, na, nf),
             })
             .collect();
         let mut env = Self {
@@ -188,10 +228,10 @@ impl LocomotionEnv {
 
     /// Resets every world and writes the first observations.
     pub fn reset_all(&mut self) {
-        let (cfg, layout, terrain) = (&self.cfg, &self.layout, self.terrain.as_ref());
+        let (cfg, layout, terrain, table) = (&self.cfg, &self.layout, self.terrain.as_ref(), &self.table);
         self.worlds.par_for_each(&mut self.tasks, |_, world, task| {
             reset_world(cfg, layout, terrain, world, task, false);
-            observe(cfg, layout, terrain, world, task);
+            observe(cfg, layout, terrain, table, world, task);
         });
         self.gather();
     }
@@ -442,25 +482,16 @@ fn contacts<M: sim::mujoco_rs::wrappers::mj_model::traits::ModelType>(
     (undesired, terminal)
 }
 
-fn step_world(
-    cfg: &TaskConfig,
-    layout: &Layout,
-    terrain: Option<&Terrain>,
-    table: &RewardTable,
-    world: &mut World,
-    task: &mut WorldTask,
-) {
+fn step_world(cfg: &TaskConfig, layout: &Layout, terrain: Option<&Terrain>, table: &RewardTable, world: &mut World, task: &mut WorldTask) {
     let dt = cfg.sim.control_dt();
     task.finished = None;
     task.blew_up = false;
-    let targets: Vec<f64> = layout
-        .actuated
-        .iter()
-        .zip(&task.actions)
-        .map(|(&j, a)| layout.default_dof_pos[j] + cfg.observations.action_scale * a)
-        .collect();
+    let sc = &mut task.scratch;
+    for ((t, &j), a) in sc.targets.iter_mut().zip(&layout.actuated).zip(&task.actions) {
+        *t = layout.default_dof_pos[j] + cfg.observations.action_scale * a;
+    }
     world.maybe_push(&cfg.domain_rand, dt);
-    let power = match world.step_control(&targets, cfg.sim.decimation) {
+    let power = match world.step_control(&sc.targets, cfg.sim.decimation) {
         Ok(p) => p,
         Err(_) => {
             // A blow-up: count it (World did), end the episode, and never let it reach the batch.
@@ -470,35 +501,33 @@ fn step_world(
             task.reward = 0.0;
             task.finished = Some((task.episode_sums.clone(), task.episode_steps));
             reset_world(cfg, layout, terrain, world, task, false);
-            observe(cfg, layout, terrain, world, task);
+            observe(cfg, layout, terrain, table, world, task);
             return;
         }
     };
-    world.dynamics.position_stage();
+    position_stage(table, world);
     task.episode_steps += 1;
     task.command_clock += dt;
 
     let data = world.dynamics.data();
     let (qpos, qvel) = (data.qpos(), data.qvel());
     let base = BaseState::from_free_joint(qpos, qvel);
-    let dof_pos: Vec<f64> = layout.qpos_adr.iter().map(|&a| qpos[a]).collect();
-    let dof_vel: Vec<f64> = layout.dof_adr.iter().map(|&a| qvel[a]).collect();
-    let dof_acc: Vec<f64> = dof_vel.iter().zip(&task.last_dof_vel).map(|(v, l)| (v - l) / dt).collect();
-    let torques: Vec<f64> = data.actuator_force().to_vec();
-    let nf = layout.foot_bodies.len();
-    let mut contact = vec![false; nf];
-    let (undesired, terminal_contact) = contacts(layout, data, &mut contact);
-    let mut first_contact = vec![false; nf];
-    let mut air = vec![0.0; nf];
-    for k in 0..nf {
+    let sc = &mut task.scratch;
+    sc.read_joints(layout, qpos, qvel);
+    for ((acc, v), l) in sc.dof_acc.iter_mut().zip(&sc.dof_vel).zip(&task.last_dof_vel) {
+        *acc = (v - l) / dt;
+    }
+    sc.torques.copy_from_slice(data.actuator_force());
+    let (undesired, terminal_contact) = contacts(layout, data, &mut sc.contact);
+    for k in 0..sc.contact.len() {
         task.air_time[k] += dt;
-        first_contact[k] = contact[k] && !task.last_contact[k];
-        air[k] = task.air_time[k];
-        if contact[k] {
+        sc.first_contact[k] = sc.contact[k] && !task.last_contact[k];
+        sc.air[k] = task.air_time[k];
+        if sc.contact[k] {
             task.air_time[k] = 0.0;
         }
     }
-    task.last_contact.copy_from_slice(&contact);
+    task.last_contact.copy_from_slice(&sc.contact);
     let base_height = base.pos.z - ground_height(terrain, base.pos.x, base.pos.y);
 
     // IMF of each foot from this world's H and Jacobians (the paper's Section IV).
@@ -506,19 +535,16 @@ fn step_world(
     task.metrics.xi.fill(f64::NAN);
     if table.uses_imf() {
         let r = &cfg.rewards;
-        match world.dynamics.feet_imf(r.imf_armature, &mut task.imf) {
-            Ok(()) => {
-                let (mut sum, mut count) = (0.0, 0usize);
-                for (k, f) in task.imf.iter().enumerate() {
-                    task.metrics.xi[k] = f.xi;
-                    if r.imf_feet == ImfFeet::All || !contact[k] {
-                        sum += f.reward(r.imf_epsilon);
-                        count += 1;
-                    }
+        if world.dynamics.feet_imf(r.imf_armature, &mut task.imf).is_ok() {
+            let (mut sum, mut count) = (0.0, 0usize);
+            for (k, f) in task.imf.iter().enumerate() {
+                task.metrics.xi[k] = f.xi;
+                if r.imf_feet == ImfFeet::All || !sc.contact[k] {
+                    sum += f.reward(r.imf_epsilon);
+                    count += 1;
                 }
-                imf_reward = if count > 0 { sum / count as f64 } else { 0.0 };
             }
-            Err(_) => imf_reward = 0.0,
+            imf_reward = if count > 0 { sum / count as f64 } else { 0.0 };
         }
     }
 
@@ -528,16 +554,16 @@ fn step_world(
         gravity_b: base.gravity_b,
         command: task.command,
         base_height,
-        torques: &torques,
-        dof_pos: &dof_pos,
+        torques: &sc.torques,
+        dof_pos: &sc.dof_pos,
         default_dof_pos: &layout.default_dof_pos,
-        dof_acc: &dof_acc,
+        dof_acc: &sc.dof_acc,
         soft_limits: &layout.soft_limits,
         actions: &task.actions,
         last_actions: &task.last_actions,
         undesired_contact: undesired,
-        first_contact: &first_contact,
-        air_time: &air,
+        first_contact: &sc.first_contact,
+        air_time: &sc.air,
         imf: imf_reward,
     };
     task.reward = table.evaluate(&inputs, &cfg.rewards, &mut task.per_term);
@@ -556,13 +582,12 @@ fn step_world(
         base.ang_vel_b.z - task.command[2],
     ];
     m.speed_error = m.speed_xy - task.command[0].hypot(task.command[1]);
-    m.contact.copy_from_slice(&contact);
+    m.contact.copy_from_slice(&sc.contact);
 
     task.last_actions.copy_from_slice(&task.actions);
-    task.last_dof_vel.copy_from_slice(&dof_vel);
+    task.last_dof_vel.copy_from_slice(&sc.dof_vel);
 
-    task.terminated =
-        (cfg.termination.on_contact && terminal_contact) || base.tilt() > cfg.termination.max_tilt;
+    task.terminated = (cfg.termination.on_contact && terminal_contact) || base.tilt() > cfg.termination.max_tilt;
     task.timeout = task.episode_steps as f64 * dt >= cfg.env.episode_length_s - 1e-9;
     if task.command_clock >= cfg.commands.resampling_time {
         task.command = sample_command(cfg, world);
@@ -573,19 +598,24 @@ fn step_world(
     if task.terminated || task.timeout {
         task.finished = Some((task.episode_sums.clone(), task.episode_steps));
         reset_world(cfg, layout, terrain, world, task, true);
+        position_stage(table, world);
     }
     write_policy_obs(cfg, layout, world, task);
 }
 
+/// What the step needs of MuJoCo's position stage: kinematics for the foot positions, and
+/// the mass matrix and its factor only when the IMF term is active.
+fn position_stage(table: &RewardTable, world: &mut World) {
+    if table.uses_imf() {
+        world.dynamics.position_stage();
+    } else {
+        world.dynamics.kinematics();
+    }
+}
+
 /// Observations at the current state (after a reset).
-fn observe(
-    cfg: &TaskConfig,
-    layout: &Layout,
-    terrain: Option<&Terrain>,
-    world: &mut World,
-    task: &mut WorldTask,
-) {
-    world.dynamics.position_stage();
+fn observe(cfg: &TaskConfig, layout: &Layout, terrain: Option<&Terrain>, table: &RewardTable, world: &mut World, task: &mut WorldTask) {
+    position_stage(table, world);
     write_amp_state(layout, terrain, world, task);
     write_policy_obs(cfg, layout, world, task);
 }
@@ -594,21 +624,22 @@ fn write_amp_state(layout: &Layout, terrain: Option<&Terrain>, world: &World, ta
     let data = world.dynamics.data();
     let (qpos, qvel) = (data.qpos(), data.qvel());
     let base = BaseState::from_free_joint(qpos, qvel);
-    let dof_pos: Vec<f64> = layout.qpos_adr.iter().map(|&a| qpos[a]).collect();
-    let dof_vel: Vec<f64> = layout.dof_adr.iter().map(|&a| qvel[a]).collect();
+    let sc = &mut task.scratch;
+    sc.read_joints(layout, qpos, qvel);
     let inv = base.orientation.inverse();
-    let feet_b: Vec<Vector3<f64>> =
-        world.dynamics.foot_positions().iter().map(|p| inv * (Vector3::from(*p) - base.pos)).collect();
+    for (k, p) in sc.feet_b.iter_mut().enumerate() {
+        *p = inv * (Vector3::from(world.dynamics.foot_position(k)) - base.pos);
+    }
     let height = base.pos.z - ground_height(terrain, base.pos.x, base.pos.y);
-    observations::amp_state(&dof_pos, &dof_vel, &feet_b, &base, height, &mut task.amp_state);
+    observations::amp_state(&sc.dof_pos, &sc.dof_vel, &sc.feet_b, &base, height, &mut task.amp_state);
 }
 
 fn write_policy_obs(cfg: &TaskConfig, layout: &Layout, world: &mut World, task: &mut WorldTask) {
     let data = world.dynamics.data();
     let (qpos, qvel) = (data.qpos(), data.qvel());
     let base = BaseState::from_free_joint(qpos, qvel);
-    let dof_pos: Vec<f64> = layout.qpos_adr.iter().map(|&a| qpos[a]).collect();
-    let dof_vel: Vec<f64> = layout.dof_adr.iter().map(|&a| qvel[a]).collect();
+    let sc = &mut task.scratch;
+    sc.read_joints(layout, qpos, qvel);
     let rng = &mut world.rng;
     let mut draw = || rng.gen_range(-1.0..=1.0);
     let noise: observations::Noise = if cfg.observations.noise { Some(&mut draw) } else { None };
@@ -616,9 +647,9 @@ fn write_policy_obs(cfg: &TaskConfig, layout: &Layout, world: &mut World, task: 
         &cfg.observations,
         &base,
         &task.command,
-        &dof_pos,
+        &sc.dof_pos,
         &layout.default_dof_pos,
-        &dof_vel,
+        &sc.dof_vel,
         &task.last_actions,
         noise,
         &mut task.obs,
