@@ -47,18 +47,29 @@ pub enum ImfError {
     Epsilon(f64),
 }
 
-/// The IMF of one foot point in one configuration.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The IMF of one foot in one configuration. It keeps the mobilities `Λ⁻¹` and `Λ_L⁻¹`
+/// (what the computation produces); `Λ` and `Λ_L` are their inverses, on demand.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FootImf {
-    /// `Λ`, the foot's operational-space inertia (eq. 5), kg, in the frame of `J`'s rows.
-    pub lambda: Matrix3<f64>,
-    /// `Λ_L`, the locked-joint operational-space inertia (eq. 6).
-    pub lambda_locked: Matrix3<f64>,
+    /// `Λ⁻¹ = J H⁻¹ Jᵀ`, the foot's mobility, 1/kg, in the frame of `J`'s rows.
+    pub mobility: Matrix3<f64>,
+    /// `Λ_L⁻¹ = J_b H_bb⁻¹ J_bᵀ`, the locked-joint mobility.
+    pub locked_mobility: Matrix3<f64>,
     /// `ξ = det(I − Λ Λ_L⁻¹)` (eq. 11), in `[0, 1)`.
     pub xi: f64,
 }
 
 impl FootImf {
+    /// `Λ = (J H⁻¹ Jᵀ)⁻¹`, the foot's operational-space inertia (eq. 5), kg.
+    pub fn lambda(&self) -> Matrix3<f64> {
+        invert_spd3(&self.mobility)
+    }
+
+    /// `Λ_L = (J_b H_bb⁻¹ J_bᵀ)⁻¹`, the locked-joint operational-space inertia (eq. 6).
+    pub fn lambda_locked(&self) -> Matrix3<f64> {
+        invert_spd3(&self.locked_mobility)
+    }
+
     /// `r_IMF = −log(max(1 − ξ, ε))` (eq. 12); `ε` keeps it finite as `ξ → 1`.
     pub fn reward(&self, epsilon: f64) -> f64 {
         imf_reward(self.xi, epsilon)
@@ -66,19 +77,17 @@ impl FootImf {
 
     /// The impact mitigation matrix `Ξ = I − Λ Λ_L⁻¹` (eq. 10).
     pub fn mitigation_matrix(&self) -> Matrix3<f64> {
-        let lambda_locked_inv =
-            self.lambda_locked.cholesky().map(|c| c.inverse()).unwrap_or_else(Matrix3::zeros);
-        Matrix3::identity() - self.lambda * lambda_locked_inv
+        Matrix3::identity() - self.lambda() * self.locked_mobility
     }
 
     /// Eigenvalues of `Λ`, ascending.
     pub fn lambda_eigenvalues(&self) -> Vector3<f64> {
-        sorted_eigenvalues(&self.lambda)
+        sorted_eigenvalues(&self.lambda())
     }
 
     /// Eigenvalues of `Λ_L`, ascending.
     pub fn lambda_locked_eigenvalues(&self) -> Vector3<f64> {
-        sorted_eigenvalues(&self.lambda_locked)
+        sorted_eigenvalues(&self.lambda_locked())
     }
 }
 
@@ -163,7 +172,7 @@ impl ImfWorkspace {
     /// The IMF of the foot whose point Jacobian is `jac` (row-major 3 × nv, rows = world
     /// x, y, z of the foot point's velocity), for the `H` last passed to [`Self::factor`].
     pub fn foot(&mut self, jac: &[f64]) -> Result<FootImf, ImfError> {
-        let mut out = [FootImf { lambda: Matrix3::zeros(), lambda_locked: Matrix3::zeros(), xi: 0.0 }];
+        let mut out = [FootImf::default()];
         self.feet(jac, &mut out)?;
         Ok(out[0])
     }
@@ -217,13 +226,15 @@ impl ImfWorkspace {
                 }
                 Matrix3::new(g[0], g[1], g[2], g[1], g[3], g[4], g[2], g[4], g[5])
             };
-            let lambda_locked_inv = gram(0..BASE_DOFS);
+            let locked_mobility = gram(0..BASE_DOFS);
             let d = gram(BASE_DOFS..n);
-            let lambda_inv = lambda_locked_inv + d;
-            let lambda_locked = invert_spd3(&lambda_locked_inv, "J_b H_bb⁻¹ J_bᵀ (the locked mobility)")?;
-            let lambda = invert_spd3(&lambda_inv, "J H⁻¹ Jᵀ (the foot's mobility)")?;
-            let xi = (d.determinant() / lambda_inv.determinant()).clamp(0.0, 1.0);
-            *slot = FootImf { lambda, lambda_locked, xi };
+            let mobility = locked_mobility + d;
+            // Λ_L⁻¹ is a Gram matrix: positive definite unless J_b is rank-deficient, and
+            // then Λ⁻¹ = Λ_L⁻¹ + D may still be; both must be.
+            check_positive_definite(&locked_mobility, "J_b H_bb⁻¹ J_bᵀ (the locked mobility)")?;
+            check_positive_definite(&mobility, "J H⁻¹ Jᵀ (the foot's mobility)")?;
+            let xi = (d.determinant() / mobility.determinant()).clamp(0.0, 1.0);
+            *slot = FootImf { mobility, locked_mobility, xi };
         }
         Ok(())
     }
@@ -334,9 +345,19 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
-fn invert_spd3(m: &Matrix3<f64>, what: &'static str) -> Result<Matrix3<f64>, ImfError> {
-    match m.cholesky() {
-        Some(c) => Ok(c.inverse()),
-        None => Err(ImfError::NotPositiveDefinite { what, pivot: 0, value: m.determinant() }),
+/// Sylvester's criterion on a symmetric 3 × 3: every leading minor, relative to the scale.
+fn check_positive_definite(m: &Matrix3<f64>, what: &'static str) -> Result<(), ImfError> {
+    let scale = m.diagonal().max().max(f64::MIN_POSITIVE);
+    let minors = [m[(0, 0)], m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)], m.determinant()];
+    for (k, v) in minors.iter().enumerate() {
+        if v.is_nan() || *v <= PIVOT_TOL * scale.powi(k as i32 + 1) {
+            return Err(ImfError::NotPositiveDefinite { what, pivot: k, value: *v });
+        }
     }
+    Ok(())
+}
+
+/// The inverse of a symmetric positive definite 3 × 3 (checked when it was made).
+fn invert_spd3(m: &Matrix3<f64>) -> Matrix3<f64> {
+    m.cholesky().map_or_else(|| m.try_inverse().unwrap_or_else(Matrix3::zeros), |c| c.inverse())
 }

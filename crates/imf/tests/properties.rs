@@ -65,8 +65,8 @@ fn single_rigid_body_has_zero_xi_and_the_analytic_point_inertia() {
     let k = Matrix3::identity() / m - d * ic.try_inverse().unwrap() * d;
     let expected = k.try_inverse().unwrap();
     assert!(f.xi.abs() < 1e-12, "xi = {}", f.xi);
-    assert!(rel_err(&f.lambda, &expected) < 1e-12);
-    assert!(rel_err(&f.lambda_locked, &expected) < 1e-12);
+    assert!(rel_err(&f.lambda(), &expected) < 1e-12);
+    assert!(rel_err(&f.lambda_locked(), &expected) < 1e-12);
     assert_eq!(f.reward(1e-6), 0.0);
 }
 
@@ -103,8 +103,8 @@ fn planar_pendulum_leg_matches_the_hand_computation() {
     let zz = m + mb;
     let expected = Matrix3::from_diagonal(&Vector3::new(free_x, yy, zz));
     let expected_l = Matrix3::from_diagonal(&Vector3::new(locked_x, yy, zz));
-    assert!(rel_err(&f.lambda, &expected) < 1e-12, "{}", f.lambda);
-    assert!(rel_err(&f.lambda_locked, &expected_l) < 1e-12, "{}", f.lambda_locked);
+    assert!(rel_err(&f.lambda(), &expected) < 1e-12, "{}", f.lambda());
+    assert!(rel_err(&f.lambda_locked(), &expected_l) < 1e-12, "{}", f.lambda_locked());
     // Only x is mitigated, so Ξ = diag(1 − Λ_xx/Λ_L,xx, 0, 0) and ξ = det Ξ = 0.
     let xi_mat = f.mitigation_matrix();
     assert!((xi_mat[(0, 0)] - (1.0 - free_x / locked_x)).abs() < 1e-12);
@@ -137,8 +137,8 @@ fn cartesian_leg_has_the_closed_form_xi() {
         let expected = per_axis.powi(3);
         assert!((f.xi - expected).abs() <= 1e-12 * expected.max(1e-300), "{} vs {expected}", f.xi);
         let lam = m + mb * a / (mb + a);
-        assert!(rel_err(&f.lambda, &(Matrix3::identity() * lam)) < 1e-12);
-        assert!(rel_err(&f.lambda_locked, &(Matrix3::identity() * (m + mb))) < 1e-12);
+        assert!(rel_err(&f.lambda(), &(Matrix3::identity() * lam)) < 1e-12);
+        assert!(rel_err(&f.lambda_locked(), &(Matrix3::identity() * (m + mb))) < 1e-12);
     }
 }
 
@@ -168,8 +168,8 @@ fn imf_is_invariant_under_base_coordinate_change() {
         let h2 = t.transpose() * &h * &t;
         let h2 = (&h2 + h2.transpose()) * 0.5;
         let g = impact_mitigation_factor(&h2, &(&j * &t)).unwrap();
-        assert!(rel_err(&g.lambda, &f.lambda) < 1e-9);
-        assert!(rel_err(&g.lambda_locked, &f.lambda_locked) < 1e-9);
+        assert!(rel_err(&g.lambda(), &f.lambda()) < 1e-9);
+        assert!(rel_err(&g.lambda_locked(), &f.lambda_locked()) < 1e-9);
         assert!((g.xi - f.xi).abs() < 1e-9 * f.xi + 1e-15, "{} vs {}", g.xi, f.xi);
     }
 }
@@ -187,7 +187,7 @@ fn xi_falls_strictly_with_armature_and_vanishes_when_huge() {
     }
     let huge = impact_mitigation_factor(&with_armature(&h, 1e9), &j).unwrap();
     assert!(huge.xi < 1e-20, "xi = {}", huge.xi);
-    assert!(rel_err(&huge.lambda, &huge.lambda_locked) < 1e-6);
+    assert!(rel_err(&huge.lambda(), &huge.lambda_locked()) < 1e-6);
 }
 
 #[test]
@@ -199,14 +199,14 @@ fn xi_is_in_unit_interval_and_matches_the_paper_formula() {
         let f = impact_mitigation_factor(&h, &j).unwrap();
         assert!((0.0..1.0).contains(&f.xi), "case {k}: xi = {}", f.xi);
         let (lam, lam_l, xi) = naive(&h, &j);
-        assert!(rel_err(&f.lambda, &lam) < 1e-9, "case {k}");
-        assert!(rel_err(&f.lambda_locked, &lam_l) < 1e-9, "case {k}");
+        assert!(rel_err(&f.lambda(), &lam) < 1e-9, "case {k}");
+        assert!(rel_err(&f.lambda_locked(), &lam_l) < 1e-9, "case {k}");
         assert!((f.xi - xi).abs() < 1e-9 * xi.abs().max(1e-6), "case {k}: {} vs {xi}", f.xi);
         // det Ξ from the mitigation matrix agrees too.
         assert!((f.mitigation_matrix().determinant() - f.xi).abs() < 1e-8);
         // Λ ≤ Λ_L: the locked inertia dominates (its eigenvalues bound Λ's from above).
-        let diff = f.lambda_locked - f.lambda;
-        assert!(diff.symmetric_eigenvalues().min() > -1e-9 * f.lambda_locked.norm());
+        let diff = f.lambda_locked() - f.lambda();
+        assert!(diff.symmetric_eigenvalues().min() > -1e-9 * f.lambda_locked().norm());
     }
 }
 
@@ -215,7 +215,7 @@ fn reward_is_minus_log_one_minus_xi_with_a_floor() {
     assert_eq!(imf_reward(0.0, 1e-6), 0.0);
     assert!((imf_reward(0.5, 1e-6) - 2f64.ln()).abs() < 1e-15);
     assert!((imf_reward(1.0 - 1e-9, 1e-6) - 1e6f64.ln()).abs() < 1e-12);
-    let f = FootImf { lambda: Matrix3::identity(), lambda_locked: Matrix3::identity(), xi: 0.75 };
+    let f = FootImf { mobility: Matrix3::identity(), locked_mobility: Matrix3::identity(), xi: 0.75 };
     assert!((f.reward(1e-3) - 4f64.ln()).abs() < 1e-15);
 }
 

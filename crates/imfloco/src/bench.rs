@@ -85,78 +85,132 @@ pub fn imf(scene: &Path, iters: usize) -> Result<()> {
     Ok(())
 }
 
-/// Control steps per second of `steps` steps of `n` worlds: the full environment (with or
-/// without the IMF term) against a raw `mj_step` loop over the same model and substeps.
+/// Control steps per second of `n` worlds: the full environment (with and without the IMF
+/// term) against a raw `mj_step` loop over the same model and substeps. The three run in
+/// alternation for `rounds` rounds of `steps` steps; medians are reported.
 pub fn env(config: Option<&Path>, sizes: &[usize], steps: usize) -> Result<()> {
     let base = match config {
         Some(p) => task::TaskConfig::from_file(p).map_err(anyhow::Error::msg)?,
         None => task::TaskConfig::default(),
     };
+    let rounds = 5;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    println!("bench env: {} control steps per case after 10 warm-up steps, {cores} cores, decimation {}", steps, base.sim.decimation);
-    println!("{:>6} {:>8} {:>14} {:>14} {:>14} {:>9} {:>9} {:>10}", "worlds", "threads", "raw mj_step", "env, no IMF", "env + IMF", "no IMF", "+ IMF", "IMF cost");
-    let run = |n: usize, threads: usize| -> Result<[f64; 3]> {
-        let mut cfg = base.clone();
-        cfg.env.num_worlds = n;
-        cfg.sim.threads = threads;
-        let mut without = cfg.clone();
-        without.rewards.weights.insert("imf".into(), 0.0);
-        let mut with = cfg.clone();
-        let w = with.rewards.weights.get("imf").copied().unwrap_or(0.0);
-        with.rewards.weights.insert("imf".into(), if w == 0.0 { task::config::IMF_WEIGHT_HAND_CRAFTED_FLAT } else { w });
-        let raw = raw_rate(&without, steps)?;
-        Ok([raw, env_rate(without, steps)?, env_rate(with, steps)?])
-    };
+    println!(
+        "bench env: {} worlds' control steps per second, median of {rounds} alternating rounds of {steps} steps, {cores} cores, decimation {}",
+        base.robot.model.display(),
+        base.sim.decimation
+    );
+    println!(
+        "{:>6} {:>7} {:>13} {:>13} {:>13} {:>8} {:>8} {:>9}",
+        "worlds", "threads", "raw mj_step", "env, no IMF", "env + IMF", "no IMF", "+ IMF", "IMF cost"
+    );
+    let mut one_thread = std::collections::HashMap::new();
     for &n in sizes {
         for threads in [1, cores].into_iter().collect::<std::collections::BTreeSet<_>>() {
-            let [raw, plain, imf] = run(n, threads)?;
+            let mut cfg = base.clone();
+            cfg.env.num_worlds = n;
+            cfg.sim.threads = threads;
+            let mut without = cfg.clone();
+            without.rewards.weights.insert("imf".into(), 0.0);
+            let mut with = cfg.clone();
+            let w = with.rewards.weights.get("imf").copied().unwrap_or(0.0);
+            let w = if w == 0.0 { task::config::IMF_WEIGHT_HAND_CRAFTED_FLAT } else { w };
+            with.rewards.weights.insert("imf".into(), w);
+            let mut raw = RawWorlds::new(&without)?;
+            let mut plain = EnvRun::new(without)?;
+            let mut imf = EnvRun::new(with)?;
+            let (mut r, mut p, mut i) = (Vec::new(), Vec::new(), Vec::new());
+            for _ in 0..rounds {
+                r.push(raw.rate(steps));
+                p.push(plain.rate(steps));
+                i.push(imf.rate(steps));
+            }
+            let (r, p, i) = (median(r), median(p), median(i));
+            if threads == 1 {
+                one_thread.insert(n, p);
+            }
+            let scaling =
+                one_thread.get(&n).filter(|_| threads > 1).map(|s| format!("   {:.2}x over 1 thread", p / s));
             println!(
-                "{n:>6} {threads:>8} {raw:>12.0}/s {plain:>12.0}/s {imf:>12.0}/s {:>8.2}x {:>8.2}x {:>9.1}%",
-                plain / raw,
-                imf / raw,
-                100.0 * (1.0 / imf - 1.0 / plain) * plain,
+                "{n:>6} {threads:>7} {r:>11.0}/s {p:>11.0}/s {i:>11.0}/s {:>7.2}x {:>7.2}x {:>8.1}%{}",
+                p / r,
+                i / r,
+                100.0 * (p / i - 1.0),
+                scaling.unwrap_or_default()
             );
         }
     }
-    println!("columns: control steps/s (worlds × steps / wall s); ratios to the raw loop; IMF cost = extra time per env step");
+    println!(
+        "ratios: to the raw loop in the same run; IMF cost: extra time of an env step with the IMF term"
+    );
     Ok(())
 }
 
-fn env_rate(cfg: task::TaskConfig, steps: usize) -> Result<f64> {
-    use task::VecEnv;
-    let n = cfg.env.num_worlds;
-    let mut env = task::LocomotionEnv::new(cfg).map_err(anyhow::Error::msg)?;
-    let actions = vec![0.0f32; n * env.num_actions()];
-    for _ in 0..10 {
-        env.step(&actions);
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+struct EnvRun {
+    env: task::LocomotionEnv,
+    actions: Vec<f32>,
+}
+
+impl EnvRun {
+    fn new(cfg: task::TaskConfig) -> Result<Self> {
+        use task::VecEnv;
+        let mut env = task::LocomotionEnv::new(cfg).map_err(anyhow::Error::msg)?;
+        let actions = vec![0.0f32; env.num_envs() * env.num_actions()];
+        for _ in 0..10 {
+            env.step(&actions);
+        }
+        Ok(Self { env, actions })
     }
-    let start = Instant::now();
-    for _ in 0..steps {
-        env.step(&actions);
+
+    fn rate(&mut self, steps: usize) -> f64 {
+        use task::VecEnv;
+        let start = Instant::now();
+        for _ in 0..steps {
+            self.env.step(&self.actions);
+        }
+        (self.env.num_envs() * steps) as f64 / start.elapsed().as_secs_f64()
     }
-    Ok((n * steps) as f64 / start.elapsed().as_secs_f64())
 }
 
 /// The same worlds stepped by `mj_step` alone, holding the default pose.
-fn raw_rate(cfg: &task::TaskConfig, steps: usize) -> Result<f64> {
-    let env = task::LocomotionEnv::new(cfg.clone()).map_err(anyhow::Error::msg)?;
-    let mut worlds = env.worlds;
-    let robot = &worlds.robot;
-    let stand = robot.keyframe(&cfg.robot.default_pose).context("no default pose")?;
-    let targets: Vec<f64> = robot.actuators.iter().map(|&j| stand[robot.joints[j].qpos_adr]).collect();
-    let decimation = cfg.sim.decimation;
-    let mut unit = vec![(); worlds.len()];
-    let mut go = |worlds: &mut sim::Worlds, count: usize| {
-        worlds.par_for_each(&mut unit, |_, w, _| {
-            let d = w.dynamics.data_mut();
-            d.ctrl_mut().copy_from_slice(&targets);
-            for _ in 0..count * decimation {
-                d.step();
-            }
-        })
-    };
-    go(&mut worlds, 10);
-    let start = Instant::now();
-    go(&mut worlds, steps);
-    Ok((worlds.len() * steps) as f64 / start.elapsed().as_secs_f64())
+struct RawWorlds {
+    worlds: sim::Worlds,
+    targets: Vec<f64>,
+    decimation: usize,
+}
+
+impl RawWorlds {
+    fn new(cfg: &task::TaskConfig) -> Result<Self> {
+        let env = task::LocomotionEnv::new(cfg.clone()).map_err(anyhow::Error::msg)?;
+        let worlds = env.worlds;
+        let robot = &worlds.robot;
+        let stand = robot.keyframe(&cfg.robot.default_pose).context("no default pose")?;
+        let targets = robot.actuators.iter().map(|&j| stand[robot.joints[j].qpos_adr]).collect();
+        let mut raw = Self { worlds, targets, decimation: cfg.sim.decimation };
+        raw.rate(10);
+        Ok(raw)
+    }
+
+    /// Lockstep like the environment: every control step, each world takes `decimation`
+    /// physics steps.
+    fn rate(&mut self, steps: usize) -> f64 {
+        let (targets, decimation) = (&self.targets, self.decimation);
+        let mut unit = vec![(); self.worlds.len()];
+        let start = Instant::now();
+        for _ in 0..steps {
+            self.worlds.par_for_each(&mut unit, |_, w, _| {
+                let d = w.dynamics.data_mut();
+                d.ctrl_mut().copy_from_slice(targets);
+                for _ in 0..decimation {
+                    d.step();
+                }
+            });
+        }
+        (self.worlds.len() * steps) as f64 / start.elapsed().as_secs_f64()
+    }
 }

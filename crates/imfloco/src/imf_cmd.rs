@@ -164,7 +164,7 @@ fn batch(args: &ImfArgs, cases: &Path, dir: &Path) -> Result<ExitCode> {
         let row = match result {
             Ok(f) => {
                 ok += 1;
-                json!({"id": id, "xi": f.xi, "Lambda": matrix_json(&f.lambda), "Lambda_L": matrix_json(&f.lambda_locked), "reward": f.reward(args.epsilon)})
+                json!({"id": id, "xi": f.xi, "Lambda": matrix_json(&f.lambda()), "Lambda_L": matrix_json(&f.lambda_locked()), "reward": f.reward(args.epsilon)})
             }
             Err(e) => {
                 bad += 1;

@@ -189,7 +189,7 @@ impl<M: ModelType> Dynamics<M> {
             self.point_jacobian(self.feet[k]);
             self.feet_jac[3 * nv * k..3 * nv * (k + 1)].copy_from_slice(&self.jac);
         }
-        out.resize(nf, FootImf { lambda: Default::default(), lambda_locked: Default::default(), xi: 0.0 });
+        out.resize(nf, FootImf::default());
         self.ws.feet(&self.feet_jac, out).map_err(|e| SimError::Imf(e.to_string()))
     }
 

@@ -94,7 +94,7 @@ fn lambda_agrees_with_mujocos_own_factorisation() {
         d.set_qpos(&random_qpos(&r, &mut rng)).unwrap();
         d.factor(None).unwrap();
         for f in &r.feet {
-            let ours = d.point_imf(f.point).unwrap().lambda;
+            let ours = d.point_imf(f.point).unwrap().lambda();
             let theirs = d.lambda_via_solve_m(f.point);
             let scale = ours.norm();
             for i in 0..3 {

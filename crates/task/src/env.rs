@@ -85,6 +85,7 @@ pub struct WorldTask {
     /// Sum of each active term over the current episode.
     pub episode_sums: Vec<f64>,
     per_term: Vec<f64>,
+    term_names: Vec<&'static str>,
     pub level: usize,
     pub column: usize,
     spawn: Vector3<f64>,
@@ -99,6 +100,13 @@ pub struct WorldTask {
     /// The finished episode's term sums and length, when this step ended one.
     pub finished: Option<(Vec<f64>, usize)>,
     scratch: Scratch,
+}
+
+impl WorldTask {
+    /// The weighted value of a reward term at the last step (None if the term is inactive).
+    pub fn per_term_value(&self, name: &str) -> Option<f64> {
+        self.term_names.iter().position(|n| *n == name).map(|k| self.per_term[k])
+    }
 }
 
 /// The environment.
@@ -154,6 +162,7 @@ impl LocomotionEnv {
                 episode_steps: 0,
                 episode_sums: vec![0.0; table.names().len()],
                 per_term: vec![0.0; table.names().len()],
+                term_names: table.names().to_vec(),
                 level: (i / columns) % (cfg.env.max_initial_level.min(levels - 1) + 1),
                 column: i % columns,
                 spawn: Vector3::zeros(),
@@ -406,11 +415,15 @@ fn reset_world(
         }
         let [x, y, _] = t.tile_center(task.level, task.column);
         task.spawn = Vector3::new(x, y, 0.0);
+    } else {
+        task.spawn = Vector3::zeros();
     }
     let rng = &mut world.rng;
     let off = env.reset_xy_offset;
     let (dx, dy) = if off > 0.0 { (rng.gen_range(-off..off), rng.gen_range(-off..off)) } else { (0.0, 0.0) };
     let (x, y) = (task.spawn.x + dx, task.spawn.y + dy);
+    // The curriculum measures the distance walked from where the world actually started.
+    task.spawn = Vector3::new(x, y, 0.0);
     let mut qpos = layout.default_qpos.clone();
     qpos[0] = x;
     qpos[1] = y;
@@ -482,7 +495,14 @@ fn contacts<M: sim::mujoco_rs::wrappers::mj_model::traits::ModelType>(
     (undesired, terminal)
 }
 
-fn step_world(cfg: &TaskConfig, layout: &Layout, terrain: Option<&Terrain>, table: &RewardTable, world: &mut World, task: &mut WorldTask) {
+fn step_world(
+    cfg: &TaskConfig,
+    layout: &Layout,
+    terrain: Option<&Terrain>,
+    table: &RewardTable,
+    world: &mut World,
+    task: &mut WorldTask,
+) {
     let dt = cfg.sim.control_dt();
     task.finished = None;
     task.blew_up = false;
@@ -587,7 +607,8 @@ fn step_world(cfg: &TaskConfig, layout: &Layout, terrain: Option<&Terrain>, tabl
     task.last_actions.copy_from_slice(&task.actions);
     task.last_dof_vel.copy_from_slice(&sc.dof_vel);
 
-    task.terminated = (cfg.termination.on_contact && terminal_contact) || base.tilt() > cfg.termination.max_tilt;
+    task.terminated =
+        (cfg.termination.on_contact && terminal_contact) || base.tilt() > cfg.termination.max_tilt;
     task.timeout = task.episode_steps as f64 * dt >= cfg.env.episode_length_s - 1e-9;
     if task.command_clock >= cfg.commands.resampling_time {
         task.command = sample_command(cfg, world);
@@ -614,7 +635,14 @@ fn position_stage(table: &RewardTable, world: &mut World) {
 }
 
 /// Observations at the current state (after a reset).
-fn observe(cfg: &TaskConfig, layout: &Layout, terrain: Option<&Terrain>, table: &RewardTable, world: &mut World, task: &mut WorldTask) {
+fn observe(
+    cfg: &TaskConfig,
+    layout: &Layout,
+    terrain: Option<&Terrain>,
+    table: &RewardTable,
+    world: &mut World,
+    task: &mut WorldTask,
+) {
     position_stage(table, world);
     write_amp_state(layout, terrain, world, task);
     write_policy_obs(cfg, layout, world, task);

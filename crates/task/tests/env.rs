@@ -247,3 +247,128 @@ fn energy_metrics_of_a_known_power_history() {
     assert!((acc.speed_rmse() - 0.5).abs() < 1e-12);
     assert!(cost_of_transport(10.0, 6.7, 0.0).is_nan());
 }
+
+#[test]
+fn the_papers_configs_parse_with_the_papers_weights() {
+    let dir = std::path::Path::new(ROOT).join("configs");
+    let load = |name: &str| TaskConfig::from_file(&dir.join(format!("{name}.toml"))).unwrap();
+    let w = |c: &TaskConfig, k: &str| c.rewards.weights.get(k).copied().unwrap_or(0.0);
+    for terrain in ["flat", "rough"] {
+        let hand = load(&format!("hand_crafted_{terrain}"));
+        let hand_imf = load(&format!("hand_crafted_imf_{terrain}"));
+        let amp = load(&format!("amp_{terrain}"));
+        let amp_imf = load(&format!("amp_imf_{terrain}"));
+        for (k, v) in task::config::HAND_CRAFTED_WEIGHTS {
+            assert_eq!(w(&hand, k), v);
+            assert_eq!(w(&hand_imf, k), v);
+        }
+        assert_eq!(w(&hand, "imf"), 0.0);
+        let expected = if terrain == "flat" { 0.15 } else { 1.5 };
+        assert_eq!(w(&hand_imf, "imf"), expected);
+        assert_eq!((w(&amp, "task_lin_vel"), w(&amp, "task_ang_vel"), w(&amp, "imf")), (2.5, 1.5, 0.0));
+        assert_eq!(w(&amp_imf, "imf"), 10.0);
+        assert_eq!(amp.observations.policy, PolicyObservation::Amp);
+        assert_eq!(hand.terrain.kind == sim::TerrainKind::Rough, terrain == "rough");
+    }
+    let err = TaskConfig::from_toml("[sim]\ntimestep = -1.0\n").unwrap_err();
+    assert!(err.contains("sim.timestep"), "{err}");
+    let err = TaskConfig::from_toml("[sim]\ntimstep = 0.01\n").unwrap_err();
+    assert!(err.contains("timstep"), "{err}");
+}
+
+#[test]
+fn episodes_time_out_apart_from_terminations() {
+    let mut cfg = config(2);
+    cfg.env.episode_length_s = 0.1; // 5 control steps
+    let mut env = LocomotionEnv::new(cfg).unwrap();
+    let zeros = vec![0.0f32; 2 * 12];
+    for k in 1..=5 {
+        let s = env.step(&zeros);
+        assert_eq!(s.timeouts.to_vec(), vec![k == 5; 2]);
+        assert_eq!(s.dones, s.timeouts);
+    }
+    let finished = env.tasks[0].finished.as_ref().unwrap();
+    assert_eq!(finished.1, 5);
+    assert_eq!(env.tasks[0].episode_steps, 0, "the world was reset");
+}
+
+#[test]
+fn curriculum_moves_worlds_up_and_down_the_levels() {
+    let mut cfg = config(2);
+    cfg.terrain.kind = sim::TerrainKind::Rough;
+    cfg.terrain.levels = 4;
+    cfg.terrain.columns = 2;
+    cfg.env.max_initial_level = 0;
+    cfg.env.episode_length_s = 0.5; // 25 control steps
+    cfg.env.reset_base_velocity = 0.0;
+    cfg.commands.lin_vel_x = [1.0, 1.0];
+    cfg.commands.lin_vel_y = [0.0, 0.0];
+    cfg.commands.ang_vel_yaw = [0.0, 0.0];
+    let mut env = LocomotionEnv::new(cfg).unwrap();
+    assert_eq!((env.tasks[0].level, env.tasks[1].level), (0, 0));
+    for _ in 0..24 {
+        env.step(&[0.0; 24]);
+    }
+    // World 0 "walked" 3 m (more than half a 4 m tile) by the time-out: up a level. World 1
+    // stood: it stays at level 0, the lowest.
+    env.worlds.worlds[0].dynamics.data_mut().qpos_mut()[0] += 3.0;
+    env.step(&[0.0; 24]);
+    assert_eq!((env.tasks[0].level, env.tasks[1].level), (1, 0));
+    // Standing still under a 1 m/s command for a whole episode (walked < half of 0.5 m): down.
+    for _ in 0..25 {
+        env.step(&[0.0; 24]);
+    }
+    assert_eq!(env.tasks[0].level, 0);
+}
+
+#[test]
+fn domain_randomisation_draws_model_variants_deterministically() {
+    let mut cfg = config(16);
+    cfg.domain_rand.enabled = true;
+    let env = LocomotionEnv::new(cfg.clone()).unwrap();
+    let friction = |e: &LocomotionEnv| -> Vec<f64> {
+        e.worlds.worlds.iter().map(|w| w.dynamics.data().model().geom_friction()[0][0]).collect()
+    };
+    let masses = |e: &LocomotionEnv| -> Vec<f64> {
+        e.worlds
+            .worlds
+            .iter()
+            .map(|w| w.dynamics.data().model().body_mass()[e.worlds.robot.base_body])
+            .collect()
+    };
+    let f = friction(&env);
+    assert!(f.iter().any(|v| (v - f[0]).abs() > 1e-6), "all worlds got the same friction");
+    assert!(f.iter().all(|v| (0.5..=1.25).contains(v) || (v - 1.0).abs() < 1e-12));
+    assert!(masses(&env).iter().all(|m| (3.1..=4.6).contains(m)));
+    let again = LocomotionEnv::new(cfg.clone()).unwrap();
+    assert_eq!(friction(&again), f);
+    cfg.domain_rand.enabled = false;
+    let nominal = LocomotionEnv::new(cfg).unwrap();
+    assert!(friction(&nominal).iter().all(|v| *v == friction(&nominal)[0]));
+}
+
+#[test]
+fn imf_term_uses_each_worlds_feet() {
+    let mut cfg = config(3);
+    cfg.rewards.weights.insert("imf".into(), 1.0);
+    cfg.env.reset_base_velocity = 0.0;
+    let mut env = LocomotionEnv::new(cfg.clone()).unwrap();
+    env.step(&[0.0; 36]);
+    let k = env.reward_names().iter().position(|n| *n == "imf").unwrap();
+    for t in &env.tasks {
+        assert!(t.metrics.xi.iter().all(|x| (0.0..1.0).contains(x) && *x > 0.0), "{:?}", t.metrics.xi);
+        let mean: f64 = t.metrics.xi.iter().map(|x| -(1.0 - x).ln()).sum::<f64>() / 4.0;
+        assert!((t.episode_sums[k] - 0.02 * mean).abs() < 1e-12);
+    }
+    // Counting swing feet only: a robot standing on all four feet earns nothing.
+    cfg.rewards.imf_feet = task::config::ImfFeet::Swing;
+    let mut env = LocomotionEnv::new(cfg).unwrap();
+    for _ in 0..30 {
+        env.step(&[0.0; 36]);
+    }
+    for t in &env.tasks {
+        if t.metrics.contact.iter().all(|c| *c) {
+            assert_eq!(t.per_term_value("imf"), Some(0.0));
+        }
+    }
+}
