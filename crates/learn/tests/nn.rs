@@ -1,0 +1,178 @@
+//! Every engine gradient against central finite differences, in f64.
+
+use learn::nn::{
+    Activation, Adam, Mlp, clip_grad_norm, fast_exp, gradient_penalty, read_tensor, write_tensors,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// L = Σ c ⊙ net(x) for fixed random c.
+fn loss(net: &mut Mlp<f64>, x: &[f64], batch: usize, c: &[f64]) -> f64 {
+    net.forward(x, batch).iter().zip(c).map(|(y, c)| y * c).sum()
+}
+
+fn check_gradients(hidden: Activation, output: Activation) {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let sizes = [5, 7, 6, 3];
+    let batch = 4;
+    let mut net = Mlp::<f64>::new(&sizes, hidden, output, &mut rng);
+    let x: Vec<f64> = (0..batch * 5).map(|_| rng.gen_range(-1.5..1.5)).collect();
+    let c: Vec<f64> = (0..batch * 3).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    net.zero_grad();
+    loss(&mut net, &x, batch, &c);
+    let dx = net.backward(&c).to_vec();
+    let eps = 1e-6;
+    let rel = |a: f64, b: f64| (a - b).abs() / (a.abs() + b.abs()).max(1e-6);
+    for l in 0..net.num_layers() {
+        for k in 0..net.weights[l].len() {
+            let w0 = net.weights[l][k];
+            net.weights[l][k] = w0 + eps;
+            let up = loss(&mut net, &x, batch, &c);
+            net.weights[l][k] = w0 - eps;
+            let down = loss(&mut net, &x, batch, &c);
+            net.weights[l][k] = w0;
+            let fd = (up - down) / (2.0 * eps);
+            assert!(
+                rel(fd, net.grad_weights[l][k]) < 1e-6,
+                "{hidden:?}/{output:?} W{l}[{k}]: {fd} vs {}",
+                net.grad_weights[l][k]
+            );
+        }
+        for k in 0..net.biases[l].len() {
+            let b0 = net.biases[l][k];
+            net.biases[l][k] = b0 + eps;
+            let up = loss(&mut net, &x, batch, &c);
+            net.biases[l][k] = b0 - eps;
+            let down = loss(&mut net, &x, batch, &c);
+            net.biases[l][k] = b0;
+            let fd = (up - down) / (2.0 * eps);
+            assert!(rel(fd, net.grad_biases[l][k]) < 1e-6, "b{l}[{k}]: {fd} vs {}", net.grad_biases[l][k]);
+        }
+    }
+    let mut xp = x.clone();
+    for k in 0..x.len() {
+        xp[k] = x[k] + eps;
+        let up = loss(&mut net, &xp, batch, &c);
+        xp[k] = x[k] - eps;
+        let down = loss(&mut net, &xp, batch, &c);
+        xp[k] = x[k];
+        assert!(rel((up - down) / (2.0 * eps), dx[k]) < 1e-6, "dx[{k}]");
+    }
+}
+
+#[test]
+fn elu_network_gradients_match_finite_differences() {
+    check_gradients(Activation::Elu, Activation::Identity);
+}
+
+#[test]
+fn leaky_relu_network_gradients_match_finite_differences() {
+    check_gradients(Activation::LeakyRelu, Activation::Identity);
+}
+
+#[test]
+fn elu_output_and_identity_hidden_gradients_match_finite_differences() {
+    check_gradients(Activation::Identity, Activation::Elu);
+}
+
+#[test]
+fn gradient_penalty_and_its_parameter_gradient_match_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let (sizes, batch, w) = ([6, 9, 7, 1], 5, 10.0);
+    let mut net = Mlp::<f64>::new(&sizes, Activation::LeakyRelu, Activation::Identity, &mut rng);
+    let x: Vec<f64> = (0..batch * 6).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    // The penalty against its definition: w · mean ‖∂D/∂x‖², ∂D/∂x by backprop of D itself.
+    net.forward(&x, batch);
+    net.zero_grad();
+    let input_grad = net.backward(&vec![1.0; batch]).to_vec();
+    let direct = w * input_grad.iter().map(|g| g * g).sum::<f64>() / batch as f64;
+    let gp = |net: &mut Mlp<f64>| {
+        net.forward(&x, batch);
+        gradient_penalty(net, w)
+    };
+    net.zero_grad();
+    let value = gp(&mut net);
+    assert!((value - direct).abs() < 1e-12 * direct, "{value} vs {direct}");
+    let analytic = net.grad_weights.clone();
+    let eps = 1e-6;
+    for l in 0..net.num_layers() {
+        for k in 0..net.weights[l].len() {
+            let w0 = net.weights[l][k];
+            net.weights[l][k] = w0 + eps;
+            let mut scratch = net.clone();
+            let up = gp(&mut scratch);
+            net.weights[l][k] = w0 - eps;
+            let mut scratch = net.clone();
+            let down = gp(&mut scratch);
+            net.weights[l][k] = w0;
+            let fd = (up - down) / (2.0 * eps);
+            let a = analytic[l][k];
+            assert!((fd - a).abs() <= 1e-6 * (fd.abs() + a.abs()).max(1e-4), "GP W{l}[{k}]: {fd} vs {a}");
+        }
+    }
+    // Biases do not enter ∂D/∂x: their penalty gradient is zero.
+    assert!(net.grad_biases.iter().flatten().all(|g| *g == 0.0));
+}
+
+#[test]
+fn f32_engine_matches_f64() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let sizes = [56, 512, 256, 128, 12];
+    let mut net64 = Mlp::<f64>::new(&sizes, Activation::Elu, Activation::Identity, &mut rng);
+    let mut net32 = Mlp::<f32>::new(&sizes, Activation::Elu, Activation::Identity, &mut rng);
+    for l in 0..net64.num_layers() {
+        net32.weights[l] = net64.weights[l].iter().map(|v| *v as f32).collect();
+        net32.biases[l] = net64.biases[l].iter().map(|v| *v as f32).collect();
+    }
+    let batch = 300;
+    let x: Vec<f64> = (0..batch * 56).map(|_| rng.gen_range(-2.0..2.0)).collect();
+    let x32: Vec<f32> = x.iter().map(|v| *v as f32).collect();
+    let y64 = net64.forward(&x, batch).to_vec();
+    let y32 = net32.forward(&x32, batch).to_vec();
+    let err = y64.iter().zip(&y32).map(|(a, b)| (a - f64::from(*b)).abs()).fold(0.0, f64::max);
+    assert!(err < 1e-4, "max |f32 − f64| = {err}");
+}
+
+#[test]
+fn fast_exp_is_accurate() {
+    let mut worst: f64 = 0.0;
+    for k in -8000..8000 {
+        let x = k as f32 * 0.01;
+        let (a, b) = (fast_exp(x) as f64, (x as f64).exp());
+        worst = worst.max((a - b).abs() / b);
+    }
+    assert!(worst < 5e-7, "relative error {worst}");
+}
+
+#[test]
+fn adam_minimises_a_quadratic_and_clipping_bounds_the_norm() {
+    let mut p = vec![3.0f64, -2.0, 0.5];
+    let mut adam = Adam::new(0.05);
+    for _ in 0..2000 {
+        let g: Vec<f64> = p.iter().map(|v| 2.0 * v).collect();
+        adam.step(vec![(p.as_mut_slice(), g.as_slice())]);
+    }
+    assert!(p.iter().all(|v| v.abs() < 1e-3), "{p:?}");
+    let (mut a, mut b) = (vec![3.0f64, 4.0], vec![12.0f64]);
+    let norm = clip_grad_norm(&mut [a.as_mut_slice(), b.as_mut_slice()], 1.0);
+    assert!((norm - 13.0).abs() < 1e-12);
+    let after = (a[0] * a[0] + a[1] * a[1] + b[0] * b[0]).sqrt();
+    assert!((after - 1.0).abs() < 1e-6);
+}
+
+#[test]
+fn save_and_load_round_trip_and_check_shapes() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let net = Mlp::<f32>::new(&[4, 8, 2], Activation::Elu, Activation::Identity, &mut rng);
+    let bytes = write_tensors(&net.tensors()).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut other = Mlp::<f32>::new(&[4, 8, 2], Activation::Elu, Activation::Identity, &mut rng);
+    other.load_tensors("", &st).unwrap();
+    assert_eq!(other.weights, net.weights);
+    assert_eq!(other.biases, net.biases);
+    let mut wrong = Mlp::<f32>::new(&[4, 9, 2], Activation::Elu, Activation::Identity, &mut rng);
+    let err = wrong.load_tensors("", &st).unwrap_err();
+    assert!(err.contains("0.weight") && err.contains("[8, 4]"), "{err}");
+    let mut missing = vec![0.0f32; 3];
+    assert!(read_tensor(&st, "actor.0.weight", &[3], &mut missing).unwrap_err().contains("missing"));
+}
