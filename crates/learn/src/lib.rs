@@ -1,1 +1,7 @@
+//! Learning for imfloco: the MLP engine, PPO (rsl_rl's), and AMP's discriminator — all behind
+//! the one environment interface `task::VecEnv`; nothing here touches MuJoCo.
+
+pub mod amp;
 pub mod nn;
+pub mod normalizer;
+pub mod ppo;

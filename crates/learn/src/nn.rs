@@ -481,23 +481,50 @@ pub fn read_tensor<T: Real>(
     Ok(())
 }
 
-/// Writes named tensors to a safetensors buffer.
-pub fn write_tensors<T: Real>(tensors: &[(String, Vec<usize>, &[T])]) -> Result<Vec<u8>, String> {
-    let bytes: Vec<Vec<u8>> = tensors
+/// A tensor's values for [`write_tensors`].
+#[derive(Debug, Clone, Copy)]
+pub enum TensorData<'a> {
+    F32(&'a [f32]),
+    F64(&'a [f64]),
+}
+
+impl<'a> From<&'a [f32]> for TensorData<'a> {
+    fn from(v: &'a [f32]) -> Self {
+        Self::F32(v)
+    }
+}
+
+impl<'a> From<&'a [f64]> for TensorData<'a> {
+    fn from(v: &'a [f64]) -> Self {
+        Self::F64(v)
+    }
+}
+
+/// Writes named tensors (name, shape, values) to a safetensors buffer.
+pub fn write_tensors(tensors: &[(String, Vec<usize>, TensorData)]) -> Result<Vec<u8>, String> {
+    let encoded: Vec<(safetensors::Dtype, Vec<u8>)> = tensors
         .iter()
         .map(|(_, _, data)| {
-            let mut b = Vec::with_capacity(data.len() * std::mem::size_of::<T>());
-            data.iter().for_each(|v| v.to_le_bytes(&mut b));
-            b
+            let mut b = Vec::new();
+            match data {
+                TensorData::F32(v) => {
+                    v.iter().for_each(|x| Real::to_le_bytes(*x, &mut b));
+                    (safetensors::Dtype::F32, b)
+                }
+                TensorData::F64(v) => {
+                    v.iter().for_each(|x| Real::to_le_bytes(*x, &mut b));
+                    (safetensors::Dtype::F64, b)
+                }
+            }
         })
         .collect();
     let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
         .iter()
-        .zip(&bytes)
-        .map(|((name, shape, _), b)| {
-            safetensors::tensor::TensorView::new(T::DTYPE, shape.clone(), b)
+        .zip(&encoded)
+        .map(|((name, shape, _), (dtype, b))| {
+            safetensors::tensor::TensorView::new(*dtype, shape.clone(), b)
                 .map(|v| (name.clone(), v))
-                .map_err(|e| e.to_string())
+                .map_err(|e| format!("tensor '{name}': {e}"))
         })
         .collect::<Result<_, _>>()?;
     safetensors::serialize(views, None).map_err(|e| e.to_string())
@@ -547,7 +574,7 @@ impl Adam {
         self.t += 1;
         let (b1, b2) = (self.beta1, self.beta2);
         let step = self.lr * (1.0 - b2.powi(self.t as i32)).sqrt() / (1.0 - b1.powi(self.t as i32));
-        for (((p, g), m), v) in params.into_iter().map(|(p, g)| (p, g)).zip(&mut self.m).zip(&mut self.v) {
+        for (((p, g), m), v) in params.into_iter().zip(&mut self.m).zip(&mut self.v) {
             p.par_iter_mut()
                 .zip(g.par_iter())
                 .zip(m.par_iter_mut())
@@ -601,9 +628,9 @@ pub fn gradient_penalty<T: Real>(net: &mut Mlp<T>, weight: f64) -> f64 {
     // Backward: δ_0 = 2c g; for each hidden layer l: ∂W_l += u_lᵀ δ, ∂u_l = δ W_lᵀ, δ ← ∂u_l ⊙ m_l.
     let two_c = T::from_f64(2.0 * c);
     let mut delta: Vec<T> = v.iter().map(|g| *g * two_c).collect();
-    for l in 0..hidden {
+    for (l, u) in us.iter().enumerate() {
         let (n_in, width) = (net.sizes[l], net.sizes[l + 1]);
-        matmul(width, n_in, batch, &mut net.grad_weights[l], true, &us[l], (1, width), &delta, (n_in, 1));
+        matmul(width, n_in, batch, &mut net.grad_weights[l], true, u, (1, width), &delta, (n_in, 1));
         let mut du = vec![T::ZERO; batch * width];
         matmul(batch, width, n_in, &mut du, false, &delta, (n_in, 1), &net.weights[l], (1, n_in));
         for (d, z) in du.iter_mut().zip(&net.pre[l]) {

@@ -1,0 +1,86 @@
+//! Running mean and variance of observations (rsl_rl's empirical normalisation), saved with
+//! the policy.
+
+use crate::nn::read_tensor;
+
+/// Per-feature running mean and variance (Chan et al.'s parallel update, in f64).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Normalizer {
+    pub mean: Vec<f64>,
+    pub var: Vec<f64>,
+    pub count: f64,
+    /// Normalised values are clipped to ± this.
+    pub clip: f64,
+}
+
+impl Normalizer {
+    pub fn new(dim: usize) -> Self {
+        Self { mean: vec![0.0; dim], var: vec![1.0; dim], count: 0.0, clip: 5.0 }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// Folds in a batch of rows.
+    pub fn update(&mut self, rows: &[f32]) {
+        let d = self.dim();
+        let n = (rows.len() / d) as f64;
+        if n == 0.0 {
+            return;
+        }
+        let mut mean = vec![0.0; d];
+        for row in rows.chunks_exact(d) {
+            for (m, v) in mean.iter_mut().zip(row) {
+                *m += f64::from(*v) / n;
+            }
+        }
+        let mut var = vec![0.0; d];
+        for row in rows.chunks_exact(d) {
+            for ((s, v), m) in var.iter_mut().zip(row).zip(&mean) {
+                *s += (f64::from(*v) - m).powi(2) / n;
+            }
+        }
+        let total = self.count + n;
+        for k in 0..d {
+            let delta = mean[k] - self.mean[k];
+            let m2 = self.var[k] * self.count + var[k] * n + delta * delta * self.count * n / total;
+            self.mean[k] += delta * n / total;
+            self.var[k] = m2 / total;
+        }
+        self.count = total;
+    }
+
+    /// `(x − mean) / (std + 1e-8)`, clipped.
+    pub fn normalize(&self, rows: &[f32]) -> Vec<f32> {
+        let d = self.dim();
+        rows.chunks_exact(d)
+            .flat_map(|row| {
+                row.iter().enumerate().map(|(k, v)| {
+                    let z = (f64::from(*v) - self.mean[k]) / (self.var[k].sqrt() + 1e-8);
+                    z.clamp(-self.clip, self.clip) as f32
+                })
+            })
+            .collect()
+    }
+
+    /// Named f64 tensors (exact, so a resumed run normalises exactly as before).
+    pub fn tensors(&self, prefix: &str) -> Vec<(String, Vec<usize>, Vec<f64>)> {
+        let d = self.dim();
+        vec![
+            (format!("{prefix}mean"), vec![d], self.mean.clone()),
+            (format!("{prefix}var"), vec![d], self.var.clone()),
+            (format!("{prefix}count"), vec![1], vec![self.count]),
+        ]
+    }
+
+    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
+        let d = self.dim();
+        let mut count = [0.0f64];
+        read_tensor(st, &format!("{prefix}mean"), &[d], &mut self.mean)?;
+        read_tensor(st, &format!("{prefix}var"), &[d], &mut self.var)?;
+        read_tensor(st, &format!("{prefix}count"), &[1], &mut count)?;
+        self.count = count[0];
+        Ok(())
+    }
+}

@@ -1,0 +1,510 @@
+//! PPO as practitioners know it from rsl_rl: a Gaussian actor with a learned, state-independent
+//! log-std, a critic, GAE, the clipped surrogate and clipped value loss, an entropy bonus,
+//! an adaptive learning rate from the KL divergence, and gradient-norm clipping.
+
+use crate::nn::{Activation, Adam, Mlp, TensorData, clip_grad_norm, read_tensor, write_tensors};
+use crate::normalizer::Normalizer;
+use rand::Rng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// PPO settings; `Default` is rsl_rl's (and the paper's network sizes, Section VII).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PpoConfig {
+    pub actor_hidden: Vec<usize>,
+    pub critic_hidden: Vec<usize>,
+    pub init_noise_std: f64,
+    pub steps_per_env: usize,
+    pub learning_epochs: usize,
+    pub mini_batches: usize,
+    pub learning_rate: f64,
+    /// "adaptive" (from the KL divergence) or "fixed".
+    pub schedule: Schedule,
+    pub desired_kl: f64,
+    pub gamma: f64,
+    pub lambda: f64,
+    pub clip_param: f64,
+    pub value_loss_coef: f64,
+    pub entropy_coef: f64,
+    pub max_grad_norm: f64,
+    pub use_clipped_value_loss: bool,
+    /// Running normalisation of the observations (saved with the policy).
+    pub normalize_observations: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    Adaptive,
+    Fixed,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            actor_hidden: vec![512, 256, 128],
+            critic_hidden: vec![512, 256, 128],
+            init_noise_std: 1.0,
+            steps_per_env: 24,
+            learning_epochs: 5,
+            mini_batches: 4,
+            learning_rate: 1e-3,
+            schedule: Schedule::Adaptive,
+            desired_kl: 0.01,
+            gamma: 0.99,
+            lambda: 0.95,
+            clip_param: 0.2,
+            value_loss_coef: 1.0,
+            entropy_coef: 0.01,
+            max_grad_norm: 1.0,
+            use_clipped_value_loss: true,
+            normalize_observations: true,
+        }
+    }
+}
+
+impl PpoConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if self.steps_per_env == 0 || self.learning_epochs == 0 || self.mini_batches == 0 {
+            return Err("ppo.steps_per_env, ppo.learning_epochs and ppo.mini_batches must be >= 1".into());
+        }
+        for (name, v) in [
+            ("learning_rate", self.learning_rate),
+            ("init_noise_std", self.init_noise_std),
+            ("clip_param", self.clip_param),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("ppo.{name} = {v} must be > 0"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.lambda) {
+            return Err("ppo.gamma and ppo.lambda must be in [0, 1]".into());
+        }
+        Ok(())
+    }
+}
+
+/// The policy and value networks.
+#[derive(Debug, Clone)]
+pub struct ActorCritic {
+    pub actor: Mlp<f32>,
+    pub critic: Mlp<f32>,
+    /// log σ per action.
+    pub log_std: Vec<f32>,
+    pub grad_log_std: Vec<f32>,
+    pub obs_normalizer: Normalizer,
+}
+
+impl ActorCritic {
+    pub fn new(cfg: &PpoConfig, num_obs: usize, num_actions: usize, rng: &mut ChaCha8Rng) -> Self {
+        let sizes = |hidden: &[usize], out: usize| {
+            std::iter::once(num_obs)
+                .chain(hidden.iter().copied())
+                .chain(std::iter::once(out))
+                .collect::<Vec<_>>()
+        };
+        Self {
+            actor: Mlp::new(
+                &sizes(&cfg.actor_hidden, num_actions),
+                Activation::Elu,
+                Activation::Identity,
+                rng,
+            ),
+            critic: Mlp::new(&sizes(&cfg.critic_hidden, 1), Activation::Elu, Activation::Identity, rng),
+            log_std: vec![cfg.init_noise_std.ln() as f32; num_actions],
+            grad_log_std: vec![0.0; num_actions],
+            obs_normalizer: Normalizer::new(num_obs),
+        }
+    }
+
+    pub fn num_actions(&self) -> usize {
+        self.log_std.len()
+    }
+
+    /// The deterministic action (the mean) for raw observations: what a deployed policy does.
+    pub fn act_inference(&mut self, obs: &[f32], batch: usize) -> Vec<f32> {
+        let x = self.obs_normalizer.normalize(obs);
+        self.actor.forward(&x, batch).to_vec()
+    }
+
+    /// The whole policy — actor, critic, log-std and observation normaliser — as
+    /// safetensors bytes.
+    pub fn to_safetensors(&self) -> Result<Vec<u8>, String> {
+        let norm = self.obs_normalizer.tensors("obs_normalizer.");
+        let mut all: Vec<(String, Vec<usize>, TensorData)> = Vec::new();
+        for (prefix, net) in [("actor.", &self.actor), ("critic.", &self.critic)] {
+            for (n, s, d) in net.tensors() {
+                all.push((format!("{prefix}{n}"), s, d.into()));
+            }
+        }
+        all.push(("log_std".into(), vec![self.log_std.len()], self.log_std.as_slice().into()));
+        for (n, s, d) in &norm {
+            all.push((n.clone(), s.clone(), d.as_slice().into()));
+        }
+        write_tensors(&all)
+    }
+
+    pub fn load_tensors(&mut self, st: &safetensors::SafeTensors) -> Result<(), String> {
+        self.actor.load_tensors("actor.", st)?;
+        self.critic.load_tensors("critic.", st)?;
+        let n = self.log_std.len();
+        read_tensor(st, "log_std", &[n], &mut self.log_std)?;
+        self.obs_normalizer.load_tensors("obs_normalizer.", st)
+    }
+}
+
+/// Standard normal draws by Box–Muller.
+pub fn standard_normal(rng: &mut impl Rng) -> f64 {
+    let u1: f64 = rng.gen_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.r#gen();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// One rollout: `steps × envs` transitions, row-major by step.
+#[derive(Debug, Clone, Default)]
+pub struct Rollout {
+    pub envs: usize,
+    pub num_obs: usize,
+    pub num_actions: usize,
+    pub obs: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub rewards: Vec<f32>,
+    pub dones: Vec<bool>,
+    pub values: Vec<f32>,
+    pub log_probs: Vec<f32>,
+    pub mu: Vec<f32>,
+    pub returns: Vec<f32>,
+    pub advantages: Vec<f32>,
+}
+
+impl Rollout {
+    pub fn clear(&mut self, envs: usize, num_obs: usize, num_actions: usize) {
+        *self = Self { envs, num_obs, num_actions, ..std::mem::take(self) };
+        for v in [
+            &mut self.obs,
+            &mut self.actions,
+            &mut self.rewards,
+            &mut self.values,
+            &mut self.log_probs,
+            &mut self.mu,
+        ] {
+            v.clear();
+        }
+        self.dones.clear();
+    }
+
+    pub fn steps(&self) -> usize {
+        self.rewards.len() / self.envs.max(1)
+    }
+}
+
+/// Generalised advantage estimation over `steps × envs` rewards (row-major by step), with the
+/// values of the states after the last step. `dones[t][e]` ends the episode after step t.
+pub fn gae(
+    rewards: &[f32],
+    values: &[f32],
+    dones: &[bool],
+    last_values: &[f32],
+    gamma: f64,
+    lambda: f64,
+) -> (Vec<f32>, Vec<f32>) {
+    let envs = last_values.len();
+    let steps = rewards.len() / envs;
+    let mut advantages = vec![0.0f32; rewards.len()];
+    let mut returns = vec![0.0f32; rewards.len()];
+    for (e, &last) in last_values.iter().enumerate() {
+        let mut next_value = f64::from(last);
+        let mut next_adv = 0.0f64;
+        for t in (0..steps).rev() {
+            let k = t * envs + e;
+            let not_done = if dones[k] { 0.0 } else { 1.0 };
+            let delta = f64::from(rewards[k]) + gamma * next_value * not_done - f64::from(values[k]);
+            next_adv = delta + gamma * lambda * not_done * next_adv;
+            advantages[k] = next_adv as f32;
+            returns[k] = (next_adv + f64::from(values[k])) as f32;
+            next_value = f64::from(values[k]);
+        }
+    }
+    (advantages, returns)
+}
+
+/// Log-density of `a` under N(μ, σ²) per row, summed over action dimensions.
+pub fn gaussian_log_prob(a: &[f32], mu: &[f32], log_std: &[f32]) -> f32 {
+    let mut s = 0.0f64;
+    for ((a, m), ls) in a.iter().zip(mu).zip(log_std) {
+        let sd = f64::from(*ls).exp();
+        let z = (f64::from(*a) - f64::from(*m)) / sd;
+        s += -0.5 * z * z - f64::from(*ls) - 0.5 * (std::f64::consts::TAU).ln();
+    }
+    s as f32
+}
+
+/// Statistics of one update.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct UpdateStats {
+    pub surrogate_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    pub kl: f64,
+    pub learning_rate: f64,
+    pub grad_norm: f64,
+    pub action_std: f64,
+}
+
+/// PPO: the networks, their optimiser and the rollout.
+pub struct Ppo {
+    pub cfg: PpoConfig,
+    pub policy: ActorCritic,
+    pub adam: Adam,
+    pub learning_rate: f64,
+    pub rollout: Rollout,
+    /// log σ while the rollout was collected (σ changes only in updates): the "old" policy's.
+    rollout_log_std: Vec<f64>,
+    normalized_obs: Vec<f32>,
+}
+
+impl Ppo {
+    pub fn new(cfg: PpoConfig, num_obs: usize, num_actions: usize, rng: &mut ChaCha8Rng) -> Self {
+        let policy = ActorCritic::new(&cfg, num_obs, num_actions, rng);
+        let lr = cfg.learning_rate;
+        Self {
+            cfg,
+            policy,
+            adam: Adam::new(lr),
+            learning_rate: lr,
+            rollout: Rollout::default(),
+            rollout_log_std: Vec::new(),
+            normalized_obs: Vec::new(),
+        }
+    }
+
+    /// Samples actions for `obs` (raw), records the transition's first half, returns actions.
+    pub fn act(&mut self, obs: &[f32], envs: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+        let na = self.policy.num_actions();
+        if self.cfg.normalize_observations {
+            self.policy.obs_normalizer.update(obs);
+        }
+        self.normalized_obs = self.policy.obs_normalizer.normalize(obs);
+        let mu = self.policy.actor.forward(&self.normalized_obs, envs).to_vec();
+        let values = self.policy.critic.forward(&self.normalized_obs, envs).to_vec();
+        let mut actions = vec![0.0f32; envs * na];
+        for (k, a) in actions.iter_mut().enumerate() {
+            let sd = self.policy.log_std[k % na].exp();
+            *a = mu[k] + sd * standard_normal(rng) as f32;
+        }
+        let r = &mut self.rollout;
+        if r.obs.is_empty() {
+            r.envs = envs;
+            r.num_obs = obs.len() / envs;
+            r.num_actions = na;
+        }
+        r.obs.extend_from_slice(&self.normalized_obs);
+        r.actions.extend_from_slice(&actions);
+        for e in 0..envs {
+            r.log_probs.push(gaussian_log_prob(
+                &actions[e * na..(e + 1) * na],
+                &mu[e * na..(e + 1) * na],
+                &self.policy.log_std,
+            ));
+        }
+        r.mu.extend_from_slice(&mu);
+        r.values.extend_from_slice(&values);
+        actions
+    }
+
+    /// Records the transition's second half. Time-outs bootstrap: the reward of a step that
+    /// ended by its time limit gets `γ V(s)` added (rsl_rl's approximation with the value of
+    /// the state the step started from).
+    pub fn record(&mut self, rewards: &[f32], dones: &[bool], timeouts: &[bool]) {
+        let envs = rewards.len();
+        let start = self.rollout.values.len() - envs;
+        for e in 0..envs {
+            let mut r = rewards[e];
+            if timeouts[e] {
+                r += (self.cfg.gamma * f64::from(self.rollout.values[start + e])) as f32;
+            }
+            self.rollout.rewards.push(r);
+            self.rollout.dones.push(dones[e]);
+        }
+    }
+
+    /// Returns and advantages (normalised over the whole batch) from the values of `last_obs`.
+    pub fn compute_returns(&mut self, last_obs: &[f32]) {
+        let envs = self.rollout.envs;
+        let x = self.policy.obs_normalizer.normalize(last_obs);
+        let last_values = self.policy.critic.forward(&x, envs).to_vec();
+        let r = &mut self.rollout;
+        let (mut adv, ret) =
+            gae(&r.rewards, &r.values, &r.dones, &last_values, self.cfg.gamma, self.cfg.lambda);
+        let n = adv.len() as f64;
+        let mean = adv.iter().map(|v| f64::from(*v)).sum::<f64>() / n;
+        let var = adv.iter().map(|v| (f64::from(*v) - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+        let sd = var.sqrt() + 1e-8;
+        adv.iter_mut().for_each(|v| *v = ((f64::from(*v) - mean) / sd) as f32);
+        r.advantages = adv;
+        r.returns = ret;
+        self.rollout_log_std = self.policy.log_std.iter().map(|v| f64::from(*v)).collect();
+    }
+
+    /// The minibatches of one epoch: shuffled row indices.
+    pub fn minibatches(&self, rng: &mut ChaCha8Rng) -> Vec<Vec<usize>> {
+        let n = self.rollout.rewards.len();
+        let mut idx: Vec<usize> = (0..n).collect();
+        idx.shuffle(rng);
+        let size = n / self.cfg.mini_batches;
+        (0..self.cfg.mini_batches).map(|k| idx[k * size..(k + 1) * size].to_vec()).collect()
+    }
+
+    /// One PPO update over the rollout: epochs × minibatches of the clipped surrogate, the
+    /// clipped value loss and the entropy bonus; `between(k, rng)` runs after minibatch `k`
+    /// (the AMP discriminator's update goes there).
+    pub fn update(
+        &mut self,
+        rng: &mut ChaCha8Rng,
+        mut between: impl FnMut(usize, &mut ChaCha8Rng),
+    ) -> UpdateStats {
+        let mut stats = UpdateStats::default();
+        let mut count = 0usize;
+        for _ in 0..self.cfg.learning_epochs {
+            for batch in self.minibatches(rng) {
+                let s = self.update_minibatch(&batch);
+                stats.surrogate_loss += s.surrogate_loss;
+                stats.value_loss += s.value_loss;
+                stats.entropy += s.entropy;
+                stats.kl += s.kl;
+                stats.grad_norm += s.grad_norm;
+                between(count, rng);
+                count += 1;
+            }
+        }
+        let n = count.max(1) as f64;
+        for v in [
+            &mut stats.surrogate_loss,
+            &mut stats.value_loss,
+            &mut stats.entropy,
+            &mut stats.kl,
+            &mut stats.grad_norm,
+        ] {
+            *v /= n;
+        }
+        stats.learning_rate = self.learning_rate;
+        stats.action_std = self.policy.log_std.iter().map(|l| f64::from(l.exp())).sum::<f64>()
+            / self.policy.log_std.len() as f64;
+        self.rollout.clear(self.rollout.envs, self.rollout.num_obs, self.rollout.num_actions);
+        stats
+    }
+
+    fn update_minibatch(&mut self, rows: &[usize]) -> UpdateStats {
+        let cfg = &self.cfg;
+        let r = &self.rollout;
+        let (no, na, b) = (r.num_obs, r.num_actions, rows.len());
+        let gather = |src: &[f32], w: usize| -> Vec<f32> {
+            rows.iter().flat_map(|&i| src[i * w..(i + 1) * w].iter().copied()).collect()
+        };
+        let obs = gather(&r.obs, no);
+        let actions = gather(&r.actions, na);
+        let old_mu = gather(&r.mu, na);
+        let pick = |src: &[f32]| -> Vec<f32> { rows.iter().map(|&i| src[i]).collect() };
+        let (old_logp, adv, ret, old_v) =
+            (pick(&r.log_probs), pick(&r.advantages), pick(&r.returns), pick(&r.values));
+
+        let p = &mut self.policy;
+        let mu = p.actor.forward(&obs, b).to_vec();
+        let log_std: Vec<f64> = p.log_std.iter().map(|v| f64::from(*v)).collect();
+        // KL(old ‖ new) per row, for the adaptive learning rate (rsl_rl computes it first).
+        let mut kl = 0.0;
+        for i in 0..b {
+            for j in 0..na {
+                let (s_new, s_old) = (log_std[j].exp(), self.rollout_log_std[j].exp());
+                let dm = f64::from(old_mu[i * na + j] - mu[i * na + j]);
+                kl += (s_new / s_old).ln() + (s_old * s_old + dm * dm) / (2.0 * s_new * s_new) - 0.5;
+            }
+        }
+        kl /= b as f64;
+        if cfg.schedule == Schedule::Adaptive {
+            if kl > 2.0 * cfg.desired_kl {
+                self.learning_rate = (self.learning_rate / 1.5).max(1e-5);
+            } else if kl < cfg.desired_kl / 2.0 && kl > 0.0 {
+                self.learning_rate = (self.learning_rate * 1.5).min(1e-2);
+            }
+        }
+
+        // Surrogate: L = mean max(−A r, −A clip(r, 1 ± ε)); gradient through the chosen branch.
+        let p = &mut self.policy;
+        let eps = cfg.clip_param;
+        let mut d_mu = vec![0.0f32; b * na];
+        let mut d_log_std = vec![0.0f64; na];
+        let mut surrogate = 0.0;
+        for i in 0..b {
+            let a = &actions[i * na..(i + 1) * na];
+            let m = &mu[i * na..(i + 1) * na];
+            let logp = f64::from(gaussian_log_prob(a, m, &p.log_std));
+            let ratio = (logp - f64::from(old_logp[i])).exp();
+            let adv = f64::from(adv[i]);
+            let (unclipped, clipped) = (-adv * ratio, -adv * ratio.clamp(1.0 - eps, 1.0 + eps));
+            surrogate += unclipped.max(clipped);
+            let active = unclipped >= clipped || (1.0 - eps..=1.0 + eps).contains(&ratio);
+            if active {
+                let dlogp = -adv * ratio / b as f64;
+                for j in 0..na {
+                    let sd = log_std[j].exp();
+                    let z = (f64::from(a[j]) - f64::from(m[j])) / sd;
+                    d_mu[i * na + j] = (dlogp * z / sd) as f32;
+                    d_log_std[j] += dlogp * (z * z - 1.0);
+                }
+            }
+        }
+        surrogate /= b as f64;
+        // Entropy of the Gaussian: Σ_j (log σ_j + ½ log 2πe); the loss has −c · H.
+        let entropy: f64 =
+            log_std.iter().map(|l| l + 0.5 * (std::f64::consts::TAU * std::f64::consts::E).ln()).sum();
+        for g in &mut d_log_std {
+            *g -= cfg.entropy_coef;
+        }
+
+        // Value loss, clipped around the rollout's values.
+        let values = p.critic.forward(&obs, b).to_vec();
+        let mut d_v = vec![0.0f32; b];
+        let mut value_loss = 0.0;
+        for i in 0..b {
+            let (v, v_old, target) = (f64::from(values[i]), f64::from(old_v[i]), f64::from(ret[i]));
+            let scale = cfg.value_loss_coef / b as f64;
+            if cfg.use_clipped_value_loss {
+                let v_clip = v_old + (v - v_old).clamp(-eps, eps);
+                let (l1, l2) = ((v - target).powi(2), (v_clip - target).powi(2));
+                value_loss += l1.max(l2);
+                d_v[i] = if l1 >= l2 {
+                    2.0 * (v - target) * scale
+                } else if (v - v_old).abs() < eps {
+                    2.0 * (v_clip - target) * scale
+                } else {
+                    0.0
+                } as f32;
+            } else {
+                value_loss += (v - target).powi(2);
+                d_v[i] = (2.0 * (v - target) * scale) as f32;
+            }
+        }
+        value_loss /= b as f64;
+
+        p.actor.zero_grad();
+        p.critic.zero_grad();
+        p.actor.backward(&d_mu);
+        p.critic.backward(&d_v);
+        p.grad_log_std = d_log_std.iter().map(|g| *g as f32).collect();
+        let grad_norm = {
+            let mut grads = p.actor.grads_mut();
+            grads.extend(p.critic.grads_mut());
+            grads.push(&mut p.grad_log_std);
+            clip_grad_norm(&mut grads, cfg.max_grad_norm)
+        };
+        self.adam.lr = self.learning_rate;
+        let mut params = p.actor.params_and_grads();
+        params.extend(p.critic.params_and_grads());
+        params.push((&mut p.log_std, &p.grad_log_std));
+        self.adam.step(params);
+        UpdateStats { surrogate_loss: surrogate, value_loss, entropy, kl, grad_norm, ..Default::default() }
+    }
+}
