@@ -1,4 +1,5 @@
 //! Every engine gradient against central finite differences, in f64.
+#![allow(clippy::needless_range_loop)] // finite differences walk parameters by index
 
 use learn::nn::{
     Activation, Adam, Mlp, clip_grad_norm, fast_exp, gradient_penalty, read_tensor, write_tensors,

@@ -1,4 +1,5 @@
 //! PPO: GAE by hand, and learning a small control task.
+#![allow(clippy::needless_range_loop)] // finite differences walk parameters by index
 
 use learn::ppo::{Ppo, PpoConfig, gae};
 use rand::{Rng, SeedableRng};
