@@ -2,7 +2,7 @@
 //! loss and gradient penalty of eq. 13, the style reward of eq. 14, a replay buffer of policy
 //! transitions, and a running normaliser of discriminator states.
 
-use crate::nn::{Activation, Adam, Mlp, TensorData, gradient_penalty, write_tensors};
+use crate::nn::{Activation, Adam, Mlp, Tensor, gradient_penalty};
 use crate::normalizer::Normalizer;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -162,19 +162,21 @@ impl Discriminator {
         DiscStats { loss, grad_penalty: gp, d_expert: mean(&de), d_policy: mean(&dp) }
     }
 
-    pub fn to_safetensors(&self) -> Result<Vec<u8>, String> {
-        let norm = self.normalizer.tensors("normalizer.");
-        let mut all: Vec<(String, Vec<usize>, TensorData)> =
-            self.net.tensors().into_iter().map(|(n, s, d)| (format!("net.{n}"), s, d.into())).collect();
-        for (n, s, d) in &norm {
-            all.push((n.clone(), s.clone(), d.as_slice().into()));
-        }
-        write_tensors(&all)
+    /// The network and the state normaliser as tensors.
+    pub fn named_tensors(&self, prefix: &str) -> Vec<Tensor> {
+        let mut all = self.net.named_tensors(&format!("{prefix}net."));
+        all.extend(self.normalizer.named_tensors(&format!("{prefix}normalizer.")));
+        all
     }
 
-    pub fn load_tensors(&mut self, st: &safetensors::SafeTensors) -> Result<(), String> {
-        self.net.load_tensors("net.", st)?;
-        self.normalizer.load_tensors("normalizer.", st)
+    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
+        self.net.load_tensors(&format!("{prefix}net."), st)?;
+        self.normalizer.load_tensors(&format!("{prefix}normalizer."), st)
+    }
+
+    /// Sizes of the parameter tensors in the order the optimiser sees them.
+    pub fn param_sizes(&self) -> Vec<usize> {
+        self.net.weights.iter().zip(&self.net.biases).flat_map(|(w, b)| [w.len(), b.len()]).collect()
     }
 }
 

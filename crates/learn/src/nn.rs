@@ -431,16 +431,15 @@ impl<T: Real> Mlp<T> {
         out
     }
 
-    /// Named tensors (PyTorch's `Sequential` names: `{2l}.weight`, `{2l}.bias`) with shapes.
-    pub fn tensors(&self) -> Vec<(String, Vec<usize>, &[T])> {
+    /// Named tensors (PyTorch's `Sequential` names: `{prefix}{2l}.weight`, `{prefix}{2l}.bias`).
+    pub fn named_tensors(&self, prefix: &str) -> Vec<Tensor>
+    where
+        T: IntoTensor,
+    {
         let mut out = Vec::new();
         for l in 0..self.num_layers() {
-            out.push((
-                format!("{}.weight", 2 * l),
-                vec![self.sizes[l + 1], self.sizes[l]],
-                self.weights[l].as_slice(),
-            ));
-            out.push((format!("{}.bias", 2 * l), vec![self.sizes[l + 1]], self.biases[l].as_slice()));
+            out.push(T::tensor(format!("{prefix}{}.weight", 2 * l), vec![self.sizes[l + 1], self.sizes[l]], &self.weights[l]));
+            out.push(T::tensor(format!("{prefix}{}.bias", 2 * l), vec![self.sizes[l + 1]], &self.biases[l]));
         }
         out
     }
@@ -457,6 +456,23 @@ impl<T: Real> Mlp<T> {
             }
         }
         Ok(())
+    }
+}
+
+/// Element types a [`Tensor`] can hold.
+pub trait IntoTensor: Real {
+    fn tensor(name: String, shape: Vec<usize>, data: &[Self]) -> Tensor;
+}
+
+impl IntoTensor for f32 {
+    fn tensor(name: String, shape: Vec<usize>, data: &[f32]) -> Tensor {
+        Tensor::f32(name, shape, data)
+    }
+}
+
+impl IntoTensor for f64 {
+    fn tensor(name: String, shape: Vec<usize>, data: &[f64]) -> Tensor {
+        Tensor::f64(name, shape, data)
     }
 }
 
@@ -481,32 +497,38 @@ pub fn read_tensor<T: Real>(
     Ok(())
 }
 
-/// A tensor's values for [`write_tensors`].
-#[derive(Debug, Clone, Copy)]
-pub enum TensorData<'a> {
-    F32(&'a [f32]),
-    F64(&'a [f64]),
+/// A tensor's values.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TensorData {
+    F32(Vec<f32>),
+    F64(Vec<f64>),
 }
 
-impl<'a> From<&'a [f32]> for TensorData<'a> {
-    fn from(v: &'a [f32]) -> Self {
-        Self::F32(v)
+/// A named tensor, as saved in safetensors files.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tensor {
+    pub name: String,
+    pub shape: Vec<usize>,
+    pub data: TensorData,
+}
+
+impl Tensor {
+    pub fn f32(name: impl Into<String>, shape: Vec<usize>, data: &[f32]) -> Self {
+        Self { name: name.into(), shape, data: TensorData::F32(data.to_vec()) }
+    }
+
+    pub fn f64(name: impl Into<String>, shape: Vec<usize>, data: &[f64]) -> Self {
+        Self { name: name.into(), shape, data: TensorData::F64(data.to_vec()) }
     }
 }
 
-impl<'a> From<&'a [f64]> for TensorData<'a> {
-    fn from(v: &'a [f64]) -> Self {
-        Self::F64(v)
-    }
-}
-
-/// Writes named tensors (name, shape, values) to a safetensors buffer.
-pub fn write_tensors(tensors: &[(String, Vec<usize>, TensorData)]) -> Result<Vec<u8>, String> {
+/// Writes tensors (and string metadata) to a safetensors buffer.
+pub fn write_tensors(tensors: &[Tensor], metadata: Option<std::collections::HashMap<String, String>>) -> Result<Vec<u8>, String> {
     let encoded: Vec<(safetensors::Dtype, Vec<u8>)> = tensors
         .iter()
-        .map(|(_, _, data)| {
+        .map(|t| {
             let mut b = Vec::new();
-            match data {
+            match &t.data {
                 TensorData::F32(v) => {
                     v.iter().for_each(|x| Real::to_le_bytes(*x, &mut b));
                     (safetensors::Dtype::F32, b)
@@ -521,13 +543,13 @@ pub fn write_tensors(tensors: &[(String, Vec<usize>, TensorData)]) -> Result<Vec
     let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
         .iter()
         .zip(&encoded)
-        .map(|((name, shape, _), (dtype, b))| {
-            safetensors::tensor::TensorView::new(*dtype, shape.clone(), b)
-                .map(|v| (name.clone(), v))
-                .map_err(|e| format!("tensor '{name}': {e}"))
+        .map(|(t, (dtype, b))| {
+            safetensors::tensor::TensorView::new(*dtype, t.shape.clone(), b)
+                .map(|v| (t.name.clone(), v))
+                .map_err(|e| format!("tensor '{}': {e}", t.name))
         })
         .collect::<Result<_, _>>()?;
-    safetensors::serialize(views, None).map_err(|e| e.to_string())
+    safetensors::serialize(views, metadata).map_err(|e| e.to_string())
 }
 
 /// Global L2 norm of a set of gradients.
@@ -548,7 +570,7 @@ pub fn clip_grad_norm<T: Real>(grads: &mut [&mut [T]], max_norm: f64) -> f64 {
 }
 
 /// Adam (Kingma & Ba) with bias correction, over a fixed list of parameter tensors.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Adam {
     pub lr: f64,
     pub beta1: f64,
@@ -562,6 +584,28 @@ pub struct Adam {
 impl Adam {
     pub fn new(lr: f64) -> Self {
         Self { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, t: 0, m: Vec::new(), v: Vec::new() }
+    }
+
+    /// The moment estimates as tensors `{prefix}m.{k}`, `{prefix}v.{k}` (f64, exact).
+    pub fn named_tensors(&self, prefix: &str) -> Vec<Tensor> {
+        let mut out = Vec::new();
+        for (k, (m, v)) in self.m.iter().zip(&self.v).enumerate() {
+            out.push(Tensor::f64(format!("{prefix}m.{k}"), vec![m.len()], m));
+            out.push(Tensor::f64(format!("{prefix}v.{k}"), vec![v.len()], v));
+        }
+        out
+    }
+
+    /// Restores the moments written by [`Self::named_tensors`] for parameters of `sizes`.
+    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors, sizes: &[usize], t: u64) -> Result<(), String> {
+        self.m = sizes.iter().map(|&n| vec![0.0; n]).collect();
+        self.v = self.m.clone();
+        for (k, &n) in sizes.iter().enumerate() {
+            read_tensor(st, &format!("{prefix}m.{k}"), &[n], &mut self.m[k])?;
+            read_tensor(st, &format!("{prefix}v.{k}"), &[n], &mut self.v[k])?;
+        }
+        self.t = t;
+        Ok(())
     }
 
     /// One step over `params` (each with its gradient), always given in the same order.

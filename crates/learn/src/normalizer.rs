@@ -1,7 +1,7 @@
 //! Running mean and variance of observations (rsl_rl's empirical normalisation), saved with
 //! the policy.
 
-use crate::nn::read_tensor;
+use crate::nn::{Tensor, read_tensor};
 
 /// Per-feature running mean and variance (Chan et al.'s parallel update, in f64).
 #[derive(Debug, Clone, PartialEq)]
@@ -65,12 +65,12 @@ impl Normalizer {
     }
 
     /// Named f64 tensors (exact, so a resumed run normalises exactly as before).
-    pub fn tensors(&self, prefix: &str) -> Vec<(String, Vec<usize>, Vec<f64>)> {
+    pub fn named_tensors(&self, prefix: &str) -> Vec<Tensor> {
         let d = self.dim();
         vec![
-            (format!("{prefix}mean"), vec![d], self.mean.clone()),
-            (format!("{prefix}var"), vec![d], self.var.clone()),
-            (format!("{prefix}count"), vec![1], vec![self.count]),
+            Tensor::f64(format!("{prefix}mean"), vec![d], &self.mean),
+            Tensor::f64(format!("{prefix}var"), vec![d], &self.var),
+            Tensor::f64(format!("{prefix}count"), vec![1], &[self.count]),
         ]
     }
 

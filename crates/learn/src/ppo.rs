@@ -2,7 +2,7 @@
 //! log-std, a critic, GAE, the clipped surrogate and clipped value loss, an entropy bonus,
 //! an adaptive learning rate from the KL divergence, and gradient-norm clipping.
 
-use crate::nn::{Activation, Adam, Mlp, TensorData, clip_grad_norm, read_tensor, write_tensors};
+use crate::nn::{Activation, Adam, Mlp, Tensor, clip_grad_norm, read_tensor};
 use crate::normalizer::Normalizer;
 use rand::Rng;
 use rand::seq::SliceRandom;
@@ -129,29 +129,34 @@ impl ActorCritic {
         self.actor.forward(&x, batch).to_vec()
     }
 
-    /// The whole policy — actor, critic, log-std and observation normaliser — as
-    /// safetensors bytes.
-    pub fn to_safetensors(&self) -> Result<Vec<u8>, String> {
-        let norm = self.obs_normalizer.tensors("obs_normalizer.");
-        let mut all: Vec<(String, Vec<usize>, TensorData)> = Vec::new();
-        for (prefix, net) in [("actor.", &self.actor), ("critic.", &self.critic)] {
-            for (n, s, d) in net.tensors() {
-                all.push((format!("{prefix}{n}"), s, d.into()));
-            }
-        }
-        all.push(("log_std".into(), vec![self.log_std.len()], self.log_std.as_slice().into()));
-        for (n, s, d) in &norm {
-            all.push((n.clone(), s.clone(), d.as_slice().into()));
-        }
-        write_tensors(&all)
+    /// The whole policy — actor, critic, log-std and observation normaliser — as tensors.
+    pub fn named_tensors(&self, prefix: &str) -> Vec<Tensor> {
+        let mut all = self.actor.named_tensors(&format!("{prefix}actor."));
+        all.extend(self.critic.named_tensors(&format!("{prefix}critic.")));
+        all.push(Tensor::f32(format!("{prefix}log_std"), vec![self.log_std.len()], &self.log_std));
+        all.extend(self.obs_normalizer.named_tensors(&format!("{prefix}obs_normalizer.")));
+        all
     }
 
-    pub fn load_tensors(&mut self, st: &safetensors::SafeTensors) -> Result<(), String> {
-        self.actor.load_tensors("actor.", st)?;
-        self.critic.load_tensors("critic.", st)?;
+    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
+        self.actor.load_tensors(&format!("{prefix}actor."), st)?;
+        self.critic.load_tensors(&format!("{prefix}critic."), st)?;
         let n = self.log_std.len();
-        read_tensor(st, "log_std", &[n], &mut self.log_std)?;
-        self.obs_normalizer.load_tensors("obs_normalizer.", st)
+        read_tensor(st, &format!("{prefix}log_std"), &[n], &mut self.log_std)?;
+        self.obs_normalizer.load_tensors(&format!("{prefix}obs_normalizer."), st)
+    }
+
+    /// Sizes of the parameter tensors in the order the optimiser sees them.
+    pub fn param_sizes(&self) -> Vec<usize> {
+        let mut out: Vec<usize> = Vec::new();
+        for net in [&self.actor, &self.critic] {
+            for (w, b) in net.weights.iter().zip(&net.biases) {
+                out.push(w.len());
+                out.push(b.len());
+            }
+        }
+        out.push(self.log_std.len());
+        out
     }
 }
 

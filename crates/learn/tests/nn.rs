@@ -165,8 +165,7 @@ fn adam_minimises_a_quadratic_and_clipping_bounds_the_norm() {
 fn save_and_load_round_trip_and_check_shapes() {
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let net = Mlp::<f32>::new(&[4, 8, 2], Activation::Elu, Activation::Identity, &mut rng);
-    let tensors: Vec<_> = net.tensors().into_iter().map(|(n, s, d)| (n, s, d.into())).collect();
-    let bytes = write_tensors(&tensors).unwrap();
+    let bytes = write_tensors(&net.named_tensors(""), None).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let mut other = Mlp::<f32>::new(&[4, 8, 2], Activation::Elu, Activation::Identity, &mut rng);
     other.load_tensors("", &st).unwrap();

@@ -90,7 +90,10 @@ pub struct WorldTask {
     pub column: usize,
     spawn: Vector3<f64>,
     pub obs: Vec<f32>,
+    /// Discriminator state the last step reached (before any reset): its transition's s_{t+1}.
     pub amp_state: Vec<f32>,
+    /// Discriminator state now (after a reset): the next transition's s_t.
+    pub amp_now: Vec<f32>,
     pub reward: f64,
     pub terminated: bool,
     pub timeout: bool,
@@ -168,6 +171,7 @@ impl LocomotionEnv {
                 spawn: Vector3::zeros(),
                 obs: vec![0.0; obs_dim],
                 amp_state: vec![0.0; amp_dim],
+                amp_now: vec![0.0; amp_dim],
                 reward: 0.0,
                 terminated: false,
                 timeout: false,
@@ -211,9 +215,14 @@ impl LocomotionEnv {
         self.amp_dim
     }
 
-    /// Discriminator states after the last step (before any reset: the true s_{t+1}).
+    /// Discriminator states the last step reached (before any reset: the true s_{t+1}).
     pub fn amp_states(&self) -> &[f32] {
         &self.amp
+    }
+
+    /// Discriminator states now (after resets): the s_t of the next step's transitions.
+    pub fn amp_states_now(&self) -> Vec<f32> {
+        self.tasks.iter().flat_map(|t| t.amp_now.iter().copied()).collect()
     }
 
     /// Robot mass, kg (for CoT).
@@ -620,6 +629,12 @@ fn step_world(
         task.finished = Some((task.episode_sums.clone(), task.episode_steps));
         reset_world(cfg, layout, terrain, world, task, true);
         position_stage(table, world);
+        // amp_state keeps the state reached; amp_now gets the state after the reset.
+        std::mem::swap(&mut task.amp_state, &mut task.amp_now);
+        write_amp_state(layout, terrain, world, task);
+        std::mem::swap(&mut task.amp_state, &mut task.amp_now);
+    } else {
+        task.amp_now.copy_from_slice(&task.amp_state);
     }
     write_policy_obs(cfg, layout, world, task);
 }

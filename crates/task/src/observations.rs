@@ -48,11 +48,7 @@ pub fn policy_dim(kind: PolicyObservation, joints: usize, actions: usize) -> usi
     velocities + 3 + 3 + 2 * joints + actions
 }
 
-/// Length of the discriminator state: θ, θ̇, foot positions in the base frame, v_b, ω_b,
-/// base height — 51 for the husky.
-pub fn amp_state_dim(joints: usize, feet: usize) -> usize {
-    2 * joints + 3 * feet + 3 + 3 + 1
-}
+pub use motion::amp_state_dim;
 
 /// Uniform noise in ±1, drawn per entry; `None` adds none.
 pub type Noise<'a> = Option<&'a mut dyn FnMut() -> f64>;
@@ -104,27 +100,8 @@ pub fn policy_observation(
     debug_assert_eq!(k, out.len());
 }
 
-/// Writes the discriminator state `[θ, θ̇, p_feet (base frame), v_b, ω_b, z_b]`, unscaled.
-pub fn amp_state(
-    dof_pos: &[f64],
-    dof_vel: &[f64],
-    feet_b: &[Vector3<f64>],
-    base: &BaseState,
-    base_height: f64,
-    out: &mut [f32],
-) {
-    let values = dof_pos
-        .iter()
-        .chain(dof_vel)
-        .copied()
-        .chain(feet_b.iter().flat_map(|p| [p.x, p.y, p.z]))
-        .chain(base.lin_vel_b.iter().copied())
-        .chain(base.ang_vel_b.iter().copied())
-        .chain([base_height]);
-    let mut n = 0;
-    for (o, v) in out.iter_mut().zip(values) {
-        *o = v as f32;
-        n += 1;
-    }
-    debug_assert_eq!(n, out.len());
+/// Writes the discriminator state `[θ, θ̇, p_feet (base frame), v_b, ω_b, z_b]` of the base
+/// state — through the same function the reference motion uses.
+pub fn amp_state(dof_pos: &[f64], dof_vel: &[f64], feet_b: &[Vector3<f64>], base: &BaseState, base_height: f64, out: &mut [f32]) {
+    motion::write_amp_state(dof_pos, dof_vel, feet_b, &base.lin_vel_b, &base.ang_vel_b, base_height, out);
 }
