@@ -3,6 +3,9 @@
 
 mod bench;
 mod imf_cmd;
+mod motion_cmd;
+mod plot;
+mod train_cmd;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -23,6 +26,20 @@ struct Cli {
 enum Command {
     /// Impact Mitigation Factor of a robot's feet: one configuration, or a batch of cases.
     Imf(ImfArgs),
+    /// Train a policy: PPO with the config's reward structure (AMP, hand-crafted, ± IMF).
+    Train(train_cmd::TrainArgs),
+    /// Reference motion: synthetic gaits and retargeting of keypoint trajectories.
+    Motion {
+        #[command(subcommand)]
+        cmd: motion_cmd::MotionCmd,
+    },
+    /// Export a checkpoint's actor and observation normaliser as ONNX.
+    Export {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Timings, as ratios measured in one run.
     Bench {
         #[command(subcommand)]
@@ -86,10 +103,23 @@ enum BenchWhat {
     },
 }
 
+fn export(checkpoint: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
+    let (policy, _) = learn::runner::load_policy(checkpoint).map_err(anyhow::Error::msg)?;
+    let bytes = learn::onnx::export_actor(&policy);
+    let tmp = out.with_extension("onnx.partial");
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, out)?;
+    eprintln!("{}: actor {:?} with its observation normaliser", out.display(), policy.actor.sizes);
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Imf(args) => imf_cmd::run(&args),
+        Command::Train(args) => train_cmd::run(&args).map(|_| ExitCode::SUCCESS),
+        Command::Motion { cmd } => motion_cmd::run(&cmd).map(|_| ExitCode::SUCCESS),
+        Command::Export { checkpoint, out } => export(&checkpoint, &out).map(|_| ExitCode::SUCCESS),
         Command::Bench { what: BenchWhat::Imf { model, iters } } => {
             bench::imf(&model, iters).map(|_| ExitCode::SUCCESS)
         }

@@ -13,6 +13,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AmpConfig {
+    /// AMP on (the AMP reward structures) or off (hand-crafted).
+    pub enabled: bool,
     pub disc_hidden: Vec<usize>,
     pub learning_rate: f64,
     pub grad_penalty: f64,
@@ -26,6 +28,7 @@ pub struct AmpConfig {
 impl Default for AmpConfig {
     fn default() -> Self {
         Self {
+            enabled: false,
             disc_hidden: vec![1024, 512],
             learning_rate: 1e-4,
             grad_penalty: 10.0,

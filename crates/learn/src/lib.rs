@@ -4,4 +4,6 @@
 pub mod amp;
 pub mod nn;
 pub mod normalizer;
+pub mod onnx;
 pub mod ppo;
+pub mod runner;

@@ -438,7 +438,11 @@ impl<T: Real> Mlp<T> {
     {
         let mut out = Vec::new();
         for l in 0..self.num_layers() {
-            out.push(T::tensor(format!("{prefix}{}.weight", 2 * l), vec![self.sizes[l + 1], self.sizes[l]], &self.weights[l]));
+            out.push(T::tensor(
+                format!("{prefix}{}.weight", 2 * l),
+                vec![self.sizes[l + 1], self.sizes[l]],
+                &self.weights[l],
+            ));
             out.push(T::tensor(format!("{prefix}{}.bias", 2 * l), vec![self.sizes[l + 1]], &self.biases[l]));
         }
         out
@@ -523,7 +527,10 @@ impl Tensor {
 }
 
 /// Writes tensors (and string metadata) to a safetensors buffer.
-pub fn write_tensors(tensors: &[Tensor], metadata: Option<std::collections::HashMap<String, String>>) -> Result<Vec<u8>, String> {
+pub fn write_tensors(
+    tensors: &[Tensor],
+    metadata: Option<std::collections::HashMap<String, String>>,
+) -> Result<Vec<u8>, String> {
     let encoded: Vec<(safetensors::Dtype, Vec<u8>)> = tensors
         .iter()
         .map(|t| {
@@ -597,7 +604,13 @@ impl Adam {
     }
 
     /// Restores the moments written by [`Self::named_tensors`] for parameters of `sizes`.
-    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors, sizes: &[usize], t: u64) -> Result<(), String> {
+    pub fn load_tensors(
+        &mut self,
+        prefix: &str,
+        st: &safetensors::SafeTensors,
+        sizes: &[usize],
+        t: u64,
+    ) -> Result<(), String> {
         self.m = sizes.iter().map(|&n| vec![0.0; n]).collect();
         self.v = self.m.clone();
         for (k, &n) in sizes.iter().enumerate() {

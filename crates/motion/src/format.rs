@@ -127,7 +127,8 @@ impl MotionClip {
 
     /// Reads and checks a motion file; errors name the file.
     pub fn load(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
         let clip: Self = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
         clip.validate().map_err(|e| format!("{}: {e}", path.display()))?;
         Ok(clip)

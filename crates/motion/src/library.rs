@@ -22,10 +22,16 @@ impl MotionLibrary {
         for (k, c) in clips.iter().enumerate() {
             c.validate().map_err(|e| format!("clip {k}: {e}"))?;
             if c.joints != joints {
-                return Err(format!("clip {k} ({}): its Joints {:?} are not the robot's {:?}", c.source, c.joints, joints));
+                return Err(format!(
+                    "clip {k} ({}): its Joints {:?} are not the robot's {:?}",
+                    c.source, c.joints, joints
+                ));
             }
             if c.feet != feet {
-                return Err(format!("clip {k} ({}): its Feet {:?} are not the robot's {:?}", c.source, c.feet, feet));
+                return Err(format!(
+                    "clip {k} ({}): its Feet {:?} are not the robot's {:?}",
+                    c.source, c.feet, feet
+                ));
             }
         }
         if clips.iter().all(|c| c.motion_weight == 0.0) {
@@ -71,8 +77,9 @@ impl MotionLibrary {
     /// The discriminator state of a frame (the same layout as the environment's).
     pub fn amp_state(&self, frame: &[f64], out: &mut [f32]) {
         let l = self.layout;
-        let feet: Vec<Vector3<f64>> =
-            (0..l.feet).map(|k| Vector3::from_column_slice(&frame[l.foot_pos() + 3 * k..l.foot_pos() + 3 * k + 3])).collect();
+        let feet: Vec<Vector3<f64>> = (0..l.feet)
+            .map(|k| Vector3::from_column_slice(&frame[l.foot_pos() + 3 * k..l.foot_pos() + 3 * k + 3]))
+            .collect();
         crate::write_amp_state(
             &frame[FrameLayout::JOINT_POS..FrameLayout::JOINT_POS + l.joints],
             &frame[l.joint_vel()..l.joint_vel() + l.joints],

@@ -52,8 +52,8 @@ impl Default for RetargetConfig {
             root_offset: [0.0, 0.0, 0.0],
             toe_offsets: [[0.0; 3]; 4],
             fps: 60.0,
-            ik_iterations: 100,
-            ik_damping: 1e-3,
+            ik_iterations: 300,
+            ik_damping: 0.02,
             ik_tolerance: 1e-6,
             loop_mode: LoopMode::Wrap,
             motion_weight: 1.0,
@@ -82,7 +82,12 @@ pub fn parse_keypoints(text: &str) -> Result<Vec<Vec<[f64; 3]>>, String> {
             .map(|t| t.parse::<f64>().map_err(|_| format!("line {}: '{t}' is not a number", k + 1)))
             .collect::<Result<_, _>>()?;
         if nums.len() != 3 * KEYPOINTS {
-            return Err(format!("line {}: {} numbers, expected {} (27 keypoints × 3)", k + 1, nums.len(), 3 * KEYPOINTS));
+            return Err(format!(
+                "line {}: {} numbers, expected {} (27 keypoints × 3)",
+                k + 1,
+                nums.len(),
+                3 * KEYPOINTS
+            ));
         }
         if nums.iter().any(|v| !v.is_finite()) {
             return Err(format!("line {}: a value is not finite", k + 1));
@@ -112,11 +117,19 @@ pub fn base_pose(kp: &[Vector3<f64>], cfg: &RetargetConfig) -> (Vector3<f64>, Un
 
 /// Retargets keypoint frames to `robot`: joint angles by IK (passive joints held at 0),
 /// foot positions by forward kinematics, velocities by central differences.
-pub fn retarget(robot: &Robot, frames: &[Vec<[f64; 3]>], cfg: &RetargetConfig, source: &str) -> Result<MotionClip, String> {
+pub fn retarget(
+    robot: &Robot,
+    frames: &[Vec<[f64; 3]>],
+    cfg: &RetargetConfig,
+    source: &str,
+) -> Result<MotionClip, String> {
     if robot.feet.len() != 4 {
         return Err(format!("retargeting maps four toes; the robot has {} feet", robot.feet.len()));
     }
-    for (name, idx) in [("pelvis", cfg.pelvis), ("neck", cfg.neck)].into_iter().chain(cfg.hips.iter().chain(&cfg.toes).map(|&i| ("hips/toes", i))) {
+    for (name, idx) in [("pelvis", cfg.pelvis), ("neck", cfg.neck)]
+        .into_iter()
+        .chain(cfg.hips.iter().chain(&cfg.toes).map(|&i| ("hips/toes", i)))
+    {
         if idx >= KEYPOINTS {
             return Err(format!("retarget.{name}: keypoint {idx} does not exist (0..27)"));
         }
@@ -128,7 +141,8 @@ pub fn retarget(robot: &Robot, frames: &[Vec<[f64; 3]>], cfg: &RetargetConfig, s
     for (f, frame) in frames.iter().enumerate() {
         let kp: Vec<Vector3<f64>> = frame.iter().map(|p| rot * (Vector3::from(*p) * cfg.scale)).collect();
         let (pos, q) = base_pose(&kp, cfg);
-        let targets: Vec<Vector3<f64>> = (0..4).map(|k| kp[cfg.toes[k]] + q * Vector3::from(cfg.toe_offsets[k])).collect();
+        let targets: Vec<Vector3<f64>> =
+            (0..4).map(|k| kp[cfg.toes[k]] + q * Vector3::from(cfg.toe_offsets[k])).collect();
         qpos[..3].copy_from_slice(pos.as_slice());
         qpos[3..7].copy_from_slice(&[q.w, q.i, q.j, q.k]);
         solve_ik(robot, &mut dynamics, &mut qpos, &targets, cfg).map_err(|e| format!("frame {f}: {e}"))?;
@@ -137,9 +151,18 @@ pub fn retarget(robot: &Robot, frames: &[Vec<[f64; 3]>], cfg: &RetargetConfig, s
     Ok(assemble(robot, &mut dynamics, &poses, cfg, source))
 }
 
+/// Largest change of a joint angle in one IK iteration, rad.
+const MAX_IK_STEP: f64 = 0.2;
+
 /// Damped least squares on the actuated joints: `Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e`, clamped to the
 /// joint ranges, until every foot is within the tolerance.
-fn solve_ik(robot: &Robot, dynamics: &mut Dynamics<&sim::mujoco_rs::prelude::MjModel>, qpos: &mut [f64], targets: &[Vector3<f64>], cfg: &RetargetConfig) -> Result<(), String> {
+fn solve_ik(
+    robot: &Robot,
+    dynamics: &mut Dynamics<&sim::mujoco_rs::prelude::MjModel>,
+    qpos: &mut [f64],
+    targets: &[Vector3<f64>],
+    cfg: &RetargetConfig,
+) -> Result<(), String> {
     let m = &robot.model;
     let joints: Vec<&sim::Joint> = robot.joints.iter().filter(|j| j.actuated).collect();
     for j in robot.joints.iter().filter(|j| !j.actuated) {
@@ -148,7 +171,9 @@ fn solve_ik(robot: &Robot, dynamics: &mut Dynamics<&sim::mujoco_rs::prelude::MjM
     let ranges: Vec<Option<[f64; 2]>> = joints
         .iter()
         .map(|j| {
-            let id = m.name_to_id(sim::mujoco_rs::prelude::MjtObjBase::mjOBJ_JOINT, &j.name).expect("a model joint");
+            let id = m
+                .name_to_id(sim::mujoco_rs::prelude::MjtObjBase::mjOBJ_JOINT, &j.name)
+                .expect("a model joint");
             m.jnt_limited()[id].then(|| m.jnt_range()[id])
         })
         .collect();
@@ -177,7 +202,12 @@ fn solve_ik(robot: &Robot, dynamics: &mut Dynamics<&sim::mujoco_rs::prelude::MjM
         }
         let lambda2 = cfg.ik_damping * cfg.ik_damping;
         let jjt = &jac * jac.transpose() + DMatrix::identity(3 * nf, 3 * nf) * lambda2;
-        let step = jac.transpose() * jjt.cholesky().ok_or("IK: singular system")?.solve(&e);
+        let mut step = jac.transpose() * jjt.cholesky().ok_or("IK: singular system")?.solve(&e);
+        // Small steps keep the iteration on the branch it started on (knees stay bent).
+        let largest = step.amax();
+        if largest > MAX_IK_STEP {
+            step *= MAX_IK_STEP / largest;
+        }
         for (c, j) in joints.iter().enumerate() {
             let mut v = qpos[j.qpos_adr] + step[c];
             if let Some([lo, hi]) = ranges[c] {
@@ -187,11 +217,23 @@ fn solve_ik(robot: &Robot, dynamics: &mut Dynamics<&sim::mujoco_rs::prelude::MjM
         }
     }
     // Unreachable targets end at the closest reachable pose; report only gross failures.
-    if worst > 0.02 { Err(format!("IK left a foot {worst:.3} m from its target")) } else { Ok(()) }
+    if worst > 0.02 {
+        let angles: Vec<String> =
+            joints.iter().map(|j| format!("{} {:.2}", j.name, qpos[j.qpos_adr])).collect();
+        Err(format!("IK left a foot {worst:.3} m from its target (joints: {})", angles.join(", ")))
+    } else {
+        Ok(())
+    }
 }
 
 /// Frames from poses: foot positions by FK, velocities by central differences.
-fn assemble(robot: &Robot, dynamics: &mut Dynamics<&sim::mujoco_rs::prelude::MjModel>, poses: &[Vec<f64>], cfg: &RetargetConfig, source: &str) -> MotionClip {
+fn assemble(
+    robot: &Robot,
+    dynamics: &mut Dynamics<&sim::mujoco_rs::prelude::MjModel>,
+    poses: &[Vec<f64>],
+    cfg: &RetargetConfig,
+    source: &str,
+) -> MotionClip {
     let dt = 1.0 / cfg.fps;
     let n = poses.len();
     let mut quats: Vec<UnitQuaternion<f64>> = poses
@@ -210,7 +252,11 @@ fn assemble(robot: &Robot, dynamics: &mut Dynamics<&sim::mujoco_rs::prelude::MjM
         .map(|(q, r)| {
             dynamics.set_qpos(q).expect("a solved pose is valid");
             let base = Vector3::new(q[0], q[1], q[2]);
-            robot.feet.iter().map(|f| r.inverse() * (Vector3::from(dynamics.point_position(f.point)) - base)).collect()
+            robot
+                .feet
+                .iter()
+                .map(|f| r.inverse() * (Vector3::from(dynamics.point_position(f.point)) - base))
+                .collect()
         })
         .collect();
     let neighbours = |k: usize| (k.saturating_sub(1), (k + 1).min(n - 1));
@@ -220,7 +266,9 @@ fn assemble(robot: &Robot, dynamics: &mut Dynamics<&sim::mujoco_rs::prelude::MjM
         let h = (b - a) as f64 * dt;
         let q = &poses[k];
         let inv = quats[k].inverse();
-        let v_w = (Vector3::new(poses[b][0], poses[b][1], poses[b][2]) - Vector3::new(poses[a][0], poses[a][1], poses[a][2])) / h;
+        let v_w = (Vector3::new(poses[b][0], poses[b][1], poses[b][2])
+            - Vector3::new(poses[a][0], poses[a][1], poses[a][2]))
+            / h;
         let w_w = (quats[b] * quats[a].inverse()).scaled_axis() / h;
         let mut f = Vec::new();
         f.extend_from_slice(&q[..3]);
@@ -249,7 +297,12 @@ fn assemble(robot: &Robot, dynamics: &mut Dynamics<&sim::mujoco_rs::prelude::MjM
 
 /// Keypoints (27, in the source convention) that retarget to the base pose (`pos`, `q`) and
 /// foot targets `soles` (FL, FR, RL, RR, world): what a synthetic gait or a test writes.
-pub fn keypoints_for(pos: Vector3<f64>, q: UnitQuaternion<f64>, soles: &[Vector3<f64>; 4], cfg: &RetargetConfig) -> Vec<[f64; 3]> {
+pub fn keypoints_for(
+    pos: Vector3<f64>,
+    q: UnitQuaternion<f64>,
+    soles: &[Vector3<f64>; 4],
+    cfg: &RetargetConfig,
+) -> Vec<[f64; 3]> {
     let mid = pos - q * Vector3::from(cfg.root_offset);
     let half_body = q * Vector3::new(0.2, 0.0, 0.0);
     let mut kp = vec![mid; KEYPOINTS];

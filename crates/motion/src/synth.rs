@@ -48,8 +48,11 @@ pub struct SynthConfig {
     pub speed: f64,
     /// Clip length, s.
     pub duration: f64,
-    /// Gait period, s; 0: `clamp(0.5 − 0.1 v, 0.25, 0.5)` (0.6 s for walking).
+    /// Gait period, s; 0: `clamp(0.5 − 0.1 v, 0.25, 0.5)` (0.6 s for walking), shortened so
+    /// that a stance stroke stays within `max_stride`.
     pub period: f64,
+    /// Longest distance a foot travels relative to the body during stance, m (the leg's reach).
+    pub max_stride: f64,
     /// Swing foot clearance, m.
     pub step_height: f64,
     /// Keyframe of the robot whose base height and foot placement the gait keeps.
@@ -58,36 +61,50 @@ pub struct SynthConfig {
 
 impl Default for SynthConfig {
     fn default() -> Self {
-        Self { gait: Gait::Trot, speed: 1.0, duration: 4.0, period: 0.0, step_height: 0.05, pose: "stand".into() }
+        Self {
+            gait: Gait::Trot,
+            speed: 1.0,
+            duration: 4.0,
+            period: 0.0,
+            max_stride: 0.16,
+            step_height: 0.05,
+            pose: "stand".into(),
+        }
     }
 }
 
 impl SynthConfig {
     pub fn period(&self) -> f64 {
         if self.period > 0.0 {
-            self.period
-        } else if self.gait == Gait::Walk {
-            0.6
-        } else {
-            (0.5 - 0.1 * self.speed).clamp(0.25, 0.5)
+            return self.period;
         }
+        let natural = if self.gait == Gait::Walk { 0.6 } else { (0.5 - 0.1 * self.speed).clamp(0.25, 0.5) };
+        let duty = self.gait.pattern().1;
+        if self.speed > 0.0 { natural.min(self.max_stride / (self.speed * duty)) } else { natural }
     }
 }
 
 /// Keypoint frames of the gait at `rcfg.fps`, ready for [`crate::retarget::retarget`].
-pub fn synth_keypoints(robot: &Robot, cfg: &SynthConfig, rcfg: &RetargetConfig) -> Result<Vec<Vec<[f64; 3]>>, String> {
+pub fn synth_keypoints(
+    robot: &Robot,
+    cfg: &SynthConfig,
+    rcfg: &RetargetConfig,
+) -> Result<Vec<Vec<[f64; 3]>>, String> {
     if robot.feet.len() != 4 {
         return Err(format!("synthetic gaits move four feet; the robot has {}", robot.feet.len()));
     }
     if !(cfg.speed.is_finite() && cfg.speed >= 0.0 && cfg.duration > 0.0) {
         return Err(format!("synth: speed {} and duration {} must be >= 0 and > 0", cfg.speed, cfg.duration));
     }
-    let pose = robot.keyframe(&cfg.pose).ok_or_else(|| format!("{}: no keyframe '{}'", robot.path.display(), cfg.pose))?;
+    let pose = robot
+        .keyframe(&cfg.pose)
+        .ok_or_else(|| format!("{}: no keyframe '{}'", robot.path.display(), cfg.pose))?;
     let mut d = Dynamics::new(robot);
     d.set_qpos(&pose).map_err(|e| e.to_string())?;
     let base0 = Vector3::new(pose[0], pose[1], pose[2]);
     // Nominal feet relative to the base, on the ground.
-    let nominal: Vec<Vector3<f64>> = robot.feet.iter().map(|f| Vector3::from(d.point_position(f.point)) - base0).collect();
+    let nominal: Vec<Vector3<f64>> =
+        robot.feet.iter().map(|f| Vector3::from(d.point_position(f.point)) - base0).collect();
     let (offsets, duty) = cfg.gait.pattern();
     let period = cfg.period();
     let stance_len = cfg.speed * period * duty;
@@ -105,7 +122,10 @@ pub fn synth_keypoints(robot: &Robot, cfg: &SynthConfig, rcfg: &RetargetConfig) 
                     (stance_len / 2.0 - phase / duty * stance_len, 0.0)
                 } else {
                     let s = (phase - duty) / (1.0 - duty);
-                    (-stance_len / 2.0 + stance_len * (1.0 - (std::f64::consts::PI * s).cos()) / 2.0, cfg.step_height * (std::f64::consts::PI * s).sin())
+                    (
+                        -stance_len / 2.0 + stance_len * (1.0 - (std::f64::consts::PI * s).cos()) / 2.0,
+                        cfg.step_height * (std::f64::consts::PI * s).sin(),
+                    )
                 };
                 let n = nominal[k];
                 soles[k] = Vector3::new(base.x + n.x + dx, n.y, base0.z + n.z + dz);

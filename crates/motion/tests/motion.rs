@@ -72,7 +72,8 @@ fn retargeting_recovers_known_joint_angles() {
         q[0] = 0.1 * k as f64;
         q[3..7].copy_from_slice(&[base.w, base.i, base.j, base.k]);
         d.set_qpos(&q).unwrap();
-        let soles: Vec<Vector3<f64>> = robot.feet.iter().map(|f| Vector3::from(d.point_position(f.point))).collect();
+        let soles: Vec<Vector3<f64>> =
+            robot.feet.iter().map(|f| Vector3::from(d.point_position(f.point))).collect();
         frames.push(keypoints_for(Vector3::new(q[0], q[1], q[2]), base, &soles.try_into().unwrap(), &cfg));
         truth.push(q);
     }

@@ -7,6 +7,9 @@ use sim::{DomainRandConfig, SimConfig, TerrainConfig};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// Sections of an experiment file that belong to the learner.
+pub const LEARNER_SECTIONS: [&str; 3] = ["ppo", "amp", "train"];
+
 /// The whole task configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
@@ -30,9 +33,14 @@ impl TaskConfig {
         Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
     }
 
-    /// Parses TOML text and checks every section.
+    /// Parses TOML text and checks every section. The learner's sections of an experiment
+    /// file (`[ppo]`, `[amp]`, `[train]`) are not the task's and are skipped here.
     pub fn from_toml(text: &str) -> Result<Self, String> {
-        let cfg: Self = toml::from_str(text).map_err(|e| e.to_string())?;
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+        for key in LEARNER_SECTIONS {
+            table.remove(key);
+        }
+        let cfg: Self = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| e.to_string())?;
         cfg.validate()?;
         Ok(cfg)
     }

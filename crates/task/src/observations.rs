@@ -102,6 +102,13 @@ pub fn policy_observation(
 
 /// Writes the discriminator state `[θ, θ̇, p_feet (base frame), v_b, ω_b, z_b]` of the base
 /// state — through the same function the reference motion uses.
-pub fn amp_state(dof_pos: &[f64], dof_vel: &[f64], feet_b: &[Vector3<f64>], base: &BaseState, base_height: f64, out: &mut [f32]) {
+pub fn amp_state(
+    dof_pos: &[f64],
+    dof_vel: &[f64],
+    feet_b: &[Vector3<f64>],
+    base: &BaseState,
+    base_height: f64,
+    out: &mut [f32],
+) {
     motion::write_amp_state(dof_pos, dof_vel, feet_b, &base.lin_vel_b, &base.ang_vel_b, base_height, out);
 }

@@ -1,0 +1,181 @@
+//! `imfloco train`: progress bar, JSONL log, training-curve PNG, atomic checkpoints, resume.
+
+use crate::plot::{Series, panels};
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use learn::runner::{ExperimentConfig, IterationLog, Trainer};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Experiment config (TOML), e.g. configs/hand_crafted_imf_flat.toml.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Budget in environment control steps (worlds × steps); converted to whole iterations.
+    #[arg(long, conflicts_with = "iterations")]
+    pub steps: Option<u64>,
+    /// Budget in PPO iterations (default: the config's train.iterations).
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Override train.seed and env.seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Override env.num_worlds.
+    #[arg(long)]
+    pub worlds: Option<usize>,
+    /// Output folder (log, plots, checkpoints); default runs/<config name>.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Continue from the newest checkpoint in --out.
+    #[arg(long)]
+    pub resume: bool,
+    /// Print the full effective configuration and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    /// No progress bar (logs only).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The experiment config with the command line's overrides applied.
+pub fn effective_config(args: &TrainArgs) -> Result<ExperimentConfig> {
+    let mut cfg = ExperimentConfig::from_file(&args.config).map_err(anyhow::Error::msg)?;
+    if let Some(s) = args.seed {
+        cfg.train.seed = s;
+        cfg.task.env.seed = s;
+    }
+    if let Some(n) = args.worlds {
+        cfg.task.env.num_worlds = n;
+    }
+    if let Some(i) = args.iterations {
+        cfg.train.iterations = i;
+    }
+    if let Some(steps) = args.steps {
+        let per_iteration = (cfg.task.env.num_worlds * cfg.ppo.steps_per_env) as u64;
+        cfg.train.iterations = steps.div_ceil(per_iteration).max(1) as usize;
+    }
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    Ok(cfg)
+}
+
+pub fn run(args: &TrainArgs) -> Result<()> {
+    let cfg = effective_config(args)?;
+    if args.print_config {
+        print!("{}", cfg.to_toml());
+        return Ok(());
+    }
+    let name = args.config.file_stem().and_then(|s| s.to_str()).unwrap_or("run");
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(name));
+    train(cfg, &out, args.resume, !args.quiet).map(|_| ())
+}
+
+/// The newest checkpoint in `dir/checkpoints`, by iteration number.
+pub fn latest_checkpoint(dir: &Path) -> Option<PathBuf> {
+    let entries = std::fs::read_dir(dir.join("checkpoints")).ok()?;
+    entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+        .filter_map(|p| {
+            let n: usize = p.file_stem()?.to_str()?.strip_prefix("iter_")?.parse().ok()?;
+            Some((n, p))
+        })
+        .max_by_key(|(n, _)| *n)
+        .map(|(_, p)| p)
+}
+
+/// Trains into `out`; returns the final checkpoint's path.
+pub fn train(cfg: ExperimentConfig, out: &Path, resume: bool, progress: bool) -> Result<PathBuf> {
+    std::fs::create_dir_all(out.join("checkpoints"))
+        .with_context(|| format!("cannot create {}", out.display()))?;
+    let total = cfg.train.iterations;
+    let mut trainer = match (resume, latest_checkpoint(out)) {
+        (true, Some(ckpt)) => {
+            eprintln!("resuming from {}", ckpt.display());
+            Trainer::resume(cfg.clone(), &ckpt).map_err(anyhow::Error::msg)?
+        }
+        (true, None) => bail!("--resume: no checkpoint in {}", out.join("checkpoints").display()),
+        (false, Some(_)) => {
+            bail!("{} already holds checkpoints: pass --resume, or choose another --out", out.display())
+        }
+        (false, None) => Trainer::new(cfg.clone()).map_err(anyhow::Error::msg)?,
+    };
+    std::fs::write(out.join("config.toml"), cfg.to_toml()).context("cannot write config.toml")?;
+    let log_path = out.join("log.jsonl");
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .with_context(|| format!("cannot open {}", log_path.display()))?;
+    let bar = if progress { ProgressBar::new(total as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} it  {per_sec}  ETA {eta}  {msg}")
+            .expect("a valid template"),
+    );
+    bar.set_position(trainer.iteration as u64);
+    let mut last_ckpt = latest_checkpoint(out).unwrap_or_default();
+    while trainer.iteration < total {
+        let row = trainer.iteration();
+        writeln!(log, "{}", serde_json::to_string(&row)?)?;
+        bar.set_message(summary(&row));
+        bar.inc(1);
+        if trainer.iteration % cfg.train.save_interval == 0 || trainer.iteration == total {
+            last_ckpt = out.join("checkpoints").join(format!("iter_{:06}.safetensors", trainer.iteration));
+            trainer.save_checkpoint(&last_ckpt).map_err(anyhow::Error::msg)?;
+            log.flush()?;
+            plot_curves(&log_path, &out.join("training.png"))?;
+        }
+    }
+    bar.finish();
+    Ok(last_ckpt)
+}
+
+fn summary(r: &IterationLog) -> String {
+    let track = r
+        .episode_terms
+        .get("tracking_lin_vel")
+        .or(r.episode_terms.get("task_lin_vel"))
+        .copied()
+        .unwrap_or(f64::NAN);
+    format!(
+        "reward/step {:.4}  tracking/ep {:.3}  len {:.0}  kl {:.4}  {:.0} steps/s",
+        r.mean_reward, track, r.mean_episode_length, r.ppo.kl, r.steps_per_s
+    )
+}
+
+/// The training curves from the log: rewards, episode length, CoT and ξ against env steps.
+pub fn plot_curves(log: &Path, png: &Path) -> Result<()> {
+    let text = std::fs::read_to_string(log)?;
+    let rows: Vec<serde_json::Value> = text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
+    let get = |r: &serde_json::Value, path: &[&str]| -> f64 {
+        let mut v = r;
+        for p in path {
+            v = &v[*p];
+        }
+        v.as_f64().unwrap_or(f64::NAN)
+    };
+    let series = |name: &str, path: &[&str]| Series {
+        name: name.into(),
+        points: rows.iter().map(|r| (get(r, &["env_steps"]), get(r, path))).collect(),
+    };
+    let mut terms: Vec<String> = rows
+        .last()
+        .and_then(|r| r["episode_terms"].as_object().map(|o| o.keys().cloned().collect()))
+        .unwrap_or_default();
+    terms.retain(|t| t.contains("vel") && (t.starts_with("tracking") || t.starts_with("task")) || t == "imf");
+    let term_series: Vec<Series> = terms.iter().map(|t| series(t, &["episode_terms", t])).collect();
+    panels(
+        png,
+        "training",
+        "environment steps",
+        &[
+            (
+                "reward per step",
+                vec![series("total", &["mean_reward"]), series("style", &["mean_style_reward"])],
+            ),
+            ("episode sum", term_series),
+            ("episode length [steps]", vec![series("length", &["mean_episode_length"])]),
+            ("CoT / ξ", vec![series("CoT", &["cost_of_transport"]), series("mean ξ", &["mean_xi"])]),
+        ],
+    )
+}

@@ -1,0 +1,377 @@
+//! The training loop (rsl_rl's `OnPolicyRunner`, with AMP): rollouts of `steps_per_env`
+//! steps in every world, the style reward of the discriminator added to the environment's
+//! reward (eq. 16), a PPO update with a discriminator step after every minibatch, and
+//! checkpoints that hold everything needed to resume.
+
+use crate::amp::{AmpConfig, DiscStats, Discriminator, ReplayBuffer};
+use crate::nn::{Tensor, write_tensors};
+use crate::ppo::{Ppo, PpoConfig, UpdateStats};
+use motion::MotionLibrary;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+use std::time::Instant;
+use task::{LocomotionEnv, TaskConfig, VecEnv};
+
+/// How long to train and how often to save.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// PPO iterations (each: `steps_per_env` control steps in every world).
+    pub iterations: usize,
+    /// Save a checkpoint every this many iterations (and at the end).
+    pub save_interval: usize,
+    /// Seed of the learner (sampling, minibatches); the worlds use `env.seed`.
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self { iterations: 1500, save_interval: 50, seed: 1 }
+    }
+}
+
+/// One experiment: the task sections plus `[ppo]`, `[amp]` and `[train]`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ExperimentConfig {
+    pub task: TaskConfig,
+    pub ppo: PpoConfig,
+    pub amp: AmpConfig,
+    pub train: TrainConfig,
+}
+
+impl ExperimentConfig {
+    /// Parses TOML: `[ppo]`, `[amp]`, `[train]` here, every other section the task's.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+        let mut take =
+            |key: &str| table.remove(key).unwrap_or_else(|| toml::Value::Table(Default::default()));
+        let section = |key: &str, v: toml::Value| format!("[{key}]: {v}");
+        let ppo: PpoConfig = take("ppo")
+            .try_into()
+            .map_err(|e: toml::de::Error| section("ppo", toml::Value::String(e.to_string())))?;
+        let amp: AmpConfig = take("amp")
+            .try_into()
+            .map_err(|e: toml::de::Error| section("amp", toml::Value::String(e.to_string())))?;
+        let train: TrainConfig = take("train")
+            .try_into()
+            .map_err(|e: toml::de::Error| section("train", toml::Value::String(e.to_string())))?;
+        let task: TaskConfig =
+            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| e.to_string())?;
+        let cfg = Self { task, ppo, amp, train };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn from_file(path: &Path) -> Result<Self, String> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        self.task.validate()?;
+        self.ppo.validate()?;
+        if self.train.save_interval == 0 {
+            return Err("train.save_interval must be >= 1".into());
+        }
+        if self.amp.enabled && self.amp.motions.is_empty() {
+            return Err("amp.motions: AMP needs at least one reference motion".into());
+        }
+        Ok(())
+    }
+
+    /// The full effective configuration as TOML.
+    pub fn to_toml(&self) -> String {
+        let mut table: toml::Table =
+            toml::from_str(&self.task.to_toml()).expect("the task config round-trips");
+        for (key, value) in [
+            ("ppo", toml::Value::try_from(&self.ppo)),
+            ("amp", toml::Value::try_from(&self.amp)),
+            ("train", toml::Value::try_from(&self.train)),
+        ] {
+            table.insert(key.into(), value.expect("serialisable"));
+        }
+        toml::to_string_pretty(&table).expect("serialisable")
+    }
+}
+
+/// What one iteration did; one line of the training log.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct IterationLog {
+    pub iteration: usize,
+    pub env_steps: u64,
+    pub wall_s: f64,
+    /// Control steps per wall second in this iteration.
+    pub steps_per_s: f64,
+    /// Seconds of this iteration in the simulation, the policy's inference, and the update.
+    pub time_sim_s: f64,
+    pub time_inference_s: f64,
+    pub time_update_s: f64,
+    /// Mean reward per step (environment plus style reward).
+    pub mean_reward: f64,
+    pub mean_style_reward: f64,
+    /// Episodes that ended, their mean length (steps) and the mean episode sum of each term.
+    pub episodes: usize,
+    pub mean_episode_length: f64,
+    pub episode_terms: BTreeMap<String, f64>,
+    pub ppo: UpdateStats,
+    pub disc: Option<DiscStats>,
+    /// Mean ξ over feet and steps (NaN without the IMF term), running CoT, blow-ups so far.
+    pub mean_xi: f64,
+    pub cost_of_transport: f64,
+    pub mean_speed: f64,
+    pub blowups: u64,
+}
+
+/// Policy, optimiser, discriminator and environment.
+pub struct Trainer {
+    pub cfg: ExperimentConfig,
+    pub env: LocomotionEnv,
+    pub ppo: Ppo,
+    pub disc: Option<(Discriminator, ReplayBuffer, MotionLibrary)>,
+    pub rng: ChaCha8Rng,
+    pub iteration: usize,
+    pub env_steps: u64,
+    start: Instant,
+    elapsed_before: f64,
+}
+
+impl Trainer {
+    pub fn new(cfg: ExperimentConfig) -> Result<Self, String> {
+        cfg.validate()?;
+        let env = LocomotionEnv::new(cfg.task.clone())?;
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.train.seed);
+        let ppo = Ppo::new(cfg.ppo.clone(), env.num_obs(), env.num_actions(), &mut rng);
+        let disc = if cfg.amp.enabled {
+            let robot = &env.worlds.robot;
+            let joints: Vec<String> = robot.joints.iter().map(|j| j.name.clone()).collect();
+            let feet: Vec<String> = robot.feet.iter().map(|f| f.name.clone()).collect();
+            let lib = MotionLibrary::load(&cfg.amp.motions, &joints, &feet)?;
+            let d = Discriminator::new(cfg.amp.clone(), env.amp_dim(), &mut rng);
+            let replay = ReplayBuffer::new(2 * env.amp_dim(), cfg.amp.replay_capacity);
+            Some((d, replay, lib))
+        } else {
+            None
+        };
+        Ok(Self {
+            cfg,
+            env,
+            ppo,
+            disc,
+            rng,
+            iteration: 0,
+            env_steps: 0,
+            start: Instant::now(),
+            elapsed_before: 0.0,
+        })
+    }
+
+    /// One iteration: a rollout and an update.
+    pub fn iteration(&mut self) -> IterationLog {
+        let t0 = Instant::now();
+        let envs = self.env.num_envs();
+        let dim = self.env.amp_dim();
+        let dt = self.cfg.task.sim.control_dt();
+        let style_scale =
+            self.cfg.amp.style_weight * if self.cfg.task.rewards.scale_by_dt { dt } else { 1.0 };
+        let (mut t_sim, mut t_inf) = (0.0, 0.0);
+        let (mut reward_sum, mut style_sum) = (0.0, 0.0);
+        let mut episodes = 0usize;
+        let mut length_sum = 0usize;
+        let mut term_sums = vec![0.0; self.env.reward_names().len()];
+        let mut xi = (0.0, 0usize);
+        for _ in 0..self.cfg.ppo.steps_per_env {
+            let ti = Instant::now();
+            let obs = self.env.observations().to_vec();
+            let actions = self.ppo.act(&obs, envs, &mut self.rng);
+            let before = self.disc.as_ref().map(|_| self.env.amp_states_now());
+            t_inf += ti.elapsed().as_secs_f64();
+            let ts = Instant::now();
+            let step = self.env.step(&actions);
+            let (mut rewards, dones, timeouts) =
+                (step.rewards.to_vec(), step.dones.to_vec(), step.timeouts.to_vec());
+            t_sim += ts.elapsed().as_secs_f64();
+            let ti = Instant::now();
+            if let (Some((d, replay, _)), Some(before)) = (self.disc.as_mut(), before) {
+                let after = self.env.amp_states();
+                let pairs: Vec<f32> = (0..envs)
+                    .flat_map(|e| {
+                        before[e * dim..(e + 1) * dim].iter().chain(&after[e * dim..(e + 1) * dim]).copied()
+                    })
+                    .collect();
+                let style = d.style_reward(&pairs);
+                for (r, s) in rewards.iter_mut().zip(&style) {
+                    let s = f64::from(*s) * style_scale;
+                    *r += s as f32;
+                    style_sum += s;
+                }
+                replay.insert(&pairs);
+            }
+            t_inf += ti.elapsed().as_secs_f64();
+            reward_sum += rewards.iter().map(|r| f64::from(*r)).sum::<f64>();
+            self.ppo.record(&rewards, &dones, &timeouts);
+            for t in &self.env.tasks {
+                if let Some((sums, len)) = &t.finished {
+                    episodes += 1;
+                    length_sum += len;
+                    term_sums.iter_mut().zip(sums).for_each(|(a, b)| *a += b);
+                }
+                for x in t.metrics.xi.iter().filter(|x| x.is_finite()) {
+                    xi.0 += x;
+                    xi.1 += 1;
+                }
+            }
+        }
+        let tu = Instant::now();
+        let last = self.env.observations().to_vec();
+        self.ppo.compute_returns(&last);
+        let mut disc_stats: Option<DiscStats> = None;
+        let batch = envs * self.cfg.ppo.steps_per_env / self.cfg.ppo.mini_batches;
+        let mut count = 0.0;
+        let disc = &mut self.disc;
+        let stats = self.ppo.update(&mut self.rng, |_, rng| {
+            if let Some((d, replay, lib)) = disc.as_mut() {
+                let mut expert = Vec::new();
+                lib.sample_pairs(batch, dt, rng, &mut expert);
+                let mut policy = Vec::new();
+                replay.sample(batch, rng, &mut policy);
+                let s = d.update(&expert, &policy);
+                let acc = disc_stats.get_or_insert_with(Default::default);
+                acc.loss += s.loss;
+                acc.grad_penalty += s.grad_penalty;
+                acc.d_expert += s.d_expert;
+                acc.d_policy += s.d_policy;
+                count += 1.0;
+            }
+        });
+        if let Some(s) = disc_stats.as_mut() {
+            for v in [&mut s.loss, &mut s.grad_penalty, &mut s.d_expert, &mut s.d_policy] {
+                *v /= count;
+            }
+        }
+        let t_update = tu.elapsed().as_secs_f64();
+        let steps = (envs * self.cfg.ppo.steps_per_env) as u64;
+        self.env_steps += steps;
+        self.iteration += 1;
+        let metrics = self.env.take_metrics();
+        let wall = t0.elapsed().as_secs_f64();
+        let names = self.env.reward_names();
+        IterationLog {
+            iteration: self.iteration,
+            env_steps: self.env_steps,
+            wall_s: self.elapsed_before + self.start.elapsed().as_secs_f64(),
+            steps_per_s: steps as f64 / wall,
+            time_sim_s: t_sim,
+            time_inference_s: t_inf,
+            time_update_s: t_update,
+            mean_reward: reward_sum / steps as f64,
+            mean_style_reward: style_sum / steps as f64,
+            episodes,
+            mean_episode_length: if episodes > 0 { length_sum as f64 / episodes as f64 } else { f64::NAN },
+            episode_terms: names
+                .iter()
+                .zip(&term_sums)
+                .map(|(n, s)| (n.to_string(), if episodes > 0 { s / episodes as f64 } else { f64::NAN }))
+                .collect(),
+            ppo: stats,
+            disc: disc_stats,
+            mean_xi: if xi.1 > 0 { xi.0 / xi.1 as f64 } else { f64::NAN },
+            cost_of_transport: metrics.cost_of_transport(self.env.mass()),
+            mean_speed: metrics.mean_speed(),
+            blowups: self.env.worlds.blowups(),
+        }
+    }
+
+    /// Everything needed to resume: networks, normalisers, optimiser moments, learning
+    /// rate, counters and the learner's random stream. Written atomically.
+    pub fn save_checkpoint(&self, path: &Path) -> Result<(), String> {
+        let mut tensors: Vec<Tensor> = self.ppo.policy.named_tensors("policy.");
+        tensors.extend(self.ppo.adam.named_tensors("adam."));
+        let mut meta = HashMap::new();
+        if let Some((d, _, _)) = &self.disc {
+            tensors.extend(d.named_tensors("disc."));
+            tensors.extend(d.adam.named_tensors("disc_adam."));
+            meta.insert("disc_adam_t".into(), d.adam.t.to_string());
+        }
+        meta.insert("format".into(), "imfloco checkpoint 1".into());
+        meta.insert("iteration".into(), self.iteration.to_string());
+        meta.insert("env_steps".into(), self.env_steps.to_string());
+        meta.insert("wall_s".into(), (self.elapsed_before + self.start.elapsed().as_secs_f64()).to_string());
+        meta.insert("learning_rate".into(), self.ppo.learning_rate.to_string());
+        meta.insert("adam_t".into(), self.ppo.adam.t.to_string());
+        meta.insert("rng".into(), rng_state(&self.rng));
+        meta.insert("config".into(), self.cfg.to_toml());
+        let bytes = write_tensors(&tensors, Some(meta))?;
+        let tmp = path.with_extension("safetensors.partial");
+        std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
+        std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// A trainer for `cfg` continuing from a checkpoint: the worlds start fresh episodes.
+    pub fn resume(cfg: ExperimentConfig, path: &Path) -> Result<Self, String> {
+        let mut t = Self::new(cfg)?;
+        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let err = |e: String| format!("{}: {e}", path.display());
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        let get = |k: &str| meta.get(k).cloned().ok_or_else(|| err(format!("metadata '{k}' is missing")));
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
+        t.ppo.policy.load_tensors("policy.", &st).map_err(err)?;
+        let adam_t = get("adam_t")?.parse().map_err(|_| err("bad adam_t".into()))?;
+        let sizes = t.ppo.policy.param_sizes();
+        t.ppo.adam.load_tensors("adam.", &st, &sizes, adam_t).map_err(err)?;
+        t.ppo.learning_rate = get("learning_rate")?.parse().map_err(|_| err("bad learning_rate".into()))?;
+        if let Some((d, _, _)) = t.disc.as_mut() {
+            d.load_tensors("disc.", &st).map_err(err)?;
+            let dt = get("disc_adam_t")?.parse().map_err(|_| err("bad disc_adam_t".into()))?;
+            let sizes = d.param_sizes();
+            d.adam.load_tensors("disc_adam.", &st, &sizes, dt).map_err(err)?;
+        }
+        t.iteration = get("iteration")?.parse().map_err(|_| err("bad iteration".into()))?;
+        t.env_steps = get("env_steps")?.parse().map_err(|_| err("bad env_steps".into()))?;
+        t.elapsed_before = get("wall_s")?.parse().unwrap_or(0.0);
+        t.rng = rng_from_state(&get("rng")?).map_err(err)?;
+        Ok(t)
+    }
+}
+
+fn rng_state(rng: &ChaCha8Rng) -> String {
+    let seed: String = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
+    format!("{seed} {} {}", rng.get_stream(), rng.get_word_pos())
+}
+
+fn rng_from_state(s: &str) -> Result<ChaCha8Rng, String> {
+    let parts: Vec<&str> = s.split_whitespace().collect();
+    let [seed, stream, pos] = parts.as_slice() else { return Err("bad rng state".into()) };
+    let mut bytes = [0u8; 32];
+    for (k, b) in bytes.iter_mut().enumerate() {
+        *b = u8::from_str_radix(seed.get(2 * k..2 * k + 2).ok_or("bad rng seed")?, 16)
+            .map_err(|e| e.to_string())?;
+    }
+    let mut rng = ChaCha8Rng::from_seed(bytes);
+    rng.set_stream(stream.parse().map_err(|_| "bad rng stream")?);
+    rng.set_word_pos(pos.parse().map_err(|_| "bad rng position")?);
+    Ok(rng)
+}
+
+/// The policy of a checkpoint and the configuration it was trained with.
+pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, ExperimentConfig), String> {
+    let err = |e: String| format!("{}: {e}", path.display());
+    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
+    let meta = header.metadata().clone().unwrap_or_default();
+    let config = meta.get("config").ok_or_else(|| err("not an imfloco checkpoint (no config)".into()))?;
+    let cfg = ExperimentConfig::from_toml(config).map_err(|e| err(format!("its config: {e}")))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
+    let dim = |name: &str| {
+        st.tensor(name).map(|t| t.shape()[0]).map_err(|_| err(format!("tensor '{name}' is missing")))
+    };
+    let (num_obs, num_actions) = (dim("policy.obs_normalizer.mean")?, dim("policy.log_std")?);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut policy = crate::ppo::ActorCritic::new(&cfg.ppo, num_obs, num_actions, &mut rng);
+    policy.load_tensors("policy.", &st).map_err(err)?;
+    Ok((policy, cfg))
+}
