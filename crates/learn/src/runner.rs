@@ -324,6 +324,7 @@ impl Trainer {
         let sizes = t.ppo.policy.param_sizes();
         t.ppo.adam.load_tensors("adam.", &st, &sizes, adam_t).map_err(err)?;
         t.ppo.learning_rate = get("learning_rate")?.parse().map_err(|_| err("bad learning_rate".into()))?;
+        t.ppo.adam.lr = t.ppo.learning_rate;
         if let Some((d, _, _)) = t.disc.as_mut() {
             d.load_tensors("disc.", &st).map_err(err)?;
             let dt = get("disc_adam_t")?.parse().map_err(|_| err("bad disc_adam_t".into()))?;

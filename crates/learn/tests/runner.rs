@@ -1,0 +1,114 @@
+//! The training loop on the real environment, at a tiny budget: checkpoints resume exactly,
+//! AMP runs end to end, and the ONNX export computes the same actions.
+
+use learn::runner::{ExperimentConfig, Trainer, load_policy};
+use std::path::PathBuf;
+use tract_onnx::prelude::*;
+
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+/// A config file of the repo with the paths made absolute and a tiny budget.
+fn tiny(name: &str) -> ExperimentConfig {
+    let text = std::fs::read_to_string(format!("{ROOT}/configs/{name}.toml")).unwrap();
+    let mut cfg = ExperimentConfig::from_toml(&text).unwrap();
+    cfg.task.robot.model = format!("{ROOT}/models/husky/husky.xml").into();
+    cfg.amp.motions = cfg.amp.motions.iter().map(|m| PathBuf::from(ROOT).join(m)).collect();
+    cfg.task.env.num_worlds = 8;
+    cfg.task.sim.threads = 2;
+    cfg.ppo.steps_per_env = 4;
+    cfg.ppo.mini_batches = 2;
+    cfg.ppo.learning_epochs = 2;
+    cfg.ppo.actor_hidden = vec![32, 32];
+    cfg.ppo.critic_hidden = vec![32, 32];
+    cfg.amp.disc_hidden = vec![32, 16];
+    cfg
+}
+
+fn temp(name: &str) -> PathBuf {
+    let p = std::env::temp_dir().join(format!("imfloco-runner-{name}-{}.safetensors", std::process::id()));
+    let _ = std::fs::remove_file(&p);
+    p
+}
+
+#[test]
+fn all_eight_paper_configs_parse() {
+    for structure in ["hand_crafted", "hand_crafted_imf", "amp", "amp_imf"] {
+        for terrain in ["flat", "rough"] {
+            let path = PathBuf::from(ROOT).join(format!("configs/{structure}_{terrain}.toml"));
+            let cfg = ExperimentConfig::from_file(&path).unwrap();
+            assert_eq!(cfg.amp.enabled, structure.starts_with("amp"), "{}", path.display());
+            // The effective config round-trips through its TOML.
+            assert_eq!(ExperimentConfig::from_toml(&cfg.to_toml()).unwrap(), cfg);
+        }
+    }
+    let err = ExperimentConfig::from_toml("[ppo]\nlearning_rat = 1.0\n").unwrap_err();
+    assert!(err.contains("[ppo]") && err.contains("learning_rat"), "{err}");
+}
+
+#[test]
+fn checkpoint_and_resume_give_the_same_next_actions() {
+    let cfg = tiny("hand_crafted_imf_flat");
+    let mut a = Trainer::new(cfg.clone()).unwrap();
+    a.iteration();
+    a.iteration();
+    let path = temp("resume");
+    a.save_checkpoint(&path).unwrap();
+    let mut b = Trainer::resume(cfg, &path).unwrap();
+    assert_eq!(b.iteration, 2);
+    assert_eq!(b.ppo.learning_rate, a.ppo.learning_rate);
+    let obs = task::VecEnv::observations(&a.env).to_vec();
+    let n = task::VecEnv::num_envs(&a.env);
+    assert_eq!(a.ppo.policy.act_inference(&obs, n), b.ppo.policy.act_inference(&obs, n));
+    // The learner's random stream continues where it was: the same sampled actions.
+    let (sa, sb) = (a.ppo.act(&obs, n, &mut a.rng), b.ppo.act(&obs, n, &mut b.rng));
+    assert_eq!(sa, sb);
+    assert_eq!(a.ppo.adam.named_tensors(""), b.ppo.adam.named_tensors(""));
+    assert_eq!(a.ppo.adam.t, b.ppo.adam.t);
+    let _ = std::fs::remove_file(path);
+}
+
+#[test]
+fn amp_training_runs_end_to_end_with_the_reference_motions() {
+    let mut t = Trainer::new(tiny("amp_imf_flat")).unwrap();
+    let log = t.iteration();
+    let d = log.disc.expect("the discriminator was trained");
+    assert!(d.d_expert.is_finite() && d.d_policy.is_finite() && d.grad_penalty >= 0.0);
+    assert!(log.mean_style_reward > 0.0 && log.mean_style_reward.is_finite());
+    assert!(log.mean_xi > 0.0 && log.mean_xi < 1.0, "the IMF term ran: mean ξ {}", log.mean_xi);
+    let path = temp("amp");
+    t.save_checkpoint(&path).unwrap();
+    let r = Trainer::resume(tiny("amp_imf_flat"), &path).unwrap();
+    let (a, b) = (&t.disc.as_ref().unwrap().0, &r.disc.as_ref().unwrap().0);
+    assert_eq!(a.net.weights, b.net.weights);
+    assert_eq!(a.normalizer, b.normalizer);
+    let _ = std::fs::remove_file(path);
+}
+
+#[test]
+fn onnx_export_matches_the_policy() {
+    let mut t = Trainer::new(tiny("hand_crafted_flat")).unwrap();
+    t.iteration();
+    let path = temp("onnx");
+    t.save_checkpoint(&path).unwrap();
+    let (mut policy, _) = load_policy(&path).unwrap();
+    let bytes = learn::onnx::export_actor(&policy);
+    let model = tract_onnx::onnx()
+        .model_for_read(&mut std::io::Cursor::new(bytes))
+        .unwrap()
+        .with_input_fact(0, f32::fact([3, 56]).into())
+        .unwrap()
+        .into_optimized()
+        .unwrap()
+        .into_runnable()
+        .unwrap();
+    let obs: Vec<f32> = (0..3 * 56).map(|k| ((k as f32) * 0.173).sin() * 3.0).collect();
+    let input: Tensor = tract_ndarray::Array2::from_shape_vec((3, 56), obs.clone()).unwrap().into();
+    let out = model.run(tvec!(input.into())).unwrap();
+    let onnx: Vec<f32> = out[0].to_plain_array_view::<f32>().unwrap().iter().copied().collect();
+    let ours = policy.act_inference(&obs, 3);
+    assert_eq!(onnx.len(), ours.len());
+    for (a, b) in onnx.iter().zip(&ours) {
+        assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "onnx {a} vs engine {b}");
+    }
+    let _ = std::fs::remove_file(path);
+}
