@@ -214,3 +214,71 @@ impl RawWorlds {
         (self.worlds.len() * steps) as f64 / start.elapsed().as_secs_f64()
     }
 }
+
+/// PyTorch 2.13 on this 2-core hardware (../shared/notes/nn-crates.md): samples/s of one actor
+/// update step at minibatch 4096, and of one discriminator step with gradient penalty.
+const PYTORCH_ACTOR_STEP: f64 = 50_200.0;
+const PYTORCH_DISC_STEP: f64 = 13_300.0;
+
+/// Samples per second of the actor update and the discriminator step at the paper's sizes,
+/// and one training iteration split into simulation, inference and update.
+pub fn learn(config: &Path, worlds: usize) -> Result<()> {
+    use learn::nn::{Activation, Adam, Mlp};
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let threads = rayon::current_num_threads();
+    let batch = 4096;
+    let mut actor =
+        Mlp::<f32>::new(&[56, 512, 256, 128, 12], Activation::Elu, Activation::Identity, &mut rng);
+    let x: Vec<f32> = (0..batch * 56).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let dy: Vec<f32> = (0..batch * 12).map(|_| rng.gen_range(-1e-3..1e-3)).collect();
+    let mut adam = Adam::new(1e-5);
+    let actor_step = time_us(5, 3, || {
+        actor.forward(&x, batch);
+        actor.zero_grad();
+        actor.backward(&dy);
+        adam.step(actor.params_and_grads());
+    });
+    let actor_rate = batch as f64 / (actor_step * 1e-6);
+    let amp = learn::amp::AmpConfig::default();
+    let mut disc = learn::amp::Discriminator::new(amp, 51, &mut rng);
+    let expert: Vec<f32> = (0..batch * 102).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let policy: Vec<f32> = (0..batch * 102).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let disc_step = time_us(5, 2, || {
+        disc.update(&expert, &policy);
+    });
+    let disc_rate = 2.0 * batch as f64 / (disc_step * 1e-6);
+    println!("bench learn: {threads} threads, median of 5 samples");
+    println!(
+        "  actor update step (56-512-256-128-12 ELU, fwd + bwd + Adam), minibatch {batch}: {actor_rate:9.0} samples/s = {:.2}x PyTorch's {PYTORCH_ACTOR_STEP:.0}",
+        actor_rate / PYTORCH_ACTOR_STEP
+    );
+    println!(
+        "  discriminator step (102-1024-512-1 LeakyReLU, LSGAN + gradient penalty), {batch} + {batch}: {disc_rate:9.0} samples/s = {:.2}x PyTorch's {PYTORCH_DISC_STEP:.0}",
+        disc_rate / PYTORCH_DISC_STEP
+    );
+    println!(
+        "  (PyTorch figures: measured on this hardware class, ../shared/notes/nn-crates.md; not rerun here)"
+    );
+    let mut cfg = learn::runner::ExperimentConfig::from_file(config).map_err(anyhow::Error::msg)?;
+    cfg.task.env.num_worlds = worlds;
+    let mut trainer = learn::runner::Trainer::new(cfg).map_err(anyhow::Error::msg)?;
+    trainer.iteration();
+    let mut rows = Vec::new();
+    for _ in 0..3 {
+        rows.push(trainer.iteration());
+    }
+    let mean =
+        |f: fn(&learn::runner::IterationLog) -> f64| rows.iter().map(f).sum::<f64>() / rows.len() as f64;
+    let (sim, inf, upd) = (mean(|r| r.time_sim_s), mean(|r| r.time_inference_s), mean(|r| r.time_update_s));
+    let total = sim + inf + upd;
+    println!(
+        "  one iteration of {} ({worlds} worlds × {} steps): {total:.2} s = simulation {:.0} % + inference {:.0} % + update {:.0} %",
+        config.display(),
+        trainer.cfg.ppo.steps_per_env,
+        100.0 * sim / total,
+        100.0 * inf / total,
+        100.0 * upd / total
+    );
+    Ok(())
+}

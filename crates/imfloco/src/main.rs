@@ -2,6 +2,7 @@
 //! crates; the physics and the IMF live in `sim` and `imf`.
 
 mod bench;
+mod eval_cmd;
 mod imf_cmd;
 mod motion_cmd;
 mod plot;
@@ -33,6 +34,10 @@ enum Command {
         #[command(subcommand)]
         cmd: motion_cmd::MotionCmd,
     },
+    /// Evaluate a checkpoint: CoT per speed, velocity RMSE, power, plots (the paper's protocol).
+    Eval(eval_cmd::EvalArgs),
+    /// Train and evaluate the paper's four reward structures; write report.md.
+    Reproduce(eval_cmd::ReproduceArgs),
     /// Export a checkpoint's actor and observation normaliser as ONNX.
     Export {
         #[arg(long)]
@@ -89,6 +94,13 @@ enum BenchWhat {
         #[arg(long, default_value_t = 20000)]
         iters: usize,
     },
+    /// Samples per second of the learner at the paper's sizes, and an iteration's time split.
+    Learn {
+        #[arg(long, default_value = "configs/amp_imf_flat.toml")]
+        config: PathBuf,
+        #[arg(long, default_value_t = 256)]
+        worlds: usize,
+    },
     /// Control steps per second of the environment against raw physics stepping.
     Env {
         /// Task config (TOML); default: the built-in hand-crafted flat configuration.
@@ -118,10 +130,18 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Imf(args) => imf_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args).map(|_| ExitCode::SUCCESS),
+        Command::Eval(args) => eval_cmd::run_eval(&args).map(|_| ExitCode::SUCCESS),
+        Command::Reproduce(args) => eval_cmd::run_reproduce(&args).map(|report| {
+            print!("{report}");
+            ExitCode::SUCCESS
+        }),
         Command::Motion { cmd } => motion_cmd::run(&cmd).map(|_| ExitCode::SUCCESS),
         Command::Export { checkpoint, out } => export(&checkpoint, &out).map(|_| ExitCode::SUCCESS),
         Command::Bench { what: BenchWhat::Imf { model, iters } } => {
             bench::imf(&model, iters).map(|_| ExitCode::SUCCESS)
+        }
+        Command::Bench { what: BenchWhat::Learn { config, worlds } } => {
+            bench::learn(&config, worlds).map(|_| ExitCode::SUCCESS)
         }
         Command::Bench { what: BenchWhat::Env { config, worlds, steps } } => {
             bench::env(config.as_deref(), &worlds, steps).map(|_| ExitCode::SUCCESS)

@@ -160,10 +160,10 @@ pub fn plot_curves(log: &Path, png: &Path) -> Result<()> {
     };
     let mut terms: Vec<String> = rows
         .last()
-        .and_then(|r| r["episode_terms"].as_object().map(|o| o.keys().cloned().collect()))
+        .and_then(|r| r["step_terms"].as_object().map(|o| o.keys().cloned().collect()))
         .unwrap_or_default();
     terms.retain(|t| t.contains("vel") && (t.starts_with("tracking") || t.starts_with("task")) || t == "imf");
-    let term_series: Vec<Series> = terms.iter().map(|t| series(t, &["episode_terms", t])).collect();
+    let term_series: Vec<Series> = terms.iter().map(|t| series(t, &["step_terms", t])).collect();
     panels(
         png,
         "training",
@@ -173,7 +173,7 @@ pub fn plot_curves(log: &Path, png: &Path) -> Result<()> {
                 "reward per step",
                 vec![series("total", &["mean_reward"]), series("style", &["mean_style_reward"])],
             ),
-            ("episode sum", term_series),
+            ("reward term per step", term_series),
             ("episode length [steps]", vec![series("length", &["mean_episode_length"])]),
             ("CoT / ξ", vec![series("CoT", &["cost_of_transport"]), series("mean ξ", &["mean_xi"])]),
         ],

@@ -2,8 +2,10 @@
 //! the one environment interface `task::VecEnv`; nothing here touches MuJoCo.
 
 pub mod amp;
+pub mod eval;
 pub mod nn;
 pub mod normalizer;
 pub mod onnx;
 pub mod ppo;
+pub mod report;
 pub mod runner;

@@ -3,6 +3,10 @@
 
 use crate::nn::{Tensor, read_tensor};
 
+/// ε of the normalisation: rsl_rl's `EmpiricalNormalization` value, which keeps features that
+/// barely vary (a constant command, a passive joint at rest) from being blown up into noise.
+pub const NORMALIZER_EPS: f64 = 1e-2;
+
 /// Per-feature running mean and variance (Chan et al.'s parallel update, in f64).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Normalizer {
@@ -51,13 +55,13 @@ impl Normalizer {
         self.count = total;
     }
 
-    /// `(x − mean) / (std + 1e-8)`, clipped.
+    /// `(x − mean) / (std + ε)`, clipped.
     pub fn normalize(&self, rows: &[f32]) -> Vec<f32> {
         let d = self.dim();
         rows.chunks_exact(d)
             .flat_map(|row| {
                 row.iter().enumerate().map(|(k, v)| {
-                    let z = (f64::from(*v) - self.mean[k]) / (self.var[k].sqrt() + 1e-8);
+                    let z = (f64::from(*v) - self.mean[k]) / (self.var[k].sqrt() + NORMALIZER_EPS);
                     z.clamp(-self.clip, self.clip) as f32
                 })
             })

@@ -1,5 +1,5 @@
 //! Export of the actor with its observation normaliser as an ONNX model (opset 13):
-//! `obs → (obs − mean) / (√var + 1e-8) → clip(±c) → Gemm → Elu → … → Gemm → actions`.
+//! `obs → (obs − mean) / (√var + ε) → clip(±c) → Gemm → Elu → … → Gemm → actions`.
 //! The protobuf is written directly (a plain MLP needs a handful of message types).
 
 use crate::ppo::ActorCritic;
@@ -119,7 +119,8 @@ pub fn export_actor(policy: &ActorCritic) -> Vec<u8> {
     let actor = &policy.actor;
     let mut graph = Pb::default();
     let mean: Vec<f32> = norm.mean.iter().map(|v| *v as f32).collect();
-    let scale: Vec<f32> = norm.var.iter().map(|v| (v.sqrt() + 1e-8) as f32).collect();
+    let scale: Vec<f32> =
+        norm.var.iter().map(|v| (v.sqrt() + crate::normalizer::NORMALIZER_EPS) as f32).collect();
     let d = norm.dim();
     let mut inits = vec![
         tensor("obs_mean", &[d], &mean),

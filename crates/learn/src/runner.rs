@@ -117,6 +117,8 @@ pub struct IterationLog {
     pub episodes: usize,
     pub mean_episode_length: f64,
     pub episode_terms: BTreeMap<String, f64>,
+    /// Mean weighted value of each reward term per step, over every world and step.
+    pub step_terms: BTreeMap<String, f64>,
     pub ppo: UpdateStats,
     pub disc: Option<DiscStats>,
     /// Mean ξ over feet and steps (NaN without the IMF term), running CoT, blow-ups so far.
@@ -182,6 +184,7 @@ impl Trainer {
         let mut episodes = 0usize;
         let mut length_sum = 0usize;
         let mut term_sums = vec![0.0; self.env.reward_names().len()];
+        let mut step_terms = vec![0.0; self.env.reward_names().len()];
         let mut xi = (0.0, 0usize);
         for _ in 0..self.cfg.ppo.steps_per_env {
             let ti = Instant::now();
@@ -214,6 +217,7 @@ impl Trainer {
             reward_sum += rewards.iter().map(|r| f64::from(*r)).sum::<f64>();
             self.ppo.record(&rewards, &dones, &timeouts);
             for t in &self.env.tasks {
+                step_terms.iter_mut().zip(&t.per_term).for_each(|(a, b)| *a += b);
                 if let Some((sums, len)) = &t.finished {
                     episodes += 1;
                     length_sum += len;
@@ -275,6 +279,11 @@ impl Trainer {
                 .iter()
                 .zip(&term_sums)
                 .map(|(n, s)| (n.to_string(), if episodes > 0 { s / episodes as f64 } else { f64::NAN }))
+                .collect(),
+            step_terms: names
+                .iter()
+                .zip(&step_terms)
+                .map(|(n, s)| (n.to_string(), s / steps as f64))
                 .collect(),
             ppo: stats,
             disc: disc_stats,

@@ -15,6 +15,17 @@ pub enum TerrainKind {
     Rough,
 }
 
+impl std::str::FromStr for TerrainKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "flat" => Ok(Self::Flat),
+            "rough" => Ok(Self::Rough),
+            _ => Err(format!("unknown terrain '{s}' (flat, rough)")),
+        }
+    }
+}
+
 /// One sub-terrain type (a column of the grid).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TileType {

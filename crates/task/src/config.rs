@@ -251,6 +251,8 @@ pub struct RewardConfig {
     pub imf_epsilon: f64,
     /// Armature used for the IMF (kg m²), replacing the model's on every joint; none: the model's.
     pub imf_armature: Option<f64>,
+    /// Compute ξ of every foot at every step even when the IMF term's weight is 0 (evaluation).
+    pub imf_metrics: bool,
 }
 
 /// Table I of the paper: the hand-crafted terms and their weights.
@@ -292,6 +294,7 @@ impl Default for RewardConfig {
             imf_feet: ImfFeet::All,
             imf_epsilon: imf::DEFAULT_EPSILON,
             imf_armature: None,
+            imf_metrics: false,
         }
     }
 }

@@ -84,7 +84,8 @@ pub struct WorldTask {
     pub episode_steps: usize,
     /// Sum of each active term over the current episode.
     pub episode_sums: Vec<f64>,
-    per_term: Vec<f64>,
+    /// Weighted value of each active term at the last step.
+    pub per_term: Vec<f64>,
     term_names: Vec<&'static str>,
     pub level: usize,
     pub column: usize,
@@ -534,7 +535,7 @@ fn step_world(
             return;
         }
     };
-    position_stage(table, world);
+    position_stage(cfg, table, world);
     task.episode_steps += 1;
     task.command_clock += dt;
 
@@ -562,7 +563,7 @@ fn step_world(
     // IMF of each foot from this world's H and Jacobians (the paper's Section IV).
     let mut imf_reward = 0.0;
     task.metrics.xi.fill(f64::NAN);
-    if table.uses_imf() {
+    if table.uses_imf() || cfg.rewards.imf_metrics {
         let r = &cfg.rewards;
         if world.dynamics.feet_imf(r.imf_armature, &mut task.imf).is_ok() {
             let (mut sum, mut count) = (0.0, 0usize);
@@ -612,6 +613,7 @@ fn step_world(
     ];
     m.speed_error = m.speed_xy - task.command[0].hypot(task.command[1]);
     m.contact.copy_from_slice(&sc.contact);
+    m.torque_abs.iter_mut().zip(&sc.torques).for_each(|(a, t)| *a = t.abs());
 
     task.last_actions.copy_from_slice(&task.actions);
     task.last_dof_vel.copy_from_slice(&sc.dof_vel);
@@ -628,7 +630,7 @@ fn step_world(
     if task.terminated || task.timeout {
         task.finished = Some((task.episode_sums.clone(), task.episode_steps));
         reset_world(cfg, layout, terrain, world, task, true);
-        position_stage(table, world);
+        position_stage(cfg, table, world);
         // amp_state keeps the state reached; amp_now gets the state after the reset.
         std::mem::swap(&mut task.amp_state, &mut task.amp_now);
         write_amp_state(layout, terrain, world, task);
@@ -641,8 +643,8 @@ fn step_world(
 
 /// What the step needs of MuJoCo's position stage: kinematics for the foot positions, and
 /// the mass matrix and its factor only when the IMF term is active.
-fn position_stage(table: &RewardTable, world: &mut World) {
-    if table.uses_imf() {
+fn position_stage(cfg: &TaskConfig, table: &RewardTable, world: &mut World) {
+    if table.uses_imf() || cfg.rewards.imf_metrics {
         world.dynamics.position_stage();
     } else {
         world.dynamics.kinematics();
@@ -658,7 +660,7 @@ fn observe(
     world: &mut World,
     task: &mut WorldTask,
 ) {
-    position_stage(table, world);
+    position_stage(cfg, table, world);
     write_amp_state(layout, terrain, world, task);
     write_policy_obs(cfg, layout, world, task);
 }

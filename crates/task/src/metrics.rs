@@ -21,6 +21,8 @@ pub struct StepMetrics {
     /// Per foot: in contact with the ground; ξ (NaN when the IMF was not computed).
     pub contact: Vec<bool>,
     pub xi: Vec<f64>,
+    /// |τ| of each actuator at the step's end, N·m.
+    pub torque_abs: Vec<f64>,
 }
 
 /// Running means over steps (and worlds) for CoT and RMSE.

@@ -1,0 +1,131 @@
+//! The evaluation protocol (DESIGN.md): a policy walks straight ahead at fixed commanded
+//! speeds in many worlds with domain randomisation and noise off; after a settling period a
+//! fixed window is measured — Cost of Transport with the measured speed, velocity RMSE per
+//! axis, the three power variants, per-joint mean |τ|, traces of power and ξ.
+
+use crate::ppo::ActorCritic;
+use serde::{Deserialize, Serialize};
+use task::metrics::{MetricsAccumulator, Power};
+use task::{LocomotionEnv, TaskConfig, VecEnv};
+
+/// Protocol settings; `Default` is the paper's: 100 worlds at 1.0, 1.5 and 2.0 m/s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalConfig {
+    pub worlds: usize,
+    pub speeds: Vec<f64>,
+    /// Seconds walked before measuring, and seconds measured.
+    pub settle_s: f64,
+    pub measure_s: f64,
+    pub seed: u64,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self { worlds: 100, speeds: vec![1.0, 1.5, 2.0], settle_s: 2.0, measure_s: 5.0, seed: 1 }
+    }
+}
+
+/// What one commanded speed measured.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct SpeedResult {
+    pub speed: f64,
+    pub cost_of_transport: f64,
+    /// CoT with the positive-only and the signed power (the paper's `τ·q̇`).
+    pub cost_of_transport_positive: f64,
+    pub cost_of_transport_signed: f64,
+    pub power_abs: f64,
+    pub power_positive: f64,
+    pub power_signed: f64,
+    pub mean_speed: f64,
+    /// RMSE of v_x, v_y, roll rate, pitch rate, yaw rate, and of the planar speed.
+    pub rmse: [f64; 5],
+    pub speed_rmse: f64,
+    /// Mean |τ| per actuator over worlds and steps, N·m, in actuator order.
+    pub joint_torque_abs: Vec<f64>,
+    /// Mean over worlds of Σ|τ q̇| at each measured step, W.
+    pub power_trace: Vec<f64>,
+    /// ξ of each foot of world 0 at each measured step.
+    pub xi_trace: Vec<Vec<f64>>,
+    /// Mean ξ per foot over worlds and steps.
+    pub mean_xi: Vec<f64>,
+    /// Episodes that ended early (falls) during the measurement.
+    pub falls: usize,
+    pub steps: usize,
+}
+
+/// Runs the protocol for `policy` (trained with `task`), on `task`'s terrain.
+pub fn evaluate(
+    policy: &mut ActorCritic,
+    task: &TaskConfig,
+    cfg: &EvalConfig,
+) -> Result<Vec<SpeedResult>, String> {
+    let mut out = Vec::new();
+    for &speed in &cfg.speeds {
+        let mut t = task.clone();
+        t.env.num_worlds = cfg.worlds;
+        t.env.seed = cfg.seed;
+        t.env.episode_length_s = (cfg.settle_s + cfg.measure_s) * 2.0 + 1.0;
+        t.env.curriculum = false;
+        t.domain_rand.enabled = false;
+        t.observations.noise = false;
+        t.commands.lin_vel_x = [speed, speed];
+        t.commands.lin_vel_y = [0.0, 0.0];
+        t.commands.ang_vel_yaw = [0.0, 0.0];
+        t.commands.zero_below = 0.0;
+        t.commands.resampling_time = 1e9;
+        t.rewards.imf_metrics = true;
+        let mut env = LocomotionEnv::new(t.clone())?;
+        env.set_commands([speed, 0.0, 0.0]);
+        let dt = t.sim.control_dt();
+        let (settle, measure) = ((cfg.settle_s / dt).round() as usize, (cfg.measure_s / dt).round() as usize);
+        let n = env.num_envs();
+        for _ in 0..settle {
+            let actions = policy.act_inference(env.observations(), n);
+            env.step(&actions);
+        }
+        env.take_metrics();
+        let na = env.num_actions();
+        let nf = env.tasks[0].metrics.xi.len();
+        let mut r = SpeedResult {
+            speed,
+            joint_torque_abs: vec![0.0; na],
+            mean_xi: vec![0.0; nf],
+            ..Default::default()
+        };
+        let mut xi_count = vec![0usize; nf];
+        for _ in 0..measure {
+            let actions = policy.act_inference(env.observations(), n);
+            let step = env.step(&actions);
+            r.falls += step.dones.iter().filter(|d| **d).count();
+            let mut p = 0.0;
+            for task in &env.tasks {
+                p += task.metrics.power.abs;
+                r.joint_torque_abs.iter_mut().zip(&task.metrics.torque_abs).for_each(|(a, b)| *a += b);
+                for (k, x) in task.metrics.xi.iter().enumerate().filter(|(_, x)| x.is_finite()) {
+                    r.mean_xi[k] += x;
+                    xi_count[k] += 1;
+                }
+            }
+            r.power_trace.push(p / n as f64);
+            r.xi_trace.push(env.tasks[0].metrics.xi.clone());
+        }
+        let m: MetricsAccumulator = env.take_metrics();
+        let mass = env.mass();
+        let Power { abs, positive, signed } = m.mean_power();
+        r.power_abs = abs;
+        r.power_positive = positive;
+        r.power_signed = signed;
+        r.mean_speed = m.mean_speed();
+        r.cost_of_transport = m.cost_of_transport(mass);
+        r.cost_of_transport_positive = task::metrics::cost_of_transport(positive, mass, r.mean_speed);
+        r.cost_of_transport_signed = task::metrics::cost_of_transport(signed, mass, r.mean_speed);
+        r.rmse = m.velocity_rmse();
+        r.speed_rmse = m.speed_rmse();
+        r.steps = m.steps as usize;
+        r.joint_torque_abs.iter_mut().for_each(|v| *v /= (measure * n) as f64);
+        r.mean_xi.iter_mut().zip(&xi_count).for_each(|(v, c)| *v /= (*c).max(1) as f64);
+        out.push(r);
+    }
+    Ok(out)
+}

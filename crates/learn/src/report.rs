@@ -1,0 +1,145 @@
+//! Tables of evaluation results, shaped like the paper's Table II, and the IMF-vs-baseline
+//! comparison with its spread over seeds.
+
+use crate::eval::SpeedResult;
+use std::fmt::Write as _;
+
+/// One policy's results: a name (e.g. "Hand-crafted w/ IMF") and, per seed, one result per speed.
+#[derive(Debug, Clone)]
+pub struct PolicyResults {
+    pub name: String,
+    pub seeds: Vec<Vec<SpeedResult>>,
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+fn std(v: &[f64]) -> f64 {
+    if v.len() < 2 {
+        return f64::NAN;
+    }
+    let m = mean(v);
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+}
+
+/// A cell's value for each seed: CoT at speed `k`, or an RMSE averaged over speeds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Column {
+    Cot(usize),
+    /// Index into `SpeedResult::rmse` (0 v_x, 1 v_y, 2 roll, 3 pitch, 4 yaw), mean over speeds.
+    Rmse(usize),
+}
+
+impl PolicyResults {
+    pub fn values(&self, c: Column) -> Vec<f64> {
+        self.seeds
+            .iter()
+            .map(|speeds| match c {
+                Column::Cot(k) => speeds[k].cost_of_transport,
+                Column::Rmse(i) => mean(&speeds.iter().map(|s| s.rmse[i]).collect::<Vec<_>>()),
+            })
+            .collect()
+    }
+}
+
+fn columns(speeds: &[f64]) -> Vec<(String, Column)> {
+    let mut c: Vec<(String, Column)> =
+        speeds.iter().enumerate().map(|(k, s)| (format!("CoT {s} m/s"), Column::Cot(k))).collect();
+    for (name, i) in [("RMSE pitch", 3), ("RMSE roll", 2), ("RMSE yaw", 4), ("RMSE v_x", 0)] {
+        c.push((name.into(), Column::Rmse(i)));
+    }
+    c
+}
+
+fn fmt(v: f64) -> String {
+    if v.is_finite() { format!("{v:.3}") } else { "–".into() }
+}
+
+/// The Table II-shaped Markdown table: CoT per speed and velocity RMSE (rad/s for rates, m/s
+/// for v_x, means over speeds), each the mean over seeds (± the standard deviation with
+/// several seeds).
+pub fn table(speeds: &[f64], policies: &[PolicyResults]) -> String {
+    let cols = columns(speeds);
+    let mut s = String::new();
+    let _ =
+        writeln!(s, "| policy | {} |", cols.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(s, "|---|{}", "---|".repeat(cols.len()));
+    for p in policies {
+        let cells: Vec<String> = cols
+            .iter()
+            .map(|(_, c)| {
+                let v = p.values(*c);
+                let sd = std(&v);
+                if sd.is_finite() { format!("{} ± {}", fmt(mean(&v)), fmt(sd)) } else { fmt(mean(&v)) }
+            })
+            .collect();
+        let _ = writeln!(s, "| {} | {} |", p.name, cells.join(" | "));
+    }
+    s
+}
+
+/// Change of the IMF policy against its baseline in percent, per cell: the mean over seeds
+/// of (IMF − baseline) / baseline, paired by seed, ± its standard deviation.
+pub fn change(speeds: &[f64], baseline: &PolicyResults, with_imf: &PolicyResults) -> String {
+    let cols = columns(speeds);
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| {} vs {} | {} |",
+        with_imf.name,
+        baseline.name,
+        cols.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(" | ")
+    );
+    let _ = writeln!(s, "|---|{}", "---|".repeat(cols.len()));
+    let cells: Vec<String> = cols
+        .iter()
+        .map(|(_, c)| {
+            let (b, w) = (baseline.values(*c), with_imf.values(*c));
+            let d: Vec<f64> = b.iter().zip(&w).map(|(b, w)| 100.0 * (w - b) / b).collect();
+            let sd = std(&d);
+            let m = mean(&d);
+            if !m.is_finite() {
+                "–".into()
+            } else if sd.is_finite() {
+                format!("{m:+.1} % ± {sd:.1}")
+            } else {
+                format!("{m:+.1} %")
+            }
+        })
+        .collect();
+    let _ = writeln!(s, "| change | {} |", cells.join(" | "));
+    s
+}
+
+/// Power variants and per-joint mean |τ| of each policy at each speed (means over seeds).
+pub fn power_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| policy | speed | measured speed | Σ\\|τ q̇\\| [W] | Σ max(τ q̇, 0) [W] | Σ τ q̇ [W] | falls | {} |",
+        joints.join(" | ")
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|{}", "---|".repeat(joints.len()));
+    for p in policies {
+        for (k, v) in speeds.iter().enumerate() {
+            let pick = |f: &dyn Fn(&SpeedResult) -> f64| {
+                mean(&p.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>())
+            };
+            let torques: Vec<String> =
+                (0..joints.len()).map(|j| format!("{:.2}", pick(&|r| r.joint_torque_abs[j]))).collect();
+            let falls: usize = p.seeds.iter().map(|sd| sd[k].falls).sum();
+            let _ = writeln!(
+                s,
+                "| {} | {v} | {:.2} | {:.1} | {:.1} | {:.1} | {falls} | {} |",
+                p.name,
+                pick(&|r| r.mean_speed),
+                pick(&|r| r.power_abs),
+                pick(&|r| r.power_positive),
+                pick(&|r| r.power_signed),
+                torques.join(" | ")
+            );
+        }
+    }
+    s
+}

@@ -1,0 +1,84 @@
+//! The evaluation protocol and the report tables.
+
+use learn::eval::{EvalConfig, SpeedResult, evaluate};
+use learn::report::{PolicyResults, change, power_table, table};
+use learn::runner::{ExperimentConfig, Trainer};
+use std::path::PathBuf;
+
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+fn tiny_trainer() -> Trainer {
+    let text = std::fs::read_to_string(format!("{ROOT}/configs/hand_crafted_imf_flat.toml")).unwrap();
+    let mut cfg = ExperimentConfig::from_toml(&text).unwrap();
+    cfg.task.robot.model = PathBuf::from(format!("{ROOT}/models/husky/husky.xml"));
+    cfg.task.env.num_worlds = 4;
+    cfg.task.sim.threads = 2;
+    cfg.ppo.steps_per_env = 4;
+    cfg.ppo.actor_hidden = vec![32, 32];
+    cfg.ppo.critic_hidden = vec![32, 32];
+    Trainer::new(cfg).unwrap()
+}
+
+#[test]
+fn evaluation_is_deterministic_and_measures_what_it_reports() {
+    let mut t = tiny_trainer();
+    t.iteration();
+    let protocol = EvalConfig { worlds: 6, speeds: vec![1.0, 2.0], settle_s: 0.2, measure_s: 0.4, seed: 3 };
+    let task = t.cfg.task.clone();
+    let a = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
+    let b = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
+    assert_eq!(a, b, "same checkpoint and seed, same results");
+    for r in &a {
+        assert_eq!(r.steps, 6 * 20);
+        assert_eq!(r.power_trace.len(), 20);
+        assert_eq!(r.joint_torque_abs.len(), 12);
+        assert!(r.mean_xi.iter().all(|x| (0.0..1.0).contains(x) && *x > 0.0), "ξ measured: {:?}", r.mean_xi);
+        // CoT from the reported mean power and speed.
+        let cot = r.power_abs / (6.7 * 9.81 * r.mean_speed);
+        assert!((r.cost_of_transport - cot).abs() < 1e-9 * cot.abs(), "{} vs {cot}", r.cost_of_transport);
+        assert!(r.power_positive <= r.power_abs + 1e-12 && r.power_signed.abs() <= r.power_abs + 1e-12);
+    }
+    let other = EvalConfig { seed: 4, ..protocol };
+    assert_ne!(evaluate(&mut t.ppo.policy, &task, &other).unwrap(), a, "another seed, other worlds");
+}
+
+fn result(speed: f64, cot: f64, pitch: f64) -> SpeedResult {
+    SpeedResult {
+        speed,
+        cost_of_transport: cot,
+        rmse: [0.1, 0.0, 0.2, pitch, 0.05],
+        joint_torque_abs: vec![1.0, 2.0],
+        ..Default::default()
+    }
+}
+
+#[test]
+fn report_tables_from_a_synthetic_result() {
+    let speeds = [1.0, 2.0];
+    let base = PolicyResults {
+        name: "Hand-crafted w/o IMF".into(),
+        seeds: vec![
+            vec![result(1.0, 1.0, 0.4), result(2.0, 0.8, 0.6)],
+            vec![result(1.0, 1.2, 0.4), result(2.0, 0.8, 0.6)],
+        ],
+    };
+    let imf = PolicyResults {
+        name: "Hand-crafted w/ IMF".into(),
+        seeds: vec![
+            vec![result(1.0, 0.9, 0.3), result(2.0, 0.6, 0.5)],
+            vec![result(1.0, 0.9, 0.3), result(2.0, 0.6, 0.5)],
+        ],
+    };
+    let t = table(&speeds, &[base.clone(), imf.clone()]);
+    assert!(
+        t.contains("| policy | CoT 1 m/s | CoT 2 m/s | RMSE pitch | RMSE roll | RMSE yaw | RMSE v_x |"),
+        "{t}"
+    );
+    // Means over seeds with their spread: CoT at 1 m/s is 1.1 ± 0.141 for the baseline.
+    assert!(t.contains("| Hand-crafted w/o IMF | 1.100 ± 0.141 | 0.800 ± 0.000 | 0.500 ± 0.000 |"), "{t}");
+    let c = change(&speeds, &base, &imf);
+    // Paired by seed: (0.9 − 1.0)/1.0 = −10 % and (0.9 − 1.2)/1.2 = −25 % → −17.5 % ± 10.6.
+    assert!(c.contains("| change | -17.5 % ± 10.6 | -25.0 % ± 0.0 |"), "{c}");
+    let p = power_table(&speeds, &[imf], &["FL_knee".into(), "FR_knee".into()]);
+    assert!(p.contains("| Hand-crafted w/ IMF | 1 |") && p.contains("| 1.00 | 2.00 |"), "{p}");
+}
