@@ -6,6 +6,7 @@ mod eval_cmd;
 mod imf_cmd;
 mod motion_cmd;
 mod plot;
+mod render_cmd;
 mod train_cmd;
 
 use clap::{Parser, Subcommand};
@@ -38,6 +39,8 @@ enum Command {
     Eval(eval_cmd::EvalArgs),
     /// Train and evaluate the paper's four reward structures; write report.md.
     Reproduce(eval_cmd::ReproduceArgs),
+    /// Snapshots (PNG strip) and a GIF of a rollout, rendered offscreen by MuJoCo.
+    Render(render_cmd::RenderArgs),
     /// Export a checkpoint's actor and observation normaliser as ONNX.
     Export {
         #[arg(long)]
@@ -130,6 +133,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Imf(args) => imf_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args).map(|_| ExitCode::SUCCESS),
+        Command::Render(args) => render_cmd::run(&args).map(|_| ExitCode::SUCCESS),
         Command::Eval(args) => eval_cmd::run_eval(&args).map(|_| ExitCode::SUCCESS),
         Command::Reproduce(args) => eval_cmd::run_reproduce(&args).map(|report| {
             print!("{report}");

@@ -106,3 +106,99 @@ fn batch_answers_good_lines_and_reports_bad_ones_by_number() {
     assert!((rows[0]["xi"].as_f64().unwrap() - xi[0].1).abs() < 1e-6 * xi[0].1);
     assert!((rows[6]["xi"].as_f64().unwrap() - xi[2].1).abs() < 1e-6 * xi[2].1);
 }
+
+/// A config with the repo's absolute paths and a tiny budget.
+fn tiny_config(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(Path::new(ROOT).join("configs/hand_crafted_imf_flat.toml")).unwrap();
+    let text =
+        text.replace("num_worlds = 512", "num_worlds = 4").replace("mini_batches = 2", "mini_batches = 1");
+    let extra = format!(
+        "\n[robot]\nmodel = \"{ROOT}/models/husky/husky.xml\"\n\n[sim]\nthreads = 2\n\n[train]\niterations = 2\nsave_interval = 1\n"
+    );
+    let extra_ppo = "steps_per_env = 4\nlearning_epochs = 1\nactor_hidden = [16]\ncritic_hidden = [16]\n";
+    let text = text.replace("[ppo]\n", &format!("[ppo]\n{extra_ppo}")) + &extra;
+    let path = dir.join("tiny.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn train_resume_eval_render_and_export_end_to_end() {
+    let dir = temp_dir("pipeline");
+    let _ = std::fs::remove_dir_all(dir.join("run"));
+    let cfg = tiny_config(&dir);
+    let run = dir.join("run");
+    let (c, r) = (cfg.to_str().unwrap(), run.to_str().unwrap());
+    let out = imfloco(&["train", "--config", c, "--out", r, "--quiet"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 2);
+    assert!(run.join("training.png").is_file() && run.join("checkpoints/iter_000002.safetensors").is_file());
+    // A second run into the same folder must not overwrite it silently.
+    let again = imfloco(&["train", "--config", c, "--out", r, "--quiet"]);
+    assert!(!again.status.success() && String::from_utf8_lossy(&again.stderr).contains("--resume"));
+    // Resume to a larger budget continues the log.
+    let more = imfloco(&["train", "--config", c, "--out", r, "--quiet", "--resume", "--iterations", "3"]);
+    assert!(more.status.success(), "{}", String::from_utf8_lossy(&more.stderr));
+    let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    let last: serde_json::Value = serde_json::from_str(log.lines().last().unwrap()).unwrap();
+    assert_eq!(last["iteration"], 3);
+    let ckpt = run.join("checkpoints/iter_000003.safetensors");
+    let ck = ckpt.to_str().unwrap();
+    let eval_dir = dir.join("eval");
+    let e = imfloco(&[
+        "eval",
+        "--checkpoint",
+        ck,
+        "--worlds",
+        "3",
+        "--speeds",
+        "1.0",
+        "--out",
+        eval_dir.to_str().unwrap(),
+    ]);
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let table = String::from_utf8(e.stdout).unwrap();
+    assert!(table.contains("| policy | CoT 1 m/s |"), "{table}");
+    for f in ["eval.json", "eval.md", "power_over_time.png", "cot_per_speed.png", "xi_gait.png"] {
+        assert!(eval_dir.join(f).is_file(), "{f} missing");
+    }
+    let render_dir = dir.join("render");
+    let rd = render_dir.to_str().unwrap();
+    let rr = imfloco(&[
+        "render",
+        "--checkpoint",
+        ck,
+        "--duration",
+        "1.2",
+        "--snapshots",
+        "2",
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--out",
+        rd,
+    ]);
+    assert!(rr.status.success(), "{}", String::from_utf8_lossy(&rr.stderr));
+    let png = std::fs::read(render_dir.join("strip.png")).unwrap();
+    // PNG header: width and height of the strip (two 64 × 48 frames side by side).
+    assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 128);
+    assert_eq!(u32::from_be_bytes(png[20..24].try_into().unwrap()), 48);
+    let gif = std::fs::read(render_dir.join("rollout.gif")).unwrap();
+    assert_eq!(&gif[..6], b"GIF89a");
+    let onnx = dir.join("policy.onnx");
+    let x = imfloco(&["export", "--checkpoint", ck, "--out", onnx.to_str().unwrap()]);
+    assert!(x.status.success() && std::fs::metadata(&onnx).unwrap().len() > 1000);
+}
+
+#[test]
+fn bad_config_is_a_clear_error() {
+    let dir = temp_dir("badcfg");
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, "[rewards.weights]\ntracking_lin_vell = 1.0\n").unwrap();
+    let out = imfloco(&["train", "--config", path.to_str().unwrap(), "--print-config"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("bad.toml") && err.contains("tracking_lin_vell"), "{err}");
+}

@@ -14,12 +14,26 @@ pub enum Ground<'a> {
     Terrain(&'a Terrain),
 }
 
+/// Colour of the ground in renderings.
+const GROUND_RGBA: [f32; 4] = [0.62, 0.66, 0.7, 1.0];
+
 /// Name of the ground geom and of the height field.
 pub const GROUND: &str = "ground";
 
 /// Adds the ground geom (and the height-field asset) to the robot's spec. The ground touches
 /// the robot only: `contype = 0`, `conaffinity = 1`.
 pub(crate) fn add_ground(spec: &mut MjSpec, ground: Ground) {
+    if !matches!(ground, Ground::AsInFile) {
+        // A sun for rendering; it does not touch the physics.
+        spec.world_body_mut()
+            .add_light()
+            .with_name("sun")
+            .with_type(MjtLightType::mjLIGHT_DIRECTIONAL)
+            .with_pos([0.0, 0.0, 5.0])
+            .with_dir([0.3, 0.2, -1.0])
+            .with_diffuse([0.8, 0.8, 0.8])
+            .with_ambient([0.3, 0.3, 0.3]);
+    }
     match ground {
         Ground::AsInFile => {}
         Ground::Flat => {
@@ -28,6 +42,7 @@ pub(crate) fn add_ground(spec: &mut MjSpec, ground: Ground) {
                 .with_name(GROUND)
                 .with_type(MjtGeomBase::mjGEOM_PLANE)
                 .with_size([0.0, 0.0, 0.05])
+                .with_rgba(GROUND_RGBA)
                 .with_contype(0)
                 .with_conaffinity(1);
         }
@@ -47,6 +62,7 @@ pub(crate) fn add_ground(spec: &mut MjSpec, ground: Ground) {
                 .with_type(MjtGeomBase::mjGEOM_HFIELD)
                 .with_hfieldname(GROUND)
                 .with_pos([0.0, 0.0, lo])
+                .with_rgba(GROUND_RGBA)
                 .with_contype(0)
                 .with_conaffinity(1);
         }
