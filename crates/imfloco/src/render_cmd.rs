@@ -88,7 +88,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         let actions = policy.act_inference(env.observations(), 1);
         env.step(&actions);
         let record_gif = k.is_multiple_of(2);
-        let record_strip = k >= strip_from && (k - strip_from).is_multiple_of(stride) && strip.len() < args.snapshots;
+        let record_strip =
+            k >= strip_from && (k - strip_from).is_multiple_of(stride) && strip.len() < args.snapshots;
         if record_gif || record_strip {
             let data = env.worlds.worlds[0].dynamics.data_mut();
             renderer.sync_data(data).map_err(|e| anyhow!("render: {e:?}"))?;
