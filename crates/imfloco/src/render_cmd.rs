@@ -46,20 +46,10 @@ fn save_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
 
 pub fn run(args: &RenderArgs) -> Result<()> {
     let (mut policy, cfg) = load_policy(&args.checkpoint).map_err(anyhow::Error::msg)?;
-    let mut t = cfg.task.clone();
+    let mut t = cfg.task.for_evaluation(args.speed, 1, args.duration + 1.0);
     if let Some(k) = args.terrain {
         t.terrain.kind = k;
     }
-    t.env.num_worlds = 1;
-    t.env.curriculum = false;
-    t.env.episode_length_s = args.duration + 1.0;
-    t.domain_rand.enabled = false;
-    t.observations.noise = false;
-    t.commands.lin_vel_x = [args.speed, args.speed];
-    t.commands.lin_vel_y = [0.0, 0.0];
-    t.commands.ang_vel_yaw = [0.0, 0.0];
-    t.commands.zero_below = 0.0;
-    t.commands.resampling_time = 1e9;
     let dt = t.sim.control_dt();
     let mut env = LocomotionEnv::new(t).map_err(anyhow::Error::msg)?;
     env.set_commands([args.speed, 0.0, 0.0]);

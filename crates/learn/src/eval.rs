@@ -62,19 +62,8 @@ pub fn evaluate(
 ) -> Result<Vec<SpeedResult>, String> {
     let mut out = Vec::new();
     for &speed in &cfg.speeds {
-        let mut t = task.clone();
-        t.env.num_worlds = cfg.worlds;
+        let mut t = task.for_evaluation(speed, cfg.worlds, (cfg.settle_s + cfg.measure_s) * 2.0 + 1.0);
         t.env.seed = cfg.seed;
-        t.env.episode_length_s = (cfg.settle_s + cfg.measure_s) * 2.0 + 1.0;
-        t.env.curriculum = false;
-        t.domain_rand.enabled = false;
-        t.observations.noise = false;
-        t.commands.lin_vel_x = [speed, speed];
-        t.commands.lin_vel_y = [0.0, 0.0];
-        t.commands.ang_vel_yaw = [0.0, 0.0];
-        t.commands.zero_below = 0.0;
-        t.commands.resampling_time = 1e9;
-        t.rewards.imf_metrics = true;
         let mut env = LocomotionEnv::new(t.clone())?;
         env.set_commands([speed, 0.0, 0.0]);
         let dt = t.sim.control_dt();

@@ -57,6 +57,27 @@ impl TaskConfig {
         positive("env.episode_length_s", self.env.episode_length_s)
     }
 
+    /// The evaluation variant (DESIGN.md's protocol): `worlds` worlds walking straight ahead at
+    /// a fixed `speed` for episodes of `episode_s` seconds, with domain randomisation,
+    /// observation noise and the curriculum off, and ξ measured at every step.
+    pub fn for_evaluation(&self, speed: f64, worlds: usize, episode_s: f64) -> Self {
+        let mut t = self.clone();
+        t.env.num_worlds = worlds;
+        t.env.episode_length_s = episode_s;
+        t.env.curriculum = false;
+        t.domain_rand.enabled = false;
+        t.observations.noise = false;
+        t.commands = CommandConfig {
+            lin_vel_x: [speed, speed],
+            lin_vel_y: [0.0, 0.0],
+            ang_vel_yaw: [0.0, 0.0],
+            resampling_time: 1e9,
+            zero_below: 0.0,
+        };
+        t.rewards.imf_metrics = true;
+        t
+    }
+
     /// The effective configuration as TOML (`imfloco train --print-config`).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("the config serialises")
