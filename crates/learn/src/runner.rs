@@ -48,16 +48,10 @@ impl ExperimentConfig {
         let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
         let mut take =
             |key: &str| table.remove(key).unwrap_or_else(|| toml::Value::Table(Default::default()));
-        let section = |key: &str, v: toml::Value| format!("[{key}]: {v}");
-        let ppo: PpoConfig = take("ppo")
-            .try_into()
-            .map_err(|e: toml::de::Error| section("ppo", toml::Value::String(e.to_string())))?;
-        let amp: AmpConfig = take("amp")
-            .try_into()
-            .map_err(|e: toml::de::Error| section("amp", toml::Value::String(e.to_string())))?;
-        let train: TrainConfig = take("train")
-            .try_into()
-            .map_err(|e: toml::de::Error| section("train", toml::Value::String(e.to_string())))?;
+        let ppo: PpoConfig = take("ppo").try_into().map_err(|e: toml::de::Error| format!("[ppo]: {e}"))?;
+        let amp: AmpConfig = take("amp").try_into().map_err(|e: toml::de::Error| format!("[amp]: {e}"))?;
+        let train: TrainConfig =
+            take("train").try_into().map_err(|e: toml::de::Error| format!("[train]: {e}"))?;
         let task: TaskConfig =
             toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| e.to_string())?;
         let cfg = Self { task, ppo, amp, train };

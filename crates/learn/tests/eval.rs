@@ -32,6 +32,8 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
         assert_eq!(r.steps, 6 * 20);
         assert_eq!(r.power_trace.len(), 20);
         assert_eq!(r.joint_torque_abs.len(), 12);
+        // The servos hold the robot up: every actuated joint carries torque.
+        assert!(r.joint_torque_abs.iter().all(|t| *t > 0.0 && *t <= 10.6), "{:?}", r.joint_torque_abs);
         assert!(r.mean_xi.iter().all(|x| (0.0..1.0).contains(x) && *x > 0.0), "ξ measured: {:?}", r.mean_xi);
         // CoT from the reported mean power and speed.
         let cot = r.power_abs / (6.7 * 9.81 * r.mean_speed);

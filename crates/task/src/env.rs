@@ -180,6 +180,7 @@ impl LocomotionEnv {
                 metrics: StepMetrics {
                     contact: vec![false; nf],
                     xi: vec![f64::NAN; nf],
+                    torque_abs: vec![0.0; na],
                     ..Default::default()
                 },
                 imf: Vec::with_capacity(nf),
