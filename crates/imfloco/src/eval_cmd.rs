@@ -127,22 +127,35 @@ fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)], speeds: Vec<f64>) 
         .collect();
     panels(&out.join("cot_per_speed.png"), "Cost of Transport", "commanded speed [m/s]", &[("CoT", cot)])?;
     let _ = speeds;
-    let (name, rs) = &policies[0];
-    let r = &rs[pick(rs)];
     let window = (1.0 / dt) as usize;
-    let feet = r.xi_trace.first().map_or(0, |x| x.len());
     let labels = ["FL", "FR", "RL", "RR"];
-    let xi: Vec<Series> = (0..feet)
-        .map(|k| Series {
-            name: labels.get(k).map_or(format!("foot {k}"), |s| s.to_string()),
-            points: r.xi_trace.iter().take(window).enumerate().map(|(t, x)| (t as f64 * dt, x[k])).collect(),
+    let titles: Vec<String> = policies.iter().map(|(name, _)| format!("ξ, {name}")).collect();
+    let xi_panels: Vec<(&str, Vec<Series>)> = policies
+        .iter()
+        .zip(&titles)
+        .map(|((_, rs), title)| {
+            let r = &rs[pick(rs)];
+            let feet = r.xi_trace.first().map_or(0, |x| x.len());
+            let series = (0..feet)
+                .map(|k| Series {
+                    name: labels.get(k).map_or(format!("foot {k}"), |s| s.to_string()),
+                    points: r
+                        .xi_trace
+                        .iter()
+                        .take(window)
+                        .enumerate()
+                        .map(|(t, x)| (t as f64 * dt, x[k]))
+                        .collect(),
+                })
+                .collect();
+            (title.as_str(), series)
         })
         .collect();
     panels(
         &out.join("xi_gait.png"),
-        &format!("ξ per foot, world 0, {name} @ {} m/s", r.speed),
+        "ξ per foot over one second, world 0, 1.5 m/s command",
         "time [s]",
-        &[("ξ", xi)],
+        &xi_panels,
     )
 }
 
