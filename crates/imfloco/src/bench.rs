@@ -32,6 +32,8 @@ pub fn imf(scene: &Path, iters: usize) -> Result<()> {
     let mut dynamics = Dynamics::new(&robot);
     let mut feet = Vec::with_capacity(robot.feet.len());
     dynamics.set_qpos(&stand)?;
+    // Validate once with a clear error; inside the timed loops the same call cannot fail.
+    dynamics.feet_imf(None, &mut feet)?;
     let samples = 7;
     // The IMF of all feet, once the position stage has run (as after mj_forward).
     let imf_only = time_us(samples, iters, || {
