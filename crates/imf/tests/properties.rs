@@ -144,8 +144,9 @@ fn cartesian_leg_has_the_closed_form_xi() {
 
 #[test]
 fn nearly_locked_joints_keep_full_relative_precision() {
-    // At armature 1e6 the difference Λ_L − Λ is ~1e-8 of Λ: the naive formula keeps about
-    // half its digits, the Schur form keeps all of them.
+    // At armature 1e6, 1 − Λ/Λ_L = M²/((M + a)(M + m)) ≈ 7e-6 per axis: Λ_L and Λ agree in
+    // their first five digits, which a difference Λ_L − Λ would cancel; the Schur form never
+    // subtracts them, and ξ (≈ 3e-16 here) keeps full relative precision.
     let (mb, m, a) = (6.7, 0.1, 1e6);
     let (h, j) = cartesian_leg(mb, m, a);
     let expected = (mb * mb / ((mb + a) * (mb + m))).powi(3);

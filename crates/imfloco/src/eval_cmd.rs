@@ -91,7 +91,7 @@ pub fn eval_checkpoint(
         power_table(&protocol.speeds, &policies, &record.joints)
     );
     write_atomic(&out.join("eval.md"), &md)?;
-    plots(out, &[("policy".to_string(), record.results.clone())], protocol.speeds.clone())?;
+    plots(out, &[("policy".to_string(), record.results.clone())])?;
     Ok(record)
 }
 
@@ -102,7 +102,7 @@ fn write_atomic(path: &Path, text: &str) -> Result<()> {
 }
 
 /// Power over time (the paper's Fig. 4), CoT per speed, and ξ per foot over a gait cycle.
-fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)], speeds: Vec<f64>) -> Result<()> {
+fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)]) -> Result<()> {
     let dt = 0.02;
     let pick = |rs: &[SpeedResult]| rs.iter().position(|r| (r.speed - 1.5).abs() < 1e-9).unwrap_or(0);
     let power: Vec<Series> = policies
@@ -126,7 +126,6 @@ fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)], speeds: Vec<f64>) 
         })
         .collect();
     panels(&out.join("cot_per_speed.png"), "Cost of Transport", "commanded speed [m/s]", &[("CoT", cot)])?;
-    let _ = speeds;
     let window = (1.0 / dt) as usize;
     let labels = ["FL", "FR", "RL", "RR"];
     let titles: Vec<String> = policies.iter().map(|(name, _)| format!("ξ, {name}")).collect();
@@ -316,7 +315,7 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
         let plot_dir = args.out.join(terrain);
         let named: Vec<(String, Vec<SpeedResult>)> =
             all.iter().map(|p| (p.name.clone(), p.seeds[0].clone())).collect();
-        plots(&plot_dir, &named, protocol.speeds.clone())?;
+        plots(&plot_dir, &named)?;
         report += &format!(
             "\nPlots: `{0}/power_over_time.png`, `{0}/cot_per_speed.png`, `{0}/xi_gait.png`.\n",
             plot_dir.display()
