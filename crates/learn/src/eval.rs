@@ -64,9 +64,9 @@ pub fn evaluate(
     for &speed in &cfg.speeds {
         let mut t = task.for_evaluation(speed, cfg.worlds, (cfg.settle_s + cfg.measure_s) * 2.0 + 1.0);
         t.env.seed = cfg.seed;
-        let mut env = LocomotionEnv::new(t.clone())?;
-        env.set_commands([speed, 0.0, 0.0]);
         let dt = t.sim.control_dt();
+        let mut env = LocomotionEnv::new(t)?;
+        env.set_commands([speed, 0.0, 0.0]);
         let (settle, measure) = ((cfg.settle_s / dt).round() as usize, (cfg.measure_s / dt).round() as usize);
         let n = env.num_envs();
         for _ in 0..settle {
