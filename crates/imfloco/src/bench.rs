@@ -217,51 +217,177 @@ impl RawWorlds {
     }
 }
 
-/// PyTorch 2.13 on this 2-core hardware (../shared/notes/nn-crates.md): samples/s of one actor
-/// update step at minibatch 4096, and of one discriminator step with gradient penalty.
-const PYTORCH_ACTOR_STEP: f64 = 50_200.0;
-const PYTORCH_DISC_STEP: f64 = 13_300.0;
+/// The learner's rates (samples/s) at the paper's sizes: the actor's update step at
+/// minibatch 4096, the discriminator's step with gradient penalty on 4096 + 4096 pairs, and the
+/// actor's rollout forward pass at `worlds` rows.
+#[derive(Debug, Clone, Copy)]
+struct LearnRates {
+    actor_step: f64,
+    disc_step: f64,
+    inference: f64,
+}
 
-/// Samples per second of the actor update and the discriminator step at the paper's sizes,
-/// and one training iteration split into simulation, inference and update.
-pub fn learn(config: &Path, worlds: usize) -> Result<()> {
+/// What the PyTorch peer printed (`scripts/bench_torch.py`).
+#[derive(Debug, serde::Deserialize)]
+struct PeerRates {
+    peer: String,
+    threads: usize,
+    cpu_capability: String,
+    blas: String,
+    actor_step: f64,
+    disc_step: f64,
+    inference: f64,
+}
+
+const SAMPLES: usize = 5;
+/// Rounds of (imfloco, peer) with a peer.
+const ROUNDS: usize = 3;
+const BATCH: usize = 4096;
+
+fn learn_rates(worlds: usize) -> LearnRates {
     use learn::nn::{Activation, Adam, Mlp};
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let threads = rayon::current_num_threads();
-    let batch = 4096;
     let mut actor =
         Mlp::<f32>::new(&[56, 512, 256, 128, 12], Activation::Elu, Activation::Identity, &mut rng);
-    let x: Vec<f32> = (0..batch * 56).map(|_| rng.gen_range(-1.0..1.0)).collect();
-    let dy: Vec<f32> = (0..batch * 12).map(|_| rng.gen_range(-1e-3..1e-3)).collect();
+    let x: Vec<f32> = (0..BATCH * 56).map(|_| rng.gen_range(-1.0..1.0)).collect();
     let mut adam = Adam::new(1e-5);
-    let actor_step = time_us(5, 3, || {
-        actor.forward(&x, batch);
+    // The peer's loss: mean squared output (target 0), so ∂L/∂y = 2y / (B · 12).
+    let scale = 2.0 / (BATCH * 12) as f32;
+    let mut dy = vec![0.0f32; BATCH * 12];
+    let actor_step = time_us(SAMPLES, 20, || {
+        let y = actor.forward(&x, BATCH);
+        dy.iter_mut().zip(y).for_each(|(d, y)| *d = scale * y);
         actor.zero_grad();
-        actor.backward(&dy);
+        actor.backward_params(&dy);
         adam.step(actor.params_and_grads());
     });
-    let actor_rate = batch as f64 / (actor_step * 1e-6);
+    let xi: Vec<f32> = (0..worlds * 56).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let inference = time_us(SAMPLES, 200, || {
+        actor.forward(&xi, worlds);
+    });
     let amp = learn::amp::AmpConfig::default();
     let mut disc = learn::amp::Discriminator::new(amp, 51, &mut rng);
-    let expert: Vec<f32> = (0..batch * 102).map(|_| rng.gen_range(-1.0..1.0)).collect();
-    let policy: Vec<f32> = (0..batch * 102).map(|_| rng.gen_range(-1.0..1.0)).collect();
-    let disc_step = time_us(5, 2, || {
+    let expert: Vec<f32> = (0..BATCH * 102).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let policy: Vec<f32> = (0..BATCH * 102).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let disc_step = time_us(SAMPLES, 10, || {
         disc.update(&expert, &policy);
     });
-    let disc_rate = 2.0 * batch as f64 / (disc_step * 1e-6);
-    println!("bench learn: {threads} threads, median of 5 samples");
+    LearnRates {
+        actor_step: BATCH as f64 / (actor_step * 1e-6),
+        disc_step: 2.0 * BATCH as f64 / (disc_step * 1e-6),
+        inference: worlds as f64 / (inference * 1e-6),
+    }
+}
+
+/// Runs `scripts/bench_torch.py` under `python` with the same thread count and batch sizes.
+fn peer_rates(python: &Path, threads: usize, worlds: usize) -> Result<PeerRates> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/bench_torch.py");
+    let out = std::process::Command::new(python)
+        .arg(&script)
+        .args(["--threads", &threads.to_string(), "--samples", &SAMPLES.to_string()])
+        .args(["--batch", &BATCH.to_string(), "--inference-batch", &worlds.to_string()])
+        .output()
+        .with_context(|| format!("--peer {}: cannot run it", python.display()))?;
+    if !out.status.success() {
+        anyhow::bail!(
+            "--peer {}: {} exited with {}: {}",
+            python.display(),
+            script.display(),
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().rev().find(|l| l.starts_with('{')).unwrap_or_default();
+    serde_json::from_str(line).with_context(|| {
+        format!("--peer {}: unreadable output of {}: {text}", python.display(), script.display())
+    })
+}
+
+/// The CPU's model name, from /proc/cpuinfo.
+pub fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+fn rate_line(what: &str, ours: f64, peer: Option<f64>) {
+    match peer {
+        Some(p) => println!("  {what}: imfloco {ours:9.0}  PyTorch {p:9.0}  samples/s  = {:.2}x", ours / p),
+        None => println!("  {what}: imfloco {ours:9.0} samples/s"),
+    }
+}
+
+/// Samples per second of the learner at the paper's sizes against a PyTorch peer run right
+/// after it on the same machine (`peer`: a Python with torch), and one training iteration of
+/// `config` split into simulation, inference and update.
+pub fn learn(config: &Path, worlds: usize, peer: Option<&Path>) -> Result<()> {
+    learn::blas::check().map_err(anyhow::Error::msg)?;
+    let threads = rayon::current_num_threads();
+    // Rounds alternate imfloco and the peer so that both see the same machine (these machines
+    // drift by tens of percent over minutes); each side's figure is its median over rounds.
+    let rounds = if peer.is_some() { ROUNDS } else { 1 };
+    let mut ours = Vec::new();
+    let mut theirs = Vec::new();
+    for _ in 0..rounds {
+        ours.push(learn_rates(worlds));
+        if let Some(p) = peer {
+            theirs.push(peer_rates(p, threads, worlds)?);
+        }
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let ours = LearnRates {
+        actor_step: median(ours.iter().map(|r| r.actor_step).collect()),
+        disc_step: median(ours.iter().map(|r| r.disc_step).collect()),
+        inference: median(ours.iter().map(|r| r.inference).collect()),
+    };
+    let theirs = (!theirs.is_empty()).then(|| PeerRates {
+        actor_step: median(theirs.iter().map(|r| r.actor_step).collect()),
+        disc_step: median(theirs.iter().map(|r| r.disc_step).collect()),
+        inference: median(theirs.iter().map(|r| r.inference).collect()),
+        ..theirs.swap_remove(0)
+    });
     println!(
-        "  actor update step (56-512-256-128-12 ELU, fwd + bwd + Adam), minibatch {batch}: {actor_rate:9.0} samples/s = {:.2}x PyTorch's {PYTORCH_ACTOR_STEP:.0}",
-        actor_rate / PYTORCH_ACTOR_STEP
+        "bench learn: {}, {threads} threads, median of {SAMPLES} samples × {rounds} round(s)",
+        cpu_name()
     );
-    println!(
-        "  discriminator step (102-1024-512-1 LeakyReLU, LSGAN + gradient penalty), {batch} + {batch}: {disc_rate:9.0} samples/s = {:.2}x PyTorch's {PYTORCH_DISC_STEP:.0}",
-        disc_rate / PYTORCH_DISC_STEP
+    println!("  imfloco GEMM: {}", learn::blas::describe());
+    match &theirs {
+        Some(p) => println!(
+            "  peer: {}, {} threads, CPU capability {}, BLAS {} (scripts/bench_torch.py, rounds alternating with imfloco)",
+            p.peer, p.threads, p.cpu_capability, p.blas
+        ),
+        None => println!("  no peer ran (--peer PYTHON, a Python with torch, runs scripts/bench_torch.py)"),
+    }
+    rate_line(
+        "actor update step (56-512-256-128-12 ELU, fwd + bwd + Adam), minibatch 4096",
+        ours.actor_step,
+        theirs.as_ref().map(|p| p.actor_step),
     );
-    println!(
-        "  (PyTorch figures: measured on this hardware class, ../shared/notes/nn-crates.md; not rerun here)"
+    rate_line(
+        "discriminator step (102-1024-512-1 LeakyReLU, LSGAN + gradient penalty), 4096 + 4096",
+        ours.disc_step,
+        theirs.as_ref().map(|p| p.disc_step),
     );
+    rate_line(
+        &format!("actor inference (forward), batch {worlds}"),
+        ours.inference,
+        theirs.as_ref().map(|p| p.inference),
+    );
+    iteration_split(config, worlds)
+}
+
+/// One training iteration of `config` at `worlds` worlds: the mean of 3 after a warm-up.
+fn iteration_split(config: &Path, worlds: usize) -> Result<()> {
     let mut cfg = learn::runner::ExperimentConfig::from_file(config).map_err(anyhow::Error::msg)?;
     cfg.task.env.num_worlds = worlds;
     let mut trainer = learn::runner::Trainer::new(cfg).map_err(anyhow::Error::msg)?;
@@ -275,7 +401,7 @@ pub fn learn(config: &Path, worlds: usize) -> Result<()> {
     let (sim, inf, upd) = (mean(|r| r.time_sim_s), mean(|r| r.time_inference_s), mean(|r| r.time_update_s));
     let total = sim + inf + upd;
     println!(
-        "  one iteration of {} ({worlds} worlds × {} steps): {total:.2} s = simulation {:.0} % + inference {:.0} % + update {:.0} %",
+        "  one iteration of {} ({worlds} worlds × {} steps): {total:.2} s = simulation {sim:.2} s ({:.0} %) + inference {inf:.2} s ({:.0} %) + update {upd:.2} s ({:.0} %)",
         config.display(),
         trainer.cfg.ppo.steps_per_env,
         100.0 * sim / total,

@@ -103,6 +103,9 @@ enum BenchWhat {
         config: PathBuf,
         #[arg(long, default_value_t = 256)]
         worlds: usize,
+        /// A Python with torch: runs the PyTorch peer (scripts/bench_torch.py) in the same run.
+        #[arg(long)]
+        peer: Option<PathBuf>,
     },
     /// Control steps per second of the environment against raw physics stepping.
     Env {
@@ -144,8 +147,8 @@ fn main() -> ExitCode {
         Command::Bench { what: BenchWhat::Imf { model, iters } } => {
             bench::imf(&model, iters).map(|_| ExitCode::SUCCESS)
         }
-        Command::Bench { what: BenchWhat::Learn { config, worlds } } => {
-            bench::learn(&config, worlds).map(|_| ExitCode::SUCCESS)
+        Command::Bench { what: BenchWhat::Learn { config, worlds, peer } } => {
+            bench::learn(&config, worlds, peer.as_deref()).map(|_| ExitCode::SUCCESS)
         }
         Command::Bench { what: BenchWhat::Env { config, worlds, steps } } => {
             bench::env(config.as_deref(), &worlds, steps).map(|_| ExitCode::SUCCESS)

@@ -148,21 +148,25 @@ impl Discriminator {
         self.normalizer.update(expert);
         self.normalizer.update(policy);
         self.net.zero_grad();
-        let xe = self.normalize_pairs(expert);
-        let de = self.net.forward(&xe, ne).to_vec();
-        let grad_e: Vec<f32> = de.iter().map(|d| 2.0 * (d - 1.0) / ne as f32).collect();
-        self.net.backward(&grad_e);
-        let gp = gradient_penalty(&mut self.net, self.cfg.grad_penalty);
-        let xp = self.normalize_pairs(policy);
-        let dp = self.net.forward(&xp, np).to_vec();
-        let grad_p: Vec<f32> = dp.iter().map(|d| 2.0 * (d + 1.0) / np as f32).collect();
-        self.net.backward(&grad_p);
+        // One pass over expert and policy rows together (larger GEMMs); the penalty is taken
+        // at the expert rows, which come first.
+        let mut x = self.normalize_pairs(expert);
+        x.extend(self.normalize_pairs(policy));
+        let d = self.net.forward(&x, ne + np).to_vec();
+        let (de, dp) = d.split_at(ne);
+        let grad: Vec<f32> = de
+            .iter()
+            .map(|d| 2.0 * (d - 1.0) / ne as f32)
+            .chain(dp.iter().map(|d| 2.0 * (d + 1.0) / np as f32))
+            .collect();
+        let gp = gradient_penalty(&mut self.net, self.cfg.grad_penalty, ne);
+        self.net.backward_params(&grad);
         self.adam.step(self.net.params_and_grads());
         let mean = |v: &[f32]| v.iter().map(|x| f64::from(*x)).sum::<f64>() / v.len().max(1) as f64;
         let loss = de.iter().map(|d| f64::from((d - 1.0).powi(2))).sum::<f64>() / ne as f64
             + dp.iter().map(|d| f64::from((d + 1.0).powi(2))).sum::<f64>() / np as f64
             + gp;
-        DiscStats { loss, grad_penalty: gp, d_expert: mean(&de), d_policy: mean(&dp) }
+        DiscStats { loss, grad_penalty: gp, d_expert: mean(de), d_policy: mean(dp) }
     }
 
     /// The network and the state normaliser as tensors.

@@ -2,6 +2,7 @@
 //! the one environment interface `task::VecEnv`; nothing here touches MuJoCo.
 
 pub mod amp;
+pub mod blas;
 pub mod eval;
 pub mod nn;
 pub mod normalizer;

@@ -6,6 +6,7 @@
 //! Layout: row-major batches (`batch × features`); weights as PyTorch stores them
 //! (`out × in`, row-major), so `y = x Wᵀ + b`.
 
+use crate::blas::{Op, gemm};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -14,7 +15,8 @@ use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
 /// The floating-point types the engine runs on.
 pub trait Real:
-    Copy
+    crate::blas::Scalar
+    + Copy
     + Send
     + Sync
     + Debug
@@ -51,6 +53,7 @@ impl Real for f32 {
     fn to_f64(self) -> f64 {
         f64::from(self)
     }
+    #[inline(always)]
     fn exp(self) -> Self {
         fast_exp(self)
     }
@@ -75,6 +78,7 @@ impl Real for f64 {
     fn to_f64(self) -> f64 {
         self
     }
+    #[inline(always)]
     fn exp(self) -> Self {
         f64::exp(self)
     }
@@ -89,17 +93,21 @@ impl Real for f64 {
     }
 }
 
-/// `eˣ` for `f32` without branches or libm: `2ⁿ · p(r)` with `x = n ln 2 + r`, `|r| ≤ ln2/2`,
+/// `eˣ` for `f32` without branches or libm: `2ⁿ · p(r)` with `x = n ln 2 + r`, `|r| ≤ ln2/2`
+/// (`n` rounded to even, which is one vector instruction),
 /// `p` a degree-6 polynomial; inputs are clamped to [−87.3, 88.7].
 #[inline(always)]
 pub fn fast_exp(x: f32) -> f32 {
     let x = x.clamp(-87.3, 88.7);
-    let n = (x * std::f32::consts::LOG2_E).round();
+    let n = (x * std::f32::consts::LOG2_E).round_ties_even();
     let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
     let p = 1.0
         + r * (1.0
             + r * (0.5 + r * (0.166_666_67 + r * (0.041_666_668 + r * (0.008_333_334 + r * 0.001_388_889)))));
-    f32::from_bits(((n as i32 + 127) as u32) << 23) * p
+    // SAFETY: n is an integer in [−126, 128] after the clamp, so the conversion is exact; the
+    // unchecked form vectorises where `as` (saturating) does not.
+    let n: i32 = unsafe { n.to_int_unchecked() };
+    f32::from_bits(((n + 127) as u32) << 23) * p
 }
 
 /// Hidden or output activation.
@@ -118,8 +126,9 @@ pub const LEAKY_SLOPE: f64 = 0.2;
 /// An activation as a type, so hot loops are compiled once per activation.
 trait Act {
     fn f<T: Real>(z: T) -> T;
-    /// Derivative at pre-activation `z` with output `a = f(z)`.
-    fn df<T: Real>(z: T, a: T) -> T;
+    /// Derivative `f'(z)` from the output `a = f(z)` alone: ELU's is 1 where a > 0 and
+    /// `eᶻ = a + 1` elsewhere, LeakyReLU's 1 or the slope by the sign of `a`.
+    fn df<T: Real>(a: T) -> T;
 }
 
 struct Elu;
@@ -129,11 +138,14 @@ struct Ident;
 impl Act for Elu {
     #[inline(always)]
     fn f<T: Real>(z: T) -> T {
-        if z > T::ZERO { z } else { z.exp() - T::ONE }
+        // Both sides computed, then selected: vectorises.
+        let neg = if z < T::ZERO { z } else { T::ZERO };
+        let e = neg.exp() - T::ONE;
+        if z > T::ZERO { z } else { e }
     }
     #[inline(always)]
-    fn df<T: Real>(z: T, a: T) -> T {
-        if z > T::ZERO { T::ONE } else { a + T::ONE }
+    fn df<T: Real>(a: T) -> T {
+        if a > T::ZERO { T::ONE } else { a + T::ONE }
     }
 }
 
@@ -143,8 +155,8 @@ impl Act for Leaky {
         if z > T::ZERO { z } else { z * T::from_f64(LEAKY_SLOPE) }
     }
     #[inline(always)]
-    fn df<T: Real>(z: T, _: T) -> T {
-        if z > T::ZERO { T::ONE } else { T::from_f64(LEAKY_SLOPE) }
+    fn df<T: Real>(a: T) -> T {
+        if a > T::ZERO { T::ONE } else { T::from_f64(LEAKY_SLOPE) }
     }
 }
 
@@ -154,100 +166,115 @@ impl Act for Ident {
         z
     }
     #[inline(always)]
-    fn df<T: Real>(_: T, _: T) -> T {
+    fn df<T: Real>(_: T) -> T {
         T::ONE
     }
 }
 
-/// Rows of work below which elementwise passes stay on one thread.
+/// Rows per block of the elementwise passes: blocks are split over the rayon pool, and the
+/// bias gradient is summed block by block in a fixed order, so results do not depend on the
+/// number of threads.
+const ROW_BLOCK: usize = 64;
+
+/// Elements below which elementwise passes stay on one thread.
 const PAR_MIN: usize = 1 << 15;
 
-/// `a = f(z + b)` row by row (z holds `x Wᵀ` on entry and `x Wᵀ + b` on exit).
-fn bias_act<T: Real, A: Act>(z: &mut [T], a: &mut [T], b: &[T]) {
-    let width = b.len();
-    let row = |(z, a): (&mut [T], &mut [T])| {
-        for ((z, a), b) in z.iter_mut().zip(a.iter_mut()).zip(b) {
-            *z += *b;
-            *a = A::f(*z);
+/// Runs `f` compiled for AVX-512 or AVX2 + FMA where the CPU has them: the elementwise
+/// kernels are inlined into these, so one binary uses the widest vectors the machine has.
+#[inline(always)]
+fn with_simd<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return unsafe { simd_avx512(f) };
         }
-    };
-    if z.len() >= PAR_MIN {
-        z.par_chunks_mut(width).zip(a.par_chunks_mut(width)).for_each(row);
-    } else {
-        z.chunks_mut(width).zip(a.chunks_mut(width)).for_each(row);
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: as above.
+            return unsafe { simd_avx2(f) };
+        }
     }
+    f()
 }
 
-/// `d ⊙= f'(z)`.
-fn act_grad<T: Real, A: Act>(d: &mut [T], z: &[T], a: &[T]) {
-    let f = |((d, z), a): ((&mut T, &T), &T)| *d = *d * A::df(*z, *a);
-    if d.len() >= PAR_MIN {
-        d.par_iter_mut().zip(z.par_iter()).zip(a.par_iter()).for_each(f);
-    } else {
-        d.iter_mut().zip(z).zip(a).for_each(f);
-    }
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx512bw,avx2,fma,bmi2")]
+unsafe fn simd_avx512<R>(f: impl FnOnce() -> R) -> R {
+    f()
 }
 
-fn dispatch_bias_act<T: Real>(act: Activation, z: &mut [T], a: &mut [T], b: &[T]) {
-    match act {
-        Activation::Elu => bias_act::<T, Elu>(z, a, b),
-        Activation::LeakyRelu => bias_act::<T, Leaky>(z, a, b),
-        Activation::Identity => bias_act::<T, Ident>(z, a, b),
-    }
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi2")]
+unsafe fn simd_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
 }
 
-fn dispatch_act_grad<T: Real>(act: Activation, d: &mut [T], z: &[T], a: &[T]) {
-    match act {
-        Activation::Elu => act_grad::<T, Elu>(d, z, a),
-        Activation::LeakyRelu => act_grad::<T, Leaky>(d, z, a),
-        Activation::Identity => act_grad::<T, Ident>(d, z, a),
-    }
-}
-
-/// `dst (m × n) = [dst +] lhs (m × k) · rhs (k × n)`, each given by (pointer, row stride,
-/// column stride).
-#[allow(clippy::too_many_arguments)]
-fn matmul<T: Real>(
-    m: usize,
-    n: usize,
-    k: usize,
-    dst: &mut [T],
-    accumulate: bool,
-    lhs: &[T],
-    (lhs_rs, lhs_cs): (usize, usize),
-    rhs: &[T],
-    (rhs_rs, rhs_cs): (usize, usize),
-) {
-    if m == 0 || n == 0 {
-        return;
-    }
-    assert!(dst.len() >= m * n);
-    assert!(k == 0 || lhs.len() > (m - 1) * lhs_rs + (k - 1) * lhs_cs);
-    assert!(k == 0 || rhs.len() > (k - 1) * rhs_rs + (n - 1) * rhs_cs);
-    let threads = if m * n * k >= 1 << 18 { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
-    // SAFETY: the asserts above keep every strided access inside the slices; T is f32 or f64.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            accumulate,
-            lhs.as_ptr(),
-            lhs_cs as isize,
-            lhs_rs as isize,
-            rhs.as_ptr(),
-            rhs_cs as isize,
-            rhs_rs as isize,
-            T::ONE,
-            T::ONE,
-            false,
-            false,
-            false,
-            threads,
+/// `a ← f(a + b)` row by row: `a` holds `x Wᵀ` on entry (one pass, in place).
+fn bias_act<T: Real, A: Act>(a: &mut [T], b: &[T]) {
+    let width = b.len();
+    let block = |a: &mut [T]| {
+        with_simd(
+            #[inline(always)]
+            || {
+                for row in a.chunks_exact_mut(width) {
+                    for (a, b) in row.iter_mut().zip(b) {
+                        *a = A::f(*a + *b);
+                    }
+                }
+            },
         )
+    };
+    if a.len() >= PAR_MIN {
+        a.par_chunks_mut(width * ROW_BLOCK).for_each(block);
+    } else {
+        block(a);
+    }
+}
+
+/// `δ ⊙= f'(a)` and `∂b += Σ_rows δ`, in one pass over δ. The derivative is read off the
+/// activation's output alone (see [`Act::df`]).
+fn act_grad_bias<T: Real, A: Act>(delta: &mut [T], a: &[T], grad_bias: &mut [T]) {
+    let width = grad_bias.len();
+    let block = |(d, a): (&mut [T], &[T])| -> Vec<T> {
+        let mut sum = vec![T::ZERO; width];
+        with_simd(
+            #[inline(always)]
+            || {
+                for (d, a) in d.chunks_exact_mut(width).zip(a.chunks_exact(width)) {
+                    for ((d, a), s) in d.iter_mut().zip(a).zip(sum.iter_mut()) {
+                        *d = *d * A::df(*a);
+                        *s += *d;
+                    }
+                }
+            },
+        );
+        sum
+    };
+    let sums: Vec<Vec<T>> = if delta.len() >= PAR_MIN {
+        delta.par_chunks_mut(width * ROW_BLOCK).zip(a.par_chunks(width * ROW_BLOCK)).map(block).collect()
+    } else {
+        delta.chunks_mut(width * ROW_BLOCK).zip(a.chunks(width * ROW_BLOCK)).map(block).collect()
+    };
+    for sum in &sums {
+        for (g, s) in grad_bias.iter_mut().zip(sum) {
+            *g += *s;
+        }
+    }
+}
+
+fn dispatch_bias_act<T: Real>(act: Activation, a: &mut [T], b: &[T]) {
+    match act {
+        Activation::Elu => bias_act::<T, Elu>(a, b),
+        Activation::LeakyRelu => bias_act::<T, Leaky>(a, b),
+        Activation::Identity => bias_act::<T, Ident>(a, b),
+    }
+}
+
+fn dispatch_act_grad_bias<T: Real>(act: Activation, delta: &mut [T], a: &[T], grad_bias: &mut [T]) {
+    match act {
+        Activation::Elu => act_grad_bias::<T, Elu>(delta, a, grad_bias),
+        Activation::LeakyRelu => act_grad_bias::<T, Leaky>(delta, a, grad_bias),
+        Activation::Identity => act_grad_bias::<T, Ident>(delta, a, grad_bias),
     }
 }
 
@@ -264,12 +291,14 @@ pub struct Mlp<T: Real> {
     pub grad_weights: Vec<Vec<T>>,
     pub grad_biases: Vec<Vec<T>>,
     batch: usize,
-    /// `inputs[l]`: the input of layer `l` (the last: the network's output).
+    /// `inputs[l]`: the input of layer `l`, i.e. the activation of layer `l − 1` (the last:
+    /// the network's output). Pre-activations are not kept: every derivative the engine needs
+    /// is a function of the activation.
     inputs: Vec<Vec<T>>,
-    /// `pre[l]`: layer `l`'s pre-activation.
-    pre: Vec<Vec<T>>,
     delta: Vec<T>,
     delta_next: Vec<T>,
+    /// Buffers of [`gradient_penalty`], kept between calls.
+    gp: Vec<Vec<T>>,
 }
 
 impl<T: Real> Mlp<T> {
@@ -298,9 +327,9 @@ impl<T: Real> Mlp<T> {
             grad_biases,
             batch: 0,
             inputs: vec![Vec::new(); sizes.len()],
-            pre: vec![Vec::new(); sizes.len() - 1],
             delta: Vec::new(),
             delta_next: Vec::new(),
+            gp: Vec::new(),
         }
     }
 
@@ -329,24 +358,12 @@ impl<T: Real> Mlp<T> {
         for l in 0..self.num_layers() {
             let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
             let act = self.activation(l);
-            self.pre[l].resize(batch * n_out, T::ZERO);
             let (before, after) = self.inputs.split_at_mut(l + 1);
-            let input = &before[l];
-            // z = x Wᵀ: x is batch × in (rs in, cs 1); Wᵀ is in × out of W (out × in): rs 1, cs in.
-            matmul(
-                batch,
-                n_out,
-                n_in,
-                &mut self.pre[l],
-                false,
-                input,
-                (n_in, 1),
-                &self.weights[l],
-                (1, n_in),
-            );
             let out = &mut after[0];
             out.resize(batch * n_out, T::ZERO);
-            dispatch_bias_act(act, &mut self.pre[l], out, &self.biases[l]);
+            // a = f(x Wᵀ + b): x is batch × in, W is out × in (used transposed).
+            gemm(batch, n_out, n_in, Op::n(&before[l], n_in), Op::t(&self.weights[l], n_in), out, false);
+            dispatch_bias_act(act, out, &self.biases[l]);
         }
         &self.inputs[self.num_layers()]
     }
@@ -359,6 +376,16 @@ impl<T: Real> Mlp<T> {
     /// Backward pass for the last forward pass: `dy` is ∂L/∂output (batch × out). Adds
     /// ∂L/∂W and ∂L/∂b to the gradients and returns ∂L/∂x (batch × in).
     pub fn backward(&mut self, dy: &[T]) -> &[T] {
+        self.backprop(dy, true);
+        &self.delta
+    }
+
+    /// [`Self::backward`] without ∂L/∂x (one GEMM fewer, for training, where the input is data).
+    pub fn backward_params(&mut self, dy: &[T]) {
+        self.backprop(dy, false);
+    }
+
+    fn backprop(&mut self, dy: &[T], input_grad: bool) {
         let batch = self.batch;
         assert_eq!(dy.len(), batch * self.output_dim());
         self.delta.clear();
@@ -366,41 +393,34 @@ impl<T: Real> Mlp<T> {
         for l in (0..self.num_layers()).rev() {
             let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
             let act = self.activation(l);
-            dispatch_act_grad(act, &mut self.delta, &self.pre[l], &self.inputs[l + 1]);
+            dispatch_act_grad_bias(act, &mut self.delta, &self.inputs[l + 1], &mut self.grad_biases[l]);
             // ∂L/∂W (out × in) += δᵀ (out × batch) · x (batch × in).
-            let input = &self.inputs[l];
-            matmul(
+            let (delta, input) = (&self.delta, &self.inputs[l]);
+            gemm(
                 n_out,
                 n_in,
                 batch,
+                Op::t(delta, n_out),
+                Op::n(input, n_in),
                 &mut self.grad_weights[l],
                 true,
-                &self.delta,
-                (1, n_out),
-                input,
-                (n_in, 1),
             );
-            for row in self.delta.chunks_exact(n_out) {
-                for (g, d) in self.grad_biases[l].iter_mut().zip(row) {
-                    *g += *d;
-                }
+            if l == 0 && !input_grad {
+                break;
             }
             // ∂L/∂x (batch × in) = δ (batch × out) · W (out × in).
             self.delta_next.resize(batch * n_in, T::ZERO);
-            matmul(
+            gemm(
                 batch,
                 n_in,
                 n_out,
+                Op::n(delta, n_out),
+                Op::n(&self.weights[l], n_in),
                 &mut self.delta_next,
                 false,
-                &self.delta,
-                (n_out, 1),
-                &self.weights[l],
-                (n_in, 1),
             );
             std::mem::swap(&mut self.delta, &mut self.delta_next);
         }
-        &self.delta
     }
 
     pub fn zero_grad(&mut self) {
@@ -647,60 +667,148 @@ impl Adam {
     }
 }
 
-/// The discriminator's gradient penalty `w · mean_b ‖∂D/∂x_b‖²` for an MLP with LeakyReLU (or
-/// identity) hidden layers and a single identity output, at the rows of the last forward
-/// pass. For piecewise-linear activations the input gradient is a product of the weights
-/// with the (locally constant) activation masks, `g = ((m_L ⊙ w_out) W_L ⊙ … ⊙ m_1) W_1`, so its
-/// parameter gradient follows by first-order backpropagation through that expression; it is
-/// added to the network's gradients. Returns the penalty.
-pub fn gradient_penalty<T: Real>(net: &mut Mlp<T>, weight: f64) -> f64 {
+/// `out = v ⊙ mask(a)` elementwise, over the rayon pool.
+fn mask_product<T: Real>(out: &mut Vec<T>, a: &[T], v: &[T], mask: impl Fn(T) -> T + Sync) {
+    out.resize(a.len(), T::ZERO);
+    out.par_chunks_mut(4096).zip(a.par_chunks(4096)).zip(v.par_chunks(4096)).for_each(|((o, a), v)| {
+        with_simd(
+            #[inline(always)]
+            || {
+                for ((o, a), v) in o.iter_mut().zip(a).zip(v) {
+                    *o = *v * mask(*a);
+                }
+            },
+        )
+    });
+}
+
+/// `out ⊙= mask(a)` elementwise, over the rayon pool.
+fn mask_in_place<T: Real>(out: &mut [T], a: &[T], mask: impl Fn(T) -> T + Sync) {
+    out.par_chunks_mut(4096).zip(a.par_chunks(4096)).for_each(|(o, a)| {
+        with_simd(
+            #[inline(always)]
+            || {
+                for (o, a) in o.iter_mut().zip(a) {
+                    *o = *o * mask(*a);
+                }
+            },
+        )
+    });
+}
+
+/// The discriminator's gradient penalty `w · mean_b ‖∂D/∂x_b‖²` over the first `rows` rows of
+/// the last forward pass, for an MLP with LeakyReLU (or identity) hidden layers and a single
+/// identity output. For piecewise-linear activations the input gradient is a product of the
+/// weights with the (locally constant) activation masks, `g = ((m_L ⊙ w_out) W_L ⊙ … ⊙ m_1) W_1`,
+/// so its parameter gradient follows by first-order backpropagation through that expression
+/// (what `torch.autograd.grad(create_graph=True)` then `backward()` computes, without the
+/// gradient with respect to the input); it is added to the network's gradients. Returns the
+/// penalty.
+pub fn gradient_penalty<T: Real>(net: &mut Mlp<T>, weight: f64, rows: usize) -> f64 {
     assert_eq!(net.output_dim(), 1, "the gradient penalty is for a scalar output");
     assert!(
         matches!(net.hidden, Activation::LeakyRelu | Activation::Identity)
             && net.output == Activation::Identity,
         "the exact input gradient needs piecewise-linear activations"
     );
-    let batch = net.batch;
+    assert!(rows <= net.batch, "gradient penalty over {rows} rows of a batch of {}", net.batch);
+    let batch = rows;
+    if batch == 0 {
+        return 0.0;
+    }
+    let c = weight / batch as f64;
     let layers = net.num_layers();
     let hidden = layers - 1;
-    // Masks m_l = f'(z_l) of the hidden layers (detached: piecewise constant in x).
-    let slope = T::from_f64(LEAKY_SLOPE);
-    let mask = |z: T| if z > T::ZERO || net.hidden == Activation::Identity { T::ONE } else { slope };
-    // u_l = m_l ⊙ v_l, with v_hidden = w_out broadcast, v_{l−1} = u_l W_l.
-    let mut us: Vec<Vec<T>> = vec![Vec::new(); hidden];
+    if hidden == 0 {
+        // D(x) = w·x + b: ∂D/∂x = w for every row.
+        let w = &net.weights[0];
+        let penalty = weight * w.iter().map(|v| v.to_f64() * v.to_f64()).sum::<f64>();
+        let scale = T::from_f64(2.0 * weight);
+        let g = &mut net.grad_weights[0];
+        g.iter_mut().zip(w.iter()).for_each(|(g, w)| *g += scale * *w);
+        return penalty;
+    }
+    let sizes = net.sizes.clone();
+    // Buffers: us[0..hidden] (u_l = m_l ⊙ v_l), the top layer's mask, v and du.
+    let mut bufs = std::mem::take(&mut net.gp);
+    bufs.resize(hidden + 3, Vec::new());
+    let (us, rest) = bufs.split_at_mut(hidden);
+    let [top_mask, v, du] = rest else { unreachable!("three buffers") };
+    // Masks m_l = f'(z_l) of the hidden layers (detached: piecewise constant in x), read off
+    // the activations (sign of a = sign of z).
+    let slope = T::from_f64(if net.hidden == Activation::Identity { 1.0 } else { LEAKY_SLOPE });
+    let mask = move |a: T| if a > T::ZERO { T::ONE } else { slope };
+    let top = hidden - 1;
     let w_out = &net.weights[layers - 1];
-    let mut v: Vec<T> = (0..batch).flat_map(|_| w_out.iter().copied()).collect();
+    // Forward: u_top = m_top ⊙ w_out (broadcast), u_l = m_l ⊙ v_l, v_{l−1} = u_l W_l.
     for l in (0..hidden).rev() {
-        let width = net.sizes[l + 1];
-        let u: Vec<T> = v.iter().zip(&net.pre[l]).map(|(v, z)| *v * mask(*z)).collect();
-        let n_in = net.sizes[l];
-        let mut next = vec![T::ZERO; batch * n_in];
-        matmul(batch, n_in, width, &mut next, false, &u, (width, 1), &net.weights[l], (n_in, 1));
-        us[l] = u;
-        v = next;
+        let width = sizes[l + 1];
+        let act = &net.inputs[l + 1][..batch * width];
+        let u = &mut us[l];
+        u.resize(batch * width, T::ZERO);
+        if l == top {
+            top_mask.resize(batch * width, T::ZERO);
+            let rows = width * ROW_BLOCK;
+            u.par_chunks_mut(rows).zip(top_mask.par_chunks_mut(rows)).zip(act.par_chunks(rows)).for_each(
+                |((u, m), a)| {
+                    with_simd(
+                        #[inline(always)]
+                        || {
+                            for ((u_row, m_row), a_row) in u
+                                .chunks_exact_mut(width)
+                                .zip(m.chunks_exact_mut(width))
+                                .zip(a.chunks_exact(width))
+                            {
+                                for (((u, m), a), w) in
+                                    u_row.iter_mut().zip(m_row.iter_mut()).zip(a_row).zip(w_out)
+                                {
+                                    *m = mask(*a);
+                                    *u = *w * *m;
+                                }
+                            }
+                        },
+                    )
+                },
+            );
+        } else {
+            mask_product(u, act, v, mask);
+        }
+        let n_in = sizes[l];
+        v.resize(batch * n_in, T::ZERO);
+        gemm(batch, n_in, width, Op::n(u, width), Op::n(&net.weights[l], n_in), v, false);
     }
     // v is now g = ∂D/∂x (batch × in).
-    let c = weight / batch.max(1) as f64;
     let penalty = c * v.iter().map(|g| g.to_f64() * g.to_f64()).sum::<f64>();
-    // Backward: δ_0 = 2c g; for each hidden layer l: ∂W_l += u_lᵀ δ, ∂u_l = δ W_lᵀ, δ ← ∂u_l ⊙ m_l.
+    // Backward: δ = 2c g; below the top layer, for each l: ∂W_l += u_lᵀ δ, ∂u_l = δ W_lᵀ,
+    // δ ← ∂u_l ⊙ m_l.
     let two_c = T::from_f64(2.0 * c);
-    let mut delta: Vec<T> = v.iter().map(|g| *g * two_c).collect();
-    for (l, u) in us.iter().enumerate() {
-        let (n_in, width) = (net.sizes[l], net.sizes[l + 1]);
-        matmul(width, n_in, batch, &mut net.grad_weights[l], true, u, (1, width), &delta, (n_in, 1));
-        let mut du = vec![T::ZERO; batch * width];
-        matmul(batch, width, n_in, &mut du, false, &delta, (n_in, 1), &net.weights[l], (1, n_in));
-        for (d, z) in du.iter_mut().zip(&net.pre[l]) {
-            *d = *d * mask(*z);
-        }
-        delta = du;
+    v.iter_mut().for_each(|g| *g = *g * two_c);
+    for (l, u) in us.iter().enumerate().take(top) {
+        let (n_in, width) = (sizes[l], sizes[l + 1]);
+        gemm(width, n_in, batch, Op::t(u, width), Op::n(v, n_in), &mut net.grad_weights[l], true);
+        du.resize(batch * width, T::ZERO);
+        gemm(batch, width, n_in, Op::n(v, n_in), Op::t(&net.weights[l], n_in), du, false);
+        mask_in_place(du, &net.inputs[l + 1][..batch * width], mask);
+        std::mem::swap(v, du);
     }
-    // v_hidden = w_out for every row: ∂w_out = Σ_b δ_b.
-    let g_out = &mut net.grad_weights[layers - 1];
-    for row in delta.chunks_exact(g_out.len()) {
-        for (g, d) in g_out.iter_mut().zip(row) {
-            *g += *d;
+    // The top layer, where u = m ⊙ w_out: with M = m_topᵀ δ (width × in), ∂W_top = diag(w_out) M
+    // and ∂w_out_j = Σ_i W_top[j, i] M[j, i] — one GEMM where ∂W and ∂u would take two.
+    let (n_in, width) = (sizes[top], sizes[top + 1]);
+    du.resize(width * n_in, T::ZERO);
+    gemm(width, n_in, batch, Op::t(top_mask, width), Op::n(v, n_in), du, false);
+    let (below, above) = net.grad_weights.split_at_mut(layers - 1);
+    let (g_top, g_out) = (&mut below[top], &mut above[0]);
+    let w_top = &net.weights[top];
+    for (j, ((m_row, g_row), w_row)) in
+        du.chunks_exact(n_in).zip(g_top.chunks_exact_mut(n_in)).zip(w_top.chunks_exact(n_in)).enumerate()
+    {
+        let mut dot = T::ZERO;
+        for ((m, g), w) in m_row.iter().zip(g_row.iter_mut()).zip(w_row) {
+            *g += w_out[j] * *m;
+            dot += *w * *m;
         }
+        g_out[j] += dot;
     }
+    net.gp = bufs;
     penalty
 }

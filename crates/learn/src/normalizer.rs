@@ -33,39 +33,51 @@ impl Normalizer {
         if n == 0.0 {
             return;
         }
-        let mut mean = vec![0.0; d];
+        let mut sum = vec![0.0; d];
         for row in rows.chunks_exact(d) {
-            for (m, v) in mean.iter_mut().zip(row) {
-                *m += f64::from(*v) / n;
+            for (s, v) in sum.iter_mut().zip(row) {
+                *s += f64::from(*v);
             }
         }
-        let mut var = vec![0.0; d];
+        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+        let mut sq = vec![0.0; d];
         for row in rows.chunks_exact(d) {
-            for ((s, v), m) in var.iter_mut().zip(row).zip(&mean) {
-                *s += (f64::from(*v) - m).powi(2) / n;
+            for ((s, v), m) in sq.iter_mut().zip(row).zip(&mean) {
+                let e = f64::from(*v) - m;
+                *s += e * e;
             }
         }
         let total = self.count + n;
         for k in 0..d {
             let delta = mean[k] - self.mean[k];
-            let m2 = self.var[k] * self.count + var[k] * n + delta * delta * self.count * n / total;
+            let m2 = self.var[k] * self.count + sq[k] + delta * delta * self.count * n / total;
             self.mean[k] += delta * n / total;
             self.var[k] = m2 / total;
         }
         self.count = total;
     }
 
-    /// `(x − mean) / (std + ε)`, clipped.
+    /// `(x − mean) / (std + ε)`, clipped (the division as a product with `1 / (std + ε)`,
+    /// computed once per feature).
     pub fn normalize(&self, rows: &[f32]) -> Vec<f32> {
+        use rayon::prelude::*;
         let d = self.dim();
-        rows.chunks_exact(d)
-            .flat_map(|row| {
-                row.iter().enumerate().map(|(k, v)| {
-                    let z = (f64::from(*v) - self.mean[k]) / (self.var[k].sqrt() + NORMALIZER_EPS);
-                    z.clamp(-self.clip, self.clip) as f32
-                })
-            })
-            .collect()
+        let inv: Vec<f64> = self.var.iter().map(|v| 1.0 / (v.sqrt() + NORMALIZER_EPS)).collect();
+        let mut out = vec![0.0f32; rows.len()];
+        let block = |(o, r): (&mut [f32], &[f32])| {
+            for (o_row, row) in o.chunks_exact_mut(d).zip(r.chunks_exact(d)) {
+                for (((o, v), m), s) in o_row.iter_mut().zip(row).zip(&self.mean).zip(&inv) {
+                    *o = ((f64::from(*v) - m) * s).clamp(-self.clip, self.clip) as f32;
+                }
+            }
+        };
+        const ROWS: usize = 256;
+        if rows.len() >= 1 << 15 {
+            out.par_chunks_mut(d * ROWS).zip(rows.par_chunks(d * ROWS)).for_each(block);
+        } else {
+            block((&mut out, rows));
+        }
+        out
     }
 
     /// Named f64 tensors (exact, so a resumed run normalises exactly as before).

@@ -496,8 +496,8 @@ impl Ppo {
 
         p.actor.zero_grad();
         p.critic.zero_grad();
-        p.actor.backward(&d_mu);
-        p.critic.backward(&d_v);
+        p.actor.backward_params(&d_mu);
+        p.critic.backward_params(&d_v);
         p.grad_log_std = d_log_std.iter().map(|g| *g as f32).collect();
         let grad_norm = {
             let mut grads = p.actor.grads_mut();

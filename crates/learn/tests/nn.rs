@@ -76,24 +76,26 @@ fn elu_output_and_identity_hidden_gradients_match_finite_differences() {
     check_gradients(Activation::Identity, Activation::Elu);
 }
 
-#[test]
-fn gradient_penalty_and_its_parameter_gradient_match_finite_differences() {
+/// The penalty against its definition (w · mean ‖∂D/∂x‖², ∂D/∂x by backprop of D itself) and
+/// its parameter gradient against central finite differences, over the first `rows` rows of
+/// a forward pass of `batch` rows.
+fn check_gradient_penalty(sizes: &[usize], batch: usize, rows: usize) {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
-    let (sizes, batch, w) = ([6, 9, 7, 1], 5, 10.0);
-    let mut net = Mlp::<f64>::new(&sizes, Activation::LeakyRelu, Activation::Identity, &mut rng);
-    let x: Vec<f64> = (0..batch * 6).map(|_| rng.gen_range(-1.0..1.0)).collect();
-    // The penalty against its definition: w · mean ‖∂D/∂x‖², ∂D/∂x by backprop of D itself.
-    net.forward(&x, batch);
+    let w = 10.0;
+    let n_in = sizes[0];
+    let mut net = Mlp::<f64>::new(sizes, Activation::LeakyRelu, Activation::Identity, &mut rng);
+    let x: Vec<f64> = (0..batch * n_in).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    net.forward(&x[..rows * n_in], rows);
     net.zero_grad();
-    let input_grad = net.backward(&vec![1.0; batch]).to_vec();
-    let direct = w * input_grad.iter().map(|g| g * g).sum::<f64>() / batch as f64;
+    let input_grad = net.backward(&vec![1.0; rows]).to_vec();
+    let direct = w * input_grad.iter().map(|g| g * g).sum::<f64>() / rows as f64;
     let gp = |net: &mut Mlp<f64>| {
         net.forward(&x, batch);
-        gradient_penalty(net, w)
+        gradient_penalty(net, w, rows)
     };
     net.zero_grad();
     let value = gp(&mut net);
-    assert!((value - direct).abs() < 1e-12 * direct, "{value} vs {direct}");
+    assert!((value - direct).abs() < 1e-12 * direct, "{sizes:?}: {value} vs {direct}");
     let analytic = net.grad_weights.clone();
     let eps = 1e-6;
     for l in 0..net.num_layers() {
@@ -108,11 +110,60 @@ fn gradient_penalty_and_its_parameter_gradient_match_finite_differences() {
             net.weights[l][k] = w0;
             let fd = (up - down) / (2.0 * eps);
             let a = analytic[l][k];
-            assert!((fd - a).abs() <= 1e-6 * (fd.abs() + a.abs()).max(1e-4), "GP W{l}[{k}]: {fd} vs {a}");
+            assert!(
+                (fd - a).abs() <= 1e-6 * (fd.abs() + a.abs()).max(1e-4),
+                "{sizes:?} GP W{l}[{k}]: {fd} vs {a}"
+            );
         }
     }
     // Biases do not enter ∂D/∂x: their penalty gradient is zero.
     assert!(net.grad_biases.iter().flatten().all(|g| *g == 0.0));
+}
+
+#[test]
+fn gradient_penalty_and_its_parameter_gradient_match_finite_differences() {
+    check_gradient_penalty(&[6, 9, 7, 1], 5, 5);
+}
+
+#[test]
+fn gradient_penalty_over_the_first_rows_ignores_the_others() {
+    check_gradient_penalty(&[6, 9, 7, 1], 8, 3);
+}
+
+#[test]
+fn gradient_penalty_holds_for_one_three_and_no_hidden_layers() {
+    check_gradient_penalty(&[6, 9, 1], 4, 4);
+    check_gradient_penalty(&[6, 5, 4, 3, 1], 4, 4);
+    check_gradient_penalty(&[6, 1], 3, 3);
+}
+
+/// Forward, backward and the gradient penalty of the paper's discriminator at a training
+/// batch, on a pool of `threads`: every output and gradient, as bits.
+fn discriminator_bits(threads: usize) -> Vec<u32> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut net =
+            Mlp::<f32>::new(&[102, 1024, 512, 1], Activation::LeakyRelu, Activation::Identity, &mut rng);
+        let batch = 600;
+        let x: Vec<f32> = (0..batch * 102).map(|_| rng.gen_range(-2.0..2.0)).collect();
+        let dy: Vec<f32> = (0..batch).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        net.zero_grad();
+        let mut bits: Vec<u32> = net.forward(&x, batch).iter().map(|v| v.to_bits()).collect();
+        net.backward_params(&dy);
+        bits.push((gradient_penalty(&mut net, 10.0, 400) as f32).to_bits());
+        bits.extend(net.grad_weights.iter().chain(&net.grad_biases).flatten().map(|v| v.to_bits()));
+        bits
+    })
+}
+
+#[test]
+fn one_and_two_threads_give_the_same_bits() {
+    if !learn::blas::mkl_available() {
+        eprintln!("oneMKL is not installed (scripts/setup_mkl.sh): the gemm crate's threading is its own");
+        return;
+    }
+    assert!(discriminator_bits(1) == discriminator_bits(2));
 }
 
 #[test]

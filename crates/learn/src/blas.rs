@@ -1,0 +1,394 @@
+//! The GEMM under the MLP engine, `C = op(A) · op(B) (+ C)` on row-major matrices.
+//!
+//! Two backends, chosen once per process ([`backend`]):
+//! - **oneMKL** (`cblas_sgemm` / `cblas_dgemm` of `libmkl_rt`), loaded at run time from the
+//!   `mkl` wheel on PyPI that `scripts/setup_mkl.sh` unpacks into `vendor/` — the same
+//!   library PyTorch's CPU build calls. MKL dispatches to its AVX2 / AVX-512 / AVX10 kernels
+//!   at run time, so one release binary runs on any x86-64 machine. It runs in its
+//!   sequential layer; the rows (or columns) of `C` are split over the rayon pool, so one
+//!   thread pool serves simulation and learning. Conditional numerical reproducibility is
+//!   set to `AUTO`: the same inputs give the same bits run after run on one machine, whatever
+//!   the alignment of the buffers.
+//! - **`gemm`** (the pure-Rust crate, with its AVX-512 `x86-v4` kernels, also dispatched at run
+//!   time), where MKL is absent or `IMFLOCO_GEMM=gemm` asks for it.
+//!
+//! `IMFLOCO_GEMM=mkl|gemm` forces a backend (`mkl` fails loudly where it cannot load);
+//! `IMFLOCO_MKL_DIR` names the folder holding `libmkl_rt.so.3` (default: the `vendor/` folder
+//! this build was made in, then the loader's search path). Results are bit-identical for one
+//! backend, machine and thread count; they differ in the last bits between backends.
+
+use std::sync::OnceLock;
+
+/// Which GEMM runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Mkl,
+    Gemm,
+}
+
+impl Backend {
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Mkl => "oneMKL (sequential, rows split over the rayon pool)",
+            Backend::Gemm => "gemm crate",
+        }
+    }
+}
+
+/// `cblas_?gemm` of MKL's LP64 interface.
+type CblasGemm<T> =
+    unsafe extern "C" fn(i32, i32, i32, i32, i32, i32, T, *const T, i32, *const T, i32, T, *mut T, i32);
+
+const CBLAS_ROW_MAJOR: i32 = 101;
+const CBLAS_NO_TRANS: i32 = 111;
+const CBLAS_TRANS: i32 = 112;
+const MKL_THREADING_SEQUENTIAL: i32 = 1;
+const MKL_INTERFACE_LP64: i32 = 0;
+const MKL_CBWR_AUTO: i32 = 2;
+
+#[doc(hidden)]
+pub struct Mkl {
+    sgemm: CblasGemm<f32>,
+    dgemm: CblasGemm<f64>,
+    version: String,
+    _lib: libloading::Library,
+}
+
+/// The folder `scripts/setup_mkl.sh` fills, as this build saw it.
+const BUILD_MKL_DIR: Option<&str> = option_env!("IMFLOCO_MKL_DIR");
+
+fn load_mkl() -> Result<Mkl, String> {
+    let dir = std::env::var("IMFLOCO_MKL_DIR").ok().or(BUILD_MKL_DIR.map(str::to_string));
+    let mut candidates: Vec<std::ffi::OsString> = Vec::new();
+    if let Some(d) = &dir {
+        candidates.push(std::path::Path::new(d).join("libmkl_rt.so.3").into());
+    }
+    candidates.push("libmkl_rt.so.3".into());
+    let mut errors = Vec::new();
+    for path in candidates {
+        // SAFETY: libmkl_rt's initialisers only set up its dispatcher.
+        match unsafe { libloading::Library::new(&path) } {
+            Ok(lib) => return init_mkl(lib),
+            Err(e) => errors.push(format!("{}: {e}", path.to_string_lossy())),
+        }
+    }
+    Err(errors.join("; "))
+}
+
+fn init_mkl(lib: libloading::Library) -> Result<Mkl, String> {
+    type SetInt = unsafe extern "C" fn(i32) -> i32;
+    type Version = unsafe extern "C" fn(*mut std::os::raw::c_char, i32);
+    // SAFETY: the symbols have these C signatures in mkl_service.h / mkl_cblas.h; the
+    // threading and interface layers must be chosen before the first computational call.
+    unsafe {
+        let sym = |name: &[u8]| -> Result<*const (), String> {
+            lib.get::<*const ()>(name)
+                .map(|s| *s)
+                .map_err(|e| format!("{}: {e}", String::from_utf8_lossy(name)))
+        };
+        let set_interface: SetInt = std::mem::transmute(sym(b"MKL_Set_Interface_Layer\0")?);
+        let set_threading: SetInt = std::mem::transmute(sym(b"MKL_Set_Threading_Layer\0")?);
+        let cbwr_set: SetInt = std::mem::transmute(sym(b"MKL_CBWR_Set\0")?);
+        let version: Version = std::mem::transmute(sym(b"MKL_Get_Version_String\0")?);
+        set_interface(MKL_INTERFACE_LP64);
+        set_threading(MKL_THREADING_SEQUENTIAL);
+        cbwr_set(MKL_CBWR_AUTO);
+        let mut buf = vec![0 as std::os::raw::c_char; 256];
+        version(buf.as_mut_ptr(), buf.len() as i32);
+        let version = std::ffi::CStr::from_ptr(buf.as_ptr()).to_string_lossy().trim().to_string();
+        Ok(Mkl {
+            sgemm: std::mem::transmute::<*const (), CblasGemm<f32>>(sym(b"cblas_sgemm\0")?),
+            dgemm: std::mem::transmute::<*const (), CblasGemm<f64>>(sym(b"cblas_dgemm\0")?),
+            version,
+            _lib: lib,
+        })
+    }
+}
+
+struct Chosen {
+    backend: Backend,
+    mkl: Option<Mkl>,
+    /// The version in use, or why MKL is not in use.
+    note: String,
+    /// Set where `IMFLOCO_GEMM` asks for what cannot be had.
+    error: Option<String>,
+}
+
+fn chosen() -> &'static Chosen {
+    static CHOSEN: OnceLock<Chosen> = OnceLock::new();
+    CHOSEN.get_or_init(|| {
+        let want = std::env::var("IMFLOCO_GEMM").unwrap_or_default();
+        let fallback =
+            |note: String, error: Option<String>| Chosen { backend: Backend::Gemm, mkl: None, note, error };
+        match want.as_str() {
+            "gemm" => fallback("IMFLOCO_GEMM=gemm".into(), None),
+            "" | "auto" | "mkl" => match load_mkl() {
+                Ok(m) => Chosen { backend: Backend::Mkl, note: m.version.clone(), mkl: Some(m), error: None },
+                Err(e) if want == "mkl" => fallback(
+                    format!("oneMKL not found ({e})"),
+                    Some(format!(
+                        "IMFLOCO_GEMM=mkl, but oneMKL did not load: {e} (run scripts/setup_mkl.sh)"
+                    )),
+                ),
+                Err(e) => fallback(format!("oneMKL not found ({e}); scripts/setup_mkl.sh installs it"), None),
+            },
+            other => fallback(
+                "IMFLOCO_GEMM not understood".into(),
+                Some(format!("IMFLOCO_GEMM={other:?}: expected \"mkl\", \"gemm\" or \"auto\"")),
+            ),
+        }
+    })
+}
+
+/// An error where `IMFLOCO_GEMM` asks for a backend that cannot be had (the engine then
+/// runs on the `gemm` crate); programs call this before they start work.
+pub fn check() -> Result<(), String> {
+    chosen().error.clone().map_or(Ok(()), Err)
+}
+
+/// The backend of this process.
+pub fn backend() -> Backend {
+    chosen().backend
+}
+
+/// One line naming the backend and its version (or why MKL is not used).
+pub fn describe() -> String {
+    let c = chosen();
+    format!("{} — {}", c.backend.name(), c.note)
+}
+
+/// Element types with a GEMM.
+pub trait Scalar: Copy + Send + Sync + 'static {
+    fn one() -> Self;
+    fn zero() -> Self;
+    fn add(self, other: Self) -> Self;
+    #[doc(hidden)]
+    fn cblas(mkl: &Mkl) -> CblasGemm<Self>;
+}
+
+impl Scalar for f32 {
+    fn one() -> Self {
+        1.0
+    }
+    fn zero() -> Self {
+        0.0
+    }
+    fn add(self, other: Self) -> Self {
+        self + other
+    }
+    fn cblas(mkl: &Mkl) -> CblasGemm<Self> {
+        mkl.sgemm
+    }
+}
+
+impl Scalar for f64 {
+    fn one() -> Self {
+        1.0
+    }
+    fn zero() -> Self {
+        0.0
+    }
+    fn add(self, other: Self) -> Self {
+        self + other
+    }
+    fn cblas(mkl: &Mkl) -> CblasGemm<Self> {
+        mkl.dgemm
+    }
+}
+
+/// A row-major operand: `data` with leading dimension `ld`, used as is or transposed.
+#[derive(Clone, Copy)]
+pub struct Op<'a, T> {
+    pub data: &'a [T],
+    pub ld: usize,
+    pub trans: bool,
+}
+
+impl<'a, T> Op<'a, T> {
+    pub fn n(data: &'a [T], ld: usize) -> Self {
+        Self { data, ld, trans: false }
+    }
+    pub fn t(data: &'a [T], ld: usize) -> Self {
+        Self { data, ld, trans: true }
+    }
+    /// (row stride, column stride) of op(X).
+    fn strides(&self) -> (usize, usize) {
+        if self.trans { (1, self.ld) } else { (self.ld, 1) }
+    }
+    /// Index of element (r, c) of op(X).
+    fn at(&self, r: usize, c: usize) -> usize {
+        let (rs, cs) = self.strides();
+        r * rs + c * cs
+    }
+}
+
+/// Products smaller than this many multiply-adds run on one thread.
+const PAR_MIN_MACS: usize = 1 << 18;
+
+/// `C (m × n, leading dimension n) = op(A) (m × k) · op(B) (k × n)`, added to `C` when
+/// `accumulate`.
+pub fn gemm<T: Scalar>(m: usize, n: usize, k: usize, a: Op<T>, b: Op<T>, c: &mut [T], accumulate: bool) {
+    gemm_on(chosen().backend, m, n, k, a, b, c, accumulate)
+}
+
+/// Whether oneMKL loaded in this process.
+pub fn mkl_available() -> bool {
+    chosen().mkl.is_some()
+}
+
+/// [`gemm`] on a given backend (MKL falls back to the `gemm` crate where it did not load);
+/// for tests and benches that compare the two.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_on<T: Scalar>(
+    backend: Backend,
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Op<T>,
+    b: Op<T>,
+    c: &mut [T],
+    accumulate: bool,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(c.len() >= m * n, "gemm: C holds {} < {m} × {n}", c.len());
+    if k > 0 {
+        assert!(a.data.len() > a.at(m - 1, k - 1), "gemm: A is smaller than {m} × {k}");
+        assert!(b.data.len() > b.at(k - 1, n - 1), "gemm: B is smaller than {k} × {n}");
+    }
+    if k == 0 {
+        if !accumulate {
+            c[..m * n].fill(T::zero());
+        }
+        return;
+    }
+    let c = &mut c[..m * n];
+    match (backend, &chosen().mkl) {
+        (Backend::Mkl, Some(mkl)) => mkl_split(T::cblas(mkl), m, n, k, a, b, c, accumulate),
+        _ => gemm_crate(m, n, k, a, b, c, accumulate),
+    }
+}
+
+/// MKL's sequential GEMM, split into independent blocks run on the rayon pool: blocks of rows
+/// of `C` (or of columns, where `C` has fewer rows than columns), or — for the weight
+/// gradients' shape, a small `C` summed over a long `k` (the batch) — two halves of `k`
+/// added at the end. The blocks do not depend on the pool's size below two threads, so one
+/// and two threads give the same bits.
+#[allow(clippy::too_many_arguments)]
+fn mkl_split<T: Scalar>(
+    f: CblasGemm<T>,
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Op<T>,
+    b: Op<T>,
+    c: &mut [T],
+    accumulate: bool,
+) {
+    // One call on the block rows × cols × depth of the product, into `c_ptr` (leading
+    // dimension `ldc`), accumulating or not.
+    let call = |rows: std::ops::Range<usize>,
+                cols: std::ops::Range<usize>,
+                depth: std::ops::Range<usize>,
+                c_ptr: usize,
+                ldc: usize,
+                acc: bool| {
+        let (mm, nn, kk) = (rows.len(), cols.len(), depth.len());
+        if mm == 0 || nn == 0 {
+            return;
+        }
+        let a_off = a.at(rows.start, depth.start);
+        let b_off = b.at(depth.start, cols.start);
+        // SAFETY: the asserts in `gemm` bound every access of op(A) and op(B); the blocks of C
+        // given to different threads are disjoint (rows, columns, or a separate buffer), and
+        // `c_ptr` points at the block's first element with leading dimension `ldc`.
+        unsafe {
+            f(
+                CBLAS_ROW_MAJOR,
+                if a.trans { CBLAS_TRANS } else { CBLAS_NO_TRANS },
+                if b.trans { CBLAS_TRANS } else { CBLAS_NO_TRANS },
+                mm as i32,
+                nn as i32,
+                kk as i32,
+                T::one(),
+                a.data.as_ptr().add(a_off),
+                a.ld as i32,
+                b.data.as_ptr().add(b_off),
+                b.ld as i32,
+                if acc { T::one() } else { T::zero() },
+                c_ptr as *mut T,
+                ldc as i32,
+            )
+        }
+    };
+    let base = c.as_mut_ptr() as usize;
+    let size = std::mem::size_of::<T>();
+    if m * n * k < PAR_MIN_MACS {
+        call(0..m, 0..n, 0..k, base, n, accumulate);
+        return;
+    }
+    let blocks = rayon::current_num_threads().max(2);
+    if k >= 4 * m.max(n) {
+        // Two halves of k: the first into C, the second into a buffer added to C.
+        let half = k / 2;
+        let mut second = vec![T::zero(); m * n];
+        let second_ptr = second.as_mut_ptr() as usize;
+        rayon::join(
+            || call(0..m, 0..n, 0..half, base, n, accumulate),
+            || call(0..m, 0..n, half..k, second_ptr, n, false),
+        );
+        for (c, s) in c.iter_mut().zip(&second) {
+            *c = c.add(*s);
+        }
+    } else if m >= n {
+        let block = m.div_ceil(blocks);
+        rayon::scope(|s| {
+            for t in 0..blocks {
+                let rows = (t * block).min(m)..((t + 1) * block).min(m);
+                let ptr = base + rows.start * n * size;
+                s.spawn(move |_| call(rows, 0..n, 0..k, ptr, n, accumulate));
+            }
+        });
+    } else {
+        let block = n.div_ceil(blocks);
+        rayon::scope(|s| {
+            for t in 0..blocks {
+                let cols = (t * block).min(n)..((t + 1) * block).min(n);
+                let ptr = base + cols.start * size;
+                s.spawn(move |_| call(0..m, cols, 0..k, ptr, n, accumulate));
+            }
+        });
+    }
+}
+
+fn gemm_crate<T: Scalar>(m: usize, n: usize, k: usize, a: Op<T>, b: Op<T>, c: &mut [T], accumulate: bool) {
+    let threads =
+        if m * n * k >= PAR_MIN_MACS { gemm::Parallelism::Rayon(0) } else { gemm::Parallelism::None };
+    let (a_rs, a_cs) = a.strides();
+    let (b_rs, b_cs) = b.strides();
+    // SAFETY: the asserts in `gemm` keep every strided access inside the slices; T is f32 or f64.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.data.as_ptr(),
+            a_cs as isize,
+            a_rs as isize,
+            b.data.as_ptr(),
+            b_cs as isize,
+            b_rs as isize,
+            T::one(),
+            T::one(),
+            false,
+            false,
+            false,
+            threads,
+        )
+    }
+}
