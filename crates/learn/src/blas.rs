@@ -166,35 +166,27 @@ pub trait Scalar: Copy + Send + Sync + 'static {
     fn cblas(mkl: &Mkl) -> CblasGemm<Self>;
 }
 
-impl Scalar for f32 {
-    fn one() -> Self {
-        1.0
-    }
-    fn zero() -> Self {
-        0.0
-    }
-    fn add(self, other: Self) -> Self {
-        self + other
-    }
-    fn cblas(mkl: &Mkl) -> CblasGemm<Self> {
-        mkl.sgemm
-    }
+macro_rules! scalar {
+    ($t:ty, $gemm:ident) => {
+        impl Scalar for $t {
+            fn one() -> Self {
+                1.0
+            }
+            fn zero() -> Self {
+                0.0
+            }
+            fn add(self, other: Self) -> Self {
+                self + other
+            }
+            fn cblas(mkl: &Mkl) -> CblasGemm<Self> {
+                mkl.$gemm
+            }
+        }
+    };
 }
 
-impl Scalar for f64 {
-    fn one() -> Self {
-        1.0
-    }
-    fn zero() -> Self {
-        0.0
-    }
-    fn add(self, other: Self) -> Self {
-        self + other
-    }
-    fn cblas(mkl: &Mkl) -> CblasGemm<Self> {
-        mkl.dgemm
-    }
-}
+scalar!(f32, sgemm);
+scalar!(f64, dgemm);
 
 /// A row-major operand: `data` with leading dimension `ld`, used as is or transposed.
 #[derive(Clone, Copy)]
