@@ -32,6 +32,11 @@ pub struct PpoConfig {
     pub use_clipped_value_loss: bool,
     /// Running normalisation of the observations (saved with the policy).
     pub normalize_observations: bool,
+    /// Normalised observations are clipped to ± this.
+    pub obs_clip: f64,
+    /// Bounds of the adaptive learning rate (rsl_rl: 1e-5 and 1e-2).
+    pub min_learning_rate: f64,
+    pub max_learning_rate: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -61,6 +66,9 @@ impl Default for PpoConfig {
             max_grad_norm: 1.0,
             use_clipped_value_loss: true,
             normalize_observations: true,
+            obs_clip: 5.0,
+            min_learning_rate: 1e-5,
+            max_learning_rate: 1e-2,
         }
     }
 }
@@ -74,6 +82,9 @@ impl PpoConfig {
             ("learning_rate", self.learning_rate),
             ("init_noise_std", self.init_noise_std),
             ("clip_param", self.clip_param),
+            ("obs_clip", self.obs_clip),
+            ("min_learning_rate", self.min_learning_rate),
+            ("max_learning_rate", self.max_learning_rate),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("ppo.{name} = {v} must be > 0"));
@@ -81,6 +92,12 @@ impl PpoConfig {
         }
         if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.lambda) {
             return Err("ppo.gamma and ppo.lambda must be in [0, 1]".into());
+        }
+        if self.min_learning_rate > self.max_learning_rate {
+            return Err(format!(
+                "ppo.min_learning_rate = {} exceeds ppo.max_learning_rate = {}",
+                self.min_learning_rate, self.max_learning_rate
+            ));
         }
         Ok(())
     }
@@ -115,7 +132,7 @@ impl ActorCritic {
             critic: Mlp::new(&sizes(&cfg.critic_hidden, 1), Activation::Elu, Activation::Identity, rng),
             log_std: vec![cfg.init_noise_std.ln() as f32; num_actions],
             grad_log_std: vec![0.0; num_actions],
-            obs_normalizer: Normalizer::new(num_obs),
+            obs_normalizer: Normalizer { clip: cfg.obs_clip, ..Normalizer::new(num_obs) },
         }
     }
 
@@ -430,9 +447,9 @@ impl Ppo {
         kl /= b as f64;
         if cfg.schedule == Schedule::Adaptive {
             if kl > 2.0 * cfg.desired_kl {
-                self.learning_rate = (self.learning_rate / 1.5).max(1e-5);
+                self.learning_rate = (self.learning_rate / 1.5).max(cfg.min_learning_rate);
             } else if kl < cfg.desired_kl / 2.0 && kl > 0.0 {
-                self.learning_rate = (self.learning_rate * 1.5).min(1e-2);
+                self.learning_rate = (self.learning_rate * 1.5).min(cfg.max_learning_rate);
             }
         }
 

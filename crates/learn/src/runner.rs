@@ -194,18 +194,26 @@ impl Trainer {
             let ti = Instant::now();
             if let (Some((d, replay, _)), Some(before)) = (self.disc.as_mut(), before) {
                 let after = self.env.amp_states();
+                // A blown-up world's step is no transition: no style reward, not replayed.
+                let valid = self.env.amp_transition_valid();
                 let pairs: Vec<f32> = (0..envs)
                     .flat_map(|e| {
                         before[e * dim..(e + 1) * dim].iter().chain(&after[e * dim..(e + 1) * dim]).copied()
                     })
                     .collect();
                 let style = d.style_reward(&pairs);
-                for (r, s) in rewards.iter_mut().zip(&style) {
-                    let s = f64::from(*s) * style_scale;
-                    *r += s as f32;
-                    style_sum += s;
+                for ((r, s), ok) in rewards.iter_mut().zip(&style).zip(&valid) {
+                    if *ok {
+                        let s = f64::from(*s) * style_scale;
+                        *r += s as f32;
+                        style_sum += s;
+                    }
                 }
-                replay.insert(&pairs);
+                for (pair, ok) in pairs.chunks_exact(2 * dim).zip(&valid) {
+                    if *ok {
+                        replay.insert(pair);
+                    }
+                }
             }
             t_inf += ti.elapsed().as_secs_f64();
             reward_sum += rewards.iter().map(|r| f64::from(*r)).sum::<f64>();

@@ -54,6 +54,16 @@ impl TaskConfig {
         if self.env.num_worlds == 0 {
             return Err("env.num_worlds must be >= 1".into());
         }
+        let e = &self.env;
+        for (name, v) in [
+            ("env.curriculum_up_fraction", e.curriculum_up_fraction),
+            ("env.curriculum_down_fraction", e.curriculum_down_fraction),
+            ("env.reset_yaw_range", e.reset_yaw_range),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} = {v} must be a finite number >= 0"));
+            }
+        }
         positive("env.episode_length_s", self.env.episode_length_s)
     }
 
@@ -132,6 +142,13 @@ pub struct EnvConfig {
     /// Terrain curriculum: worlds start on levels up to this one.
     pub max_initial_level: usize,
     pub curriculum: bool,
+    /// Curriculum (legged_gym's `_update_terrain_curriculum`): a world that walked farther
+    /// than this fraction of a tile moves a level up…
+    pub curriculum_up_fraction: f64,
+    /// …and one that walked less than this fraction of its commanded distance moves down.
+    pub curriculum_down_fraction: f64,
+    /// Reset yaw is drawn uniformly from ± this, rad (π: any heading).
+    pub reset_yaw_range: f64,
 }
 
 impl Default for EnvConfig {
@@ -145,6 +162,9 @@ impl Default for EnvConfig {
             reset_xy_offset: 0.3,
             max_initial_level: 1,
             curriculum: true,
+            curriculum_up_fraction: 0.5,
+            curriculum_down_fraction: 0.5,
+            reset_yaw_range: std::f64::consts::PI,
         }
     }
 }
@@ -248,6 +268,58 @@ pub enum ImfFeet {
     Swing,
 }
 
+/// The inertia matrix the IMF term uses: the model's (servo armature included), or every
+/// joint's armature replaced by one value in kg m² — `0` gives the armature-free H that a
+/// Pinocchio model built from a URDF (what the paper fed its state into) has. Physics is
+/// unchanged either way. In TOML: `imf_armature = "model"` or `imf_armature = 0.0`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(try_from = "ArmatureRepr", into = "ArmatureRepr")]
+pub enum ImfArmature {
+    #[default]
+    Model,
+    Value(f64),
+}
+
+impl ImfArmature {
+    /// The replacement armature, if any (what `sim::Dynamics::feet_imf` takes).
+    pub fn value(self) -> Option<f64> {
+        match self {
+            ImfArmature::Model => None,
+            ImfArmature::Value(v) => Some(v),
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(untagged)]
+enum ArmatureRepr {
+    Name(String),
+    Value(f64),
+}
+
+impl TryFrom<ArmatureRepr> for ImfArmature {
+    type Error = String;
+    fn try_from(r: ArmatureRepr) -> Result<Self, String> {
+        match r {
+            ArmatureRepr::Name(n) if n == "model" => Ok(ImfArmature::Model),
+            ArmatureRepr::Name(n) => {
+                Err(format!("\"{n}\": expected \"model\" or an armature in kg m² (>= 0)"))
+            }
+            ArmatureRepr::Value(v) if v.is_finite() && v >= 0.0 => Ok(ImfArmature::Value(v)),
+            ArmatureRepr::Value(v) => Err(format!("{v}: an armature must be a finite number >= 0 (kg m²)")),
+        }
+    }
+}
+
+impl From<ImfArmature> for ArmatureRepr {
+    fn from(a: ImfArmature) -> Self {
+        match a {
+            ImfArmature::Model => ArmatureRepr::Name("model".into()),
+            ImfArmature::Value(v) => ArmatureRepr::Value(v),
+        }
+    }
+}
+
 /// The reward table: a weight per named term (terms with weight 0 are dropped at start-up)
 /// and the terms' parameters. `Default` is the paper's hand-crafted structure (Table I)
 /// without the IMF term.
@@ -263,6 +335,8 @@ pub struct RewardConfig {
     pub base_height_target: f64,
     /// `thr` of the air-time reward, s.
     pub air_time_threshold: f64,
+    /// Planar command at or below which the air-time reward is zero, m/s (IsaacLab: 0.1).
+    pub air_time_min_command: f64,
     /// Joint limits for the penalty are this fraction of the model's ranges.
     pub soft_dof_pos_limit: f64,
     /// Planar command below which the stand-still term applies, m/s.
@@ -270,8 +344,8 @@ pub struct RewardConfig {
     pub imf_feet: ImfFeet,
     /// Floor of 1 − ξ in −log(1 − ξ).
     pub imf_epsilon: f64,
-    /// Armature used for the IMF (kg m²), replacing the model's on every joint; none: the model's.
-    pub imf_armature: Option<f64>,
+    /// The H of the IMF term: `"model"` or an armature (kg m²) replacing every joint's.
+    pub imf_armature: ImfArmature,
     /// Compute ξ of every foot at every step even when the IMF term's weight is 0 (evaluation).
     pub imf_metrics: bool,
 }
@@ -310,11 +384,12 @@ impl Default for RewardConfig {
             tracking_sigma: 0.25,
             base_height_target: 0.33,
             air_time_threshold: 0.5,
+            air_time_min_command: 0.1,
             soft_dof_pos_limit: 0.9,
             stand_still_below: 0.1,
             imf_feet: ImfFeet::All,
             imf_epsilon: imf::DEFAULT_EPSILON,
-            imf_armature: None,
+            imf_armature: ImfArmature::Model,
             imf_metrics: false,
         }
     }

@@ -42,12 +42,14 @@ struct Scratch {
     torques: Vec<f64>,
     contact: Vec<bool>,
     first_contact: Vec<bool>,
+    /// Per body of the model: an undesired-contact body touching the ground this step.
+    undesired_touching: Vec<bool>,
     air: Vec<f64>,
     feet_b: Vec<Vector3<f64>>,
 }
 
 impl Scratch {
-    fn new(nj: usize, na: usize, nf: usize) -> Self {
+    fn new(nj: usize, na: usize, nf: usize, nbody: usize) -> Self {
         Self {
             targets: vec![0.0; na],
             dof_pos: vec![0.0; nj],
@@ -56,6 +58,7 @@ impl Scratch {
             torques: vec![0.0; na],
             contact: vec![false; nf],
             first_contact: vec![false; nf],
+            undesired_touching: vec![false; nbody],
             air: vec![0.0; nf],
             feet_b: vec![Vector3::zeros(); nf],
         }
@@ -185,7 +188,7 @@ impl LocomotionEnv {
                 },
                 imf: Vec::with_capacity(nf),
                 finished: None,
-                scratch: Scratch::new(nj, na, nf),
+                scratch: Scratch::new(nj, na, nf, layout.undesired_bodies.len()),
             })
             .collect();
         let mut env = Self {
@@ -225,6 +228,12 @@ impl LocomotionEnv {
     /// Discriminator states now (after resets): the s_t of the next step's transitions.
     pub fn amp_states_now(&self) -> Vec<f32> {
         self.tasks.iter().flat_map(|t| t.amp_now.iter().copied()).collect()
+    }
+
+    /// Per world: whether the last step was a real transition (false after a blow-up, whose
+    /// (s_t, s_{t+1}) would pair a state with the reset that replaced it).
+    pub fn amp_transition_valid(&self) -> Vec<bool> {
+        self.tasks.iter().map(|t| !t.blew_up).collect()
     }
 
     /// Robot mass, kg (for CoT).
@@ -415,12 +424,12 @@ fn reset_world(
             let walked =
                 (Vector3::new(qpos[0], qpos[1], 0.0) - Vector3::new(task.spawn.x, task.spawn.y, 0.0)).norm();
             let commanded = task.command[0].hypot(task.command[1]) * env.episode_length_s;
-            if walked > t.config.tile_size / 2.0 {
+            if walked > env.curriculum_up_fraction * t.config.tile_size {
                 task.level += 1;
                 if task.level >= t.config.levels {
                     task.level = world.rng.gen_range(0..t.config.levels);
                 }
-            } else if walked < 0.5 * commanded && task.level > 0 {
+            } else if walked < env.curriculum_down_fraction * commanded && task.level > 0 {
                 task.level -= 1;
             }
         }
@@ -439,7 +448,11 @@ fn reset_world(
     qpos[0] = x;
     qpos[1] = y;
     qpos[2] = ground_height(terrain, x, y) + layout.stand_height + SPAWN_CLEARANCE;
-    let yaw = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+    let yaw = if env.reset_yaw_range > 0.0 {
+        rng.gen_range(-env.reset_yaw_range..env.reset_yaw_range)
+    } else {
+        0.0
+    };
     let q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
     qpos[3..7].copy_from_slice(&[q.w, q.i, q.j, q.k]);
     let [lo, hi] = env.reset_joint_scale;
@@ -481,9 +494,11 @@ fn contacts<M: sim::mujoco_rs::wrappers::mj_model::traits::ModelType>(
     layout: &Layout,
     data: &MjData<M>,
     feet: &mut [bool],
-) -> (bool, bool) {
+    undesired_touching: &mut [bool],
+) -> (usize, bool) {
     feet.fill(false);
-    let (mut undesired, mut terminal) = (false, false);
+    undesired_touching.fill(false);
+    let mut terminal = false;
     let geom_body = data.model().geom_bodyid();
     for c in data.contact() {
         let [g1, g2] = [c.geom[0] as usize, c.geom[1] as usize];
@@ -500,10 +515,10 @@ fn contacts<M: sim::mujoco_rs::wrappers::mj_model::traits::ModelType>(
                 feet[k] = true;
             }
         }
-        undesired |= layout.undesired_bodies[body];
+        undesired_touching[body] |= layout.undesired_bodies[body];
         terminal |= layout.termination_bodies[body];
     }
-    (undesired, terminal)
+    (undesired_touching.iter().filter(|t| **t).count(), terminal)
 }
 
 fn step_world(
@@ -549,7 +564,7 @@ fn step_world(
         *acc = (v - l) / dt;
     }
     sc.torques.copy_from_slice(data.actuator_force());
-    let (undesired, terminal_contact) = contacts(layout, data, &mut sc.contact);
+    let (undesired, terminal_contact) = contacts(layout, data, &mut sc.contact, &mut sc.undesired_touching);
     for k in 0..sc.contact.len() {
         task.air_time[k] += dt;
         sc.first_contact[k] = sc.contact[k] && !task.last_contact[k];
@@ -566,7 +581,7 @@ fn step_world(
     task.metrics.xi.fill(f64::NAN);
     if table.uses_imf() || cfg.rewards.imf_metrics {
         let r = &cfg.rewards;
-        if world.dynamics.feet_imf(r.imf_armature, &mut task.imf).is_ok() {
+        if world.dynamics.feet_imf(r.imf_armature.value(), &mut task.imf).is_ok() {
             let (mut sum, mut count) = (0.0, 0usize);
             for (k, f) in task.imf.iter().enumerate() {
                 task.metrics.xi[k] = f.xi;
@@ -592,7 +607,7 @@ fn step_world(
         soft_limits: &layout.soft_limits,
         actions: &task.actions,
         last_actions: &task.last_actions,
-        undesired_contact: undesired,
+        undesired_contacts: undesired,
         first_contact: &sc.first_contact,
         air_time: &sc.air,
         imf: imf_reward,
@@ -663,6 +678,9 @@ fn observe(
 ) {
     position_stage(cfg, table, world);
     write_amp_state(layout, terrain, world, task);
+    // After a start, resume or blow-up reset the state just written is also the s_t of the
+    // next transition handed to the discriminator.
+    task.amp_now.copy_from_slice(&task.amp_state);
     write_policy_obs(cfg, layout, world, task);
 }
 

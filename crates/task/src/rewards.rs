@@ -1,6 +1,15 @@
 //! The reward table: every term is a small function named after it; the config's weights
 //! pick the active ones (weight 0 drops a term at start-up). Terms follow the paper's
 //! Table I (hand-crafted), eq. 15 (the AMP task reward) and eq. 12 (the IMF reward).
+//!
+//! Table I is IsaacLab's locomotion velocity-task reward set (its weights match
+//! `isaaclab_tasks/manager_based/locomotion/velocity/velocity_env_cfg.py` term for term), and
+//! the paper ran IsaacLab, so every term that IsaacLab defines is computed as
+//! `isaaclab/envs/mdp/rewards.py` computes it — its `_l2` terms are sums of squares, not norms.
+//! Each function names the IsaacLab function it follows; `base_height` and `stand_still`
+//! follow legged_gym (`_reward_base_height`, `_reward_stand_still`), which IsaacLab's
+//! velocity task does not use. Where the paper's weight differs from IsaacLab's default it is
+//! said at the term.
 
 use crate::config::RewardConfig;
 use nalgebra::Vector3;
@@ -26,8 +35,8 @@ pub struct RewardInputs<'a> {
     pub soft_limits: &'a [[f64; 2]],
     pub actions: &'a [f64],
     pub last_actions: &'a [f64],
-    /// A penalised body (thigh, calf, …) touches the ground.
-    pub undesired_contact: bool,
+    /// How many penalised bodies (thighs, calves, …) touch the ground.
+    pub undesired_contacts: usize,
     /// Per foot: touched down at this step, and how long it was in the air before.
     pub first_contact: &'a [bool],
     pub air_time: &'a [f64],
@@ -42,68 +51,80 @@ fn squared_norm(a: &[f64]) -> f64 {
     a.iter().map(|v| v * v).sum()
 }
 
-/// Table I: exp(−‖v̂_xy − v_xy‖² / σ²).
+/// Table I: exp(−‖v̂_xy − v_xy‖² / σ²); IsaacLab's `track_lin_vel_xy_exp` with σ² = std² = 0.25.
 pub fn tracking_lin_vel(r: &RewardInputs, c: &RewardConfig) -> f64 {
     let e = (r.lin_vel_b.x - r.command[0]).powi(2) + (r.lin_vel_b.y - r.command[1]).powi(2);
     (-e / c.tracking_sigma).exp()
 }
 
-/// Table I: exp(−(ω̂_z − ω_z)² / σ²).
+/// Table I: exp(−(ω̂_z − ω_z)² / σ²); IsaacLab's `track_ang_vel_z_exp`.
 pub fn tracking_ang_vel(r: &RewardInputs, c: &RewardConfig) -> f64 {
     (-(r.ang_vel_b.z - r.command[2]).powi(2) / c.tracking_sigma).exp()
 }
 
-/// Table I: v̂_z².
+/// Table I: v̂_z²; IsaacLab's `lin_vel_z_l2`.
 pub fn lin_vel_z(r: &RewardInputs, _: &RewardConfig) -> f64 {
     r.lin_vel_b.z.powi(2)
 }
 
-/// Table I: ‖ω̂_xy‖².
+/// Table I: ‖ω̂_xy‖²; IsaacLab's `ang_vel_xy_l2`.
 pub fn ang_vel_xy(r: &RewardInputs, _: &RewardConfig) -> f64 {
     r.ang_vel_b.x.powi(2) + r.ang_vel_b.y.powi(2)
 }
 
-/// Table I: ‖proj_xy(g_b)‖.
+/// Table I: ‖proj_xy(g_b)‖²; IsaacLab's `flat_orientation_l2` (sum of squares of the projected
+/// gravity's x and y). IsaacLab's velocity task sets its weight to 0 (its flat variants −2.5 to
+/// −5); the paper uses −0.5.
 pub fn orientation(r: &RewardInputs, _: &RewardConfig) -> f64 {
-    (r.gravity_b.x.powi(2) + r.gravity_b.y.powi(2)).sqrt()
+    r.gravity_b.x.powi(2) + r.gravity_b.y.powi(2)
 }
 
-/// Table I: (h − H_desired)².
+/// Table I: (h − H_desired)²; legged_gym's `_reward_base_height` (IsaacLab's `base_height_l2`
+/// is the same square), with h above the ground under the base.
 pub fn base_height(r: &RewardInputs, c: &RewardConfig) -> f64 {
     (r.base_height - c.base_height_target).powi(2)
 }
 
-/// Table I: ‖τ‖₂.
+/// Table I: ‖τ‖²; IsaacLab's `joint_torques_l2` (Σ τᵢ², weight −1e-5 in both).
 pub fn torques(r: &RewardInputs, _: &RewardConfig) -> f64 {
-    squared_norm(r.torques).sqrt()
+    squared_norm(r.torques)
 }
 
-/// Table I: ‖q̈‖₂.
+/// Table I: ‖q̈‖²; IsaacLab's `joint_acc_l2` (Σ q̈ᵢ²). The paper's weight is −1e-7, IsaacLab's
+/// default −2.5e-7.
 pub fn dof_acc(r: &RewardInputs, _: &RewardConfig) -> f64 {
-    squared_norm(r.dof_acc).sqrt()
+    squared_norm(r.dof_acc)
 }
 
-/// Table I: Σᵢ penalty(qᵢ), the distance outside the soft joint limits.
+/// Table I: Σᵢ penalty(qᵢ), the distance outside the soft joint limits; IsaacLab's
+/// `joint_pos_limits` (`−clip(q − lo, max 0) + clip(q − hi, min 0)`, summed).
 pub fn dof_pos_limits(r: &RewardInputs, _: &RewardConfig) -> f64 {
     r.dof_pos.iter().zip(r.soft_limits).map(|(q, [lo, hi])| (lo - q).max(0.0) + (q - hi).max(0.0)).sum()
 }
 
-/// Table I: ‖a_t − a_{t−1}‖₂.
+/// Table I: ‖a_t − a_{t−1}‖²; IsaacLab's `action_rate_l2` (Σ (aᵢ − a'ᵢ)², weight −0.01 in both).
 pub fn action_rate(r: &RewardInputs, _: &RewardConfig) -> f64 {
-    r.actions.iter().zip(r.last_actions).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt()
+    r.actions.iter().zip(r.last_actions).map(|(a, b)| (a - b).powi(2)).sum::<f64>()
 }
 
-/// Table I: 1{contact on undesired areas}.
+/// Table I: contacts on undesired areas; IsaacLab's `undesired_contacts`, which counts the
+/// penalised bodies in contact (weight −1.0 in both).
 pub fn collision(r: &RewardInputs, _: &RewardConfig) -> f64 {
-    f64::from(u8::from(r.undesired_contact))
+    r.undesired_contacts as f64
 }
 
-/// Table I: Σ_feet (t_last_air − thr) · 1{first contact}.
+/// Table I: Σ_feet (t_last_air − thr) · 1{first contact}, zero while the planar command is
+/// below `air_time_min_command`; IsaacLab's `feet_air_time` (threshold 0.5 s, command gate
+/// 0.1 m/s). IsaacLab's weight is 0.125, the paper's 0.01.
 pub fn feet_air_time(r: &RewardInputs, c: &RewardConfig) -> f64 {
+    if r.command[0].hypot(r.command[1]) <= c.air_time_min_command {
+        return 0.0;
+    }
     r.first_contact.iter().zip(r.air_time).filter(|(f, _)| **f).map(|(_, t)| t - c.air_time_threshold).sum()
 }
 
-/// Table I: Σᵢ |qᵢ − qᵢ_default|, while the planar command is (near) zero.
+/// Table I: Σᵢ |qᵢ − qᵢ_default|, while the planar command is (near) zero; legged_gym's
+/// `_reward_stand_still`.
 pub fn stand_still(r: &RewardInputs, c: &RewardConfig) -> f64 {
     if r.command[0].hypot(r.command[1]) >= c.stand_still_below {
         return 0.0;

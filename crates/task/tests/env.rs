@@ -36,7 +36,7 @@ fn still<'a>(
         soft_limits: limits,
         actions: zeros,
         last_actions: zeros,
-        undesired_contact: false,
+        undesired_contacts: 0,
         first_contact: contact,
         air_time: air,
         imf: 0.0,
@@ -63,19 +63,23 @@ fn reward_terms_on_hand_set_states() {
     ] {
         assert_eq!(f(&s, &c), 0.0);
     }
-    // A known tilt θ about x: gravity in the base frame is (0, −sin θ, −cos θ) rotated, so the
-    // orientation penalty is sin θ.
+    // A known tilt θ about x: gravity in the base frame is (0, −sin θ, −cos θ) rotated, so
+    // IsaacLab's flat_orientation_l2 is sin² θ.
     let theta: f64 = 0.3;
     let tilted = RewardInputs {
         gravity_b: UnitQuaternion::from_euler_angles(theta, 0.0, 0.0).inverse()
             * Vector3::new(0.0, 0.0, -1.0),
         ..s.clone()
     };
-    assert!((rewards::orientation(&tilted, &c) - theta.sin()).abs() < 1e-12);
-    // First contact of two feet after 0.8 s and 0.3 s in the air: (0.8 − 0.5) + (0.3 − 0.5).
+    assert!((rewards::orientation(&tilted, &c) - theta.sin().powi(2)).abs() < 1e-12);
+    // First contact of two feet after 0.8 s and 0.3 s in the air while commanded to walk:
+    // (0.8 − 0.5) + (0.3 − 0.5); IsaacLab zeroes it at a planar command ≤ 0.1 m/s.
     let (first, t_air) = ([true, false, true, false], [0.8, 0.6, 0.3, 0.0]);
-    let landing = RewardInputs { first_contact: &first, air_time: &t_air, ..s.clone() };
+    let landing =
+        RewardInputs { first_contact: &first, air_time: &t_air, command: [0.6, 0.8, 0.0], ..s.clone() };
     assert!((rewards::feet_air_time(&landing, &c) - (0.3 - 0.2)).abs() < 1e-12);
+    let standing = RewardInputs { command: [0.06, 0.08, 0.5], ..landing.clone() };
+    assert_eq!(rewards::feet_air_time(&standing, &c), 0.0);
     // Tracking error 0.5 m/s in x: Table I's exp(−e²/σ²) and eq. 15's exp(−|e|).
     let moving =
         RewardInputs { lin_vel_b: Vector3::new(1.5, 0.0, 0.0), command: [1.0, 0.0, 0.0], ..s.clone() };
@@ -86,6 +90,39 @@ fn reward_terms_on_hand_set_states() {
     q[3] = 1.2;
     let over = RewardInputs { dof_pos: &q, ..s.clone() };
     assert!((rewards::dof_pos_limits(&over, &c) - 0.2).abs() < 1e-12);
+}
+
+/// IsaacLab's `_l2` terms are sums of squares (isaaclab/envs/mdp/rewards.py:
+/// `joint_torques_l2`, `joint_acc_l2`, `action_rate_l2`, `lin_vel_z_l2`, `ang_vel_xy_l2`) and
+/// `undesired_contacts` counts bodies; hand-computed values.
+#[test]
+fn reward_terms_follow_isaaclab_definitions() {
+    let c = RewardConfig::default();
+    let zeros = [0.0; 16];
+    let limits = [[-1.0, 1.0]; 16];
+    let (no_contact, air) = ([false; 4], [0.0; 4]);
+    let s = still(&zeros, &limits, &no_contact, &air);
+    let tau = [1.0, -2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5];
+    let mut acc = [0.0; 16];
+    acc[0] = 10.0;
+    acc[15] = -20.0;
+    let (a, a_prev) = ([0.5; 12], [0.25; 12]);
+    let r = RewardInputs {
+        torques: &tau,
+        dof_acc: &acc,
+        actions: &a,
+        last_actions: &a_prev,
+        lin_vel_b: Vector3::new(0.0, 0.0, -0.3),
+        ang_vel_b: Vector3::new(0.4, -0.3, 2.0),
+        undesired_contacts: 3,
+        ..s.clone()
+    };
+    assert!((rewards::torques(&r, &c) - (1.0 + 4.0 + 9.0 + 0.25)).abs() < 1e-12);
+    assert!((rewards::dof_acc(&r, &c) - (100.0 + 400.0)).abs() < 1e-9);
+    assert!((rewards::action_rate(&r, &c) - 12.0 * 0.0625).abs() < 1e-12);
+    assert!((rewards::lin_vel_z(&r, &c) - 0.09).abs() < 1e-12);
+    assert!((rewards::ang_vel_xy(&r, &c) - 0.25).abs() < 1e-12);
+    assert_eq!(rewards::collision(&r, &c), 3.0);
 }
 
 #[test]
@@ -371,4 +408,83 @@ fn imf_term_uses_each_worlds_feet() {
             assert_eq!(t.per_term_value("imf"), Some(0.0));
         }
     }
+}
+
+/// Every (s_t, s_{t+1}) the discriminator sees is two consecutive states of one episode: at
+/// the start (and so at a resume, which starts from `reset_all` too) s_t is the state the
+/// worlds stand in, not zeros; within an episode s_t is the previous step's s_{t+1}; after a
+/// reset it is the new episode's first state, not the terminal one.
+#[test]
+fn amp_transitions_are_consecutive_states_of_one_episode() {
+    let mut cfg = config(3);
+    cfg.env.episode_length_s = 0.1; // time-outs every 5 control steps
+    let mut env = LocomotionEnv::new(cfg).unwrap();
+    let dim = env.amp_dim();
+    let now = env.amp_states_now();
+    assert!(now.iter().any(|v| *v != 0.0), "s_t at the start is zeros");
+    assert_eq!(now, env.amp_states().to_vec(), "at the start s_t is the current state");
+    let actions = vec![0.3f32; 3 * env.num_actions()];
+    let mut prev_after = env.amp_states().to_vec();
+    let mut prev_done = vec![false; 3];
+    let mut resets = 0;
+    for _ in 0..12 {
+        let before = env.amp_states_now();
+        let step = env.step(&actions);
+        let done = step.dones.to_vec();
+        let after = env.amp_states().to_vec();
+        for w in 0..3 {
+            let (b, p, a) =
+                (&before[w * dim..][..dim], &prev_after[w * dim..][..dim], &after[w * dim..][..dim]);
+            if prev_done[w] {
+                resets += 1;
+                assert_ne!(b, p, "world {w}: s_t after a reset is the terminal state");
+            } else {
+                assert_eq!(b, p, "world {w}: s_t is not the previous s_t+1");
+            }
+            assert_ne!(a, b, "world {w}: s_t+1 equals s_t");
+        }
+        assert!(env.amp_transition_valid().iter().all(|v| *v));
+        prev_after = after;
+        prev_done = done;
+    }
+    assert!(resets >= 3, "the test should cross episode ends ({resets})");
+}
+
+/// `rewards.imf_armature = 0` gives the ξ of a model whose joints have no armature at all
+/// (MuJoCo's own H of that model), at the worlds' state; "model" gives a different (smaller) ξ.
+#[test]
+fn imf_armature_zero_is_the_armature_free_model() {
+    let run = |armature: &str| {
+        let mut cfg = config(2);
+        cfg.domain_rand.enabled = false;
+        cfg.rewards =
+            TaskConfig::from_toml(&format!("[rewards]\nimf_metrics = true\nimf_armature = {armature}\n"))
+                .unwrap()
+                .rewards;
+        let mut env = LocomotionEnv::new(cfg).unwrap();
+        let actions = vec![0.2f32; 2 * env.num_actions()];
+        env.step(&actions);
+        let qpos = env.worlds.worlds[0].dynamics.data().qpos().to_vec();
+        (env.tasks[0].metrics.xi.clone(), qpos)
+    };
+    let (xi_zero, qpos) = run("0.0");
+    let (xi_model, _) = run("\"model\"");
+    let mut robot =
+        sim::Robot::load(format!("{ROOT}/models/husky/husky.xml"), &sim::RobotOptions::default()).unwrap();
+    robot.model.dof_armature_mut().iter_mut().for_each(|a| *a = 0.0);
+    let mut dynamics = sim::Dynamics::new(&robot);
+    dynamics.set_qpos(&qpos).unwrap();
+    let mut feet = Vec::new();
+    dynamics.feet_imf(None, &mut feet).unwrap();
+    for (k, f) in feet.iter().enumerate() {
+        assert!((f.xi - xi_zero[k]).abs() < 1e-9, "foot {k}: {} vs {}", f.xi, xi_zero[k]);
+        assert!(
+            xi_model[k] < xi_zero[k] - 0.05,
+            "foot {k}: armature should lower ξ ({} vs {})",
+            xi_model[k],
+            xi_zero[k]
+        );
+    }
+    let bad = TaskConfig::from_toml("[rewards]\nimf_armature = \"pinocchio\"\n").unwrap_err();
+    assert!(bad.contains("imf_armature") || bad.contains("pinocchio"), "{bad}");
 }
