@@ -1,9 +1,9 @@
 //! `imfloco eval` and `imfloco reproduce`.
 
 use crate::plot::{Series, panels};
-use crate::train_cmd::{latest_checkpoint, train};
+use crate::train_cmd::{checkpoints, latest_checkpoint, train};
 use anyhow::{Context, Result, bail};
-use learn::eval::{EvalConfig, SpeedResult, evaluate};
+use learn::eval::{EvalConfig, SpeedResult, average_results, evaluate};
 use learn::report::{PolicyResults, change, power_table, table};
 use learn::runner::{ExperimentConfig, load_policy};
 use serde::{Deserialize, Serialize};
@@ -39,6 +39,20 @@ pub struct EvalRecord {
     /// Training budget of the checkpoint: environment steps and wall seconds.
     pub train_env_steps: u64,
     pub train_wall_s: f64,
+    /// The checkpoints whose evaluations `results` averages (empty: `checkpoint` alone).
+    #[serde(default)]
+    pub averaged_checkpoints: Vec<PathBuf>,
+}
+
+/// Writes the actor of `checkpoint` with its observation normaliser as ONNX (atomically);
+/// returns the actor's layer sizes.
+pub fn export_onnx(checkpoint: &Path, out: &Path) -> Result<Vec<usize>> {
+    let (policy, _) = load_policy(checkpoint).map_err(anyhow::Error::msg)?;
+    let bytes = learn::onnx::export_actor(&policy);
+    let tmp = out.with_extension("onnx.partial");
+    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
+    Ok(policy.actor.sizes.clone())
 }
 
 fn checkpoint_meta(path: &Path) -> (u64, f64) {
@@ -75,13 +89,59 @@ pub fn eval_checkpoint(
         results,
         train_env_steps,
         train_wall_s,
+        averaged_checkpoints: Vec::new(),
     };
+    write_record(&record, out)?;
+    Ok(record)
+}
+
+/// Evaluates the last `protocol.last_checkpoints` checkpoints of the run in `dir` (each into
+/// `dir/eval/<checkpoint>/`) and writes their mean into `dir/eval/eval.json` and `eval.md`.
+pub fn eval_run(dir: &Path, protocol: &EvalConfig) -> Result<EvalRecord> {
+    let all = checkpoints(dir);
+    let k = protocol.last_checkpoints.max(1).min(all.len());
+    if k == 0 {
+        bail!("{}: no checkpoint to evaluate", dir.join("checkpoints").display());
+    }
+    let mut records = Vec::new();
+    for ckpt in &all[all.len() - k..] {
+        let stem = ckpt.file_stem().and_then(|s| s.to_str()).unwrap_or("checkpoint");
+        records.push(eval_checkpoint(ckpt, None, protocol, &dir.join("eval").join(stem))?);
+    }
+    let evals: Vec<Vec<SpeedResult>> = records.iter().map(|r| r.results.clone()).collect();
+    let last = records.pop().expect("k >= 1");
+    let record = EvalRecord {
+        results: average_results(&evals),
+        averaged_checkpoints: all[all.len() - k..].to_vec(),
+        ..last
+    };
+    write_record(&record, &dir.join("eval"))?;
+    Ok(record)
+}
+
+/// `eval.json`, `eval.md` and the plots of one record into `out`.
+fn write_record(record: &EvalRecord, out: &Path) -> Result<()> {
+    let protocol = &record.protocol;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_atomic(&out.join("eval.json"), &serde_json::to_string_pretty(&record)?)?;
-    let name = checkpoint.display().to_string();
+    write_atomic(&out.join("eval.json"), &serde_json::to_string_pretty(record)?)?;
+    let name = record.checkpoint.display().to_string();
     let policies = [PolicyResults { name: name.clone(), seeds: vec![record.results.clone()] }];
+    let averaged = if record.averaged_checkpoints.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " Figures are the mean over the run's last {} checkpoints: {}.",
+            record.averaged_checkpoints.len(),
+            record
+                .averaged_checkpoints
+                .iter()
+                .map(|p| format!("`{}`", p.display()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
     let md = format!(
-        "# Evaluation of {name}\n\n{:?} ground, {} worlds, settle {} s, measure {} s, seed {}.\n\n{}\n{}",
+        "# Evaluation of {name}\n\n{:?} ground, {} worlds, settle {} s, measure {} s, seed {}.{averaged}\n\n{}\n{}",
         record.terrain,
         protocol.worlds,
         protocol.settle_s,
@@ -91,8 +151,7 @@ pub fn eval_checkpoint(
         power_table(&protocol.speeds, &policies, &record.joints)
     );
     write_atomic(&out.join("eval.md"), &md)?;
-    plots(out, &[("policy".to_string(), record.results.clone())])?;
-    Ok(record)
+    plots(out, &[("policy".to_string(), record.results.clone())])
 }
 
 fn write_atomic(path: &Path, text: &str) -> Result<()> {
@@ -110,6 +169,7 @@ fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)]) -> Result<()> {
         .map(|(n, rs)| Series {
             name: format!("{n} @ {} m/s", rs[pick(rs)].speed),
             points: rs[pick(rs)].power_trace.iter().enumerate().map(|(k, p)| (k as f64 * dt, *p)).collect(),
+            ..Default::default()
         })
         .collect();
     panels(
@@ -123,6 +183,7 @@ fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)]) -> Result<()> {
         .map(|(n, rs)| Series {
             name: n.clone(),
             points: rs.iter().map(|r| (r.speed, r.cost_of_transport)).collect(),
+            ..Default::default()
         })
         .collect();
     panels(&out.join("cot_per_speed.png"), "Cost of Transport", "commanded speed [m/s]", &[("CoT", cot)])?;
@@ -145,6 +206,7 @@ fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)]) -> Result<()> {
                         .enumerate()
                         .map(|(t, x)| (t as f64 * dt, x[k]))
                         .collect(),
+                    ..Default::default()
                 })
                 .collect();
             (title.as_str(), series)
@@ -201,6 +263,9 @@ pub struct ReproduceArgs {
     pub worlds: Option<usize>,
     #[arg(long, default_value_t = 100)]
     pub eval_worlds: usize,
+    /// Each run's figures are the mean over its last this many checkpoints.
+    #[arg(long, default_value_t = EvalConfig::default().last_checkpoints)]
+    pub last_checkpoints: usize,
     #[arg(long, default_value = "configs")]
     pub configs: PathBuf,
 }
@@ -218,21 +283,67 @@ fn pretty(structure: &str) -> String {
         "amp_imf" => "AMP w/ IMF".into(),
         "hand_crafted" => "Hand-crafted w/o IMF".into(),
         "hand_crafted_imf" => "Hand-crafted w/ IMF".into(),
+        "amp_imf_arm0" => "AMP w/ IMF (armature-free H)".into(),
+        "hand_crafted_imf_arm0" => "Hand-crafted w/ IMF (armature-free H)".into(),
         other => other.into(),
     }
 }
 
 fn machine() -> String {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into());
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    format!("{cores} cores, {cpu}")
+    format!("{cores} cores, {}", crate::bench::cpu_name())
+}
+
+/// Every seed's CoT per commanded speed, one colour per structure (offset along x so the
+/// structures do not overlap).
+fn seed_points(path: &Path, speeds: &[f64], all: &[PolicyResults]) -> Result<()> {
+    let width = 0.06;
+    let series: Vec<Series> = all
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let dx = (i as f64 - (all.len() as f64 - 1.0) / 2.0) * width;
+            let points = (0..speeds.len())
+                .flat_map(|k| {
+                    p.values(learn::report::Column::Cot(k)).into_iter().map(move |c| (speeds[k] + dx, c))
+                })
+                .collect();
+            Series { name: format!("{} ({} seeds)", p.name, p.seeds.len()), points, markers: true }
+        })
+        .collect();
+    panels(path, "Cost of Transport of every seed", "commanded speed [m/s]", &[("CoT", series)])
+}
+
+/// One run of the study: its evaluation if `eval.json` is there, else trains (resuming from
+/// the run's newest checkpoint), exports the actor and evaluates the last checkpoints.
+fn run_one(
+    args: &ReproduceArgs,
+    protocol: &EvalConfig,
+    terrain: &str,
+    structure: &str,
+    seed: u64,
+) -> Result<EvalRecord> {
+    let config = args.configs.join(format!("{structure}_{terrain}.toml"));
+    let dir = args.out.join(terrain).join(structure).join(format!("seed_{seed}"));
+    let eval_path = dir.join("eval").join("eval.json");
+    if eval_path.is_file() {
+        return serde_json::from_str(&std::fs::read_to_string(&eval_path)?)
+            .with_context(|| format!("{}", eval_path.display()));
+    }
+    let mut cfg = ExperimentConfig::from_file(&config).map_err(anyhow::Error::msg)?;
+    cfg.train.seed = seed;
+    cfg.task.env.seed = seed;
+    if let Some(w) = args.worlds {
+        cfg.task.env.num_worlds = w;
+    }
+    let per_iteration = (cfg.task.env.num_worlds * cfg.ppo.steps_per_env) as u64;
+    cfg.train.iterations = args.budget.div_ceil(per_iteration).max(1) as usize;
+    cfg.train.save_interval = cfg.train.save_interval.min(cfg.train.iterations);
+    eprintln!("training {structure} on {terrain} ground, seed {seed}: {} iterations", cfg.train.iterations);
+    let resume = latest_checkpoint(&dir).is_some();
+    let ckpt = train(cfg, &dir, resume, true)?;
+    export_onnx(&ckpt, &dir.join("policy.onnx"))?;
+    eval_run(&dir, protocol)
 }
 
 /// Trains every structure on the chosen terrains, evaluates each run, writes `report.md`.
@@ -243,7 +354,11 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
         TerrainChoice::Rough => vec!["rough"],
         TerrainChoice::Both => vec!["flat", "rough"],
     };
-    let protocol = EvalConfig { worlds: args.eval_worlds, ..Default::default() };
+    let protocol = EvalConfig {
+        worlds: args.eval_worlds,
+        last_checkpoints: args.last_checkpoints,
+        ..Default::default()
+    };
     let mut report = format!(
         "# imfloco reproduce\n\nMachine: {}. Budget: {} environment steps per run. Seeds: 1..={}. Evaluation: {} worlds at {:?} m/s, settle {} s, measure {} s, domain randomisation off.\n",
         machine(),
@@ -255,36 +370,20 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
         protocol.measure_s
     );
     for terrain in terrains {
+        // Seed-major order: seed 1 of every structure, then seed 2, …, so that a study cut
+        // off early has complete pairs.
+        let mut records: Vec<Vec<EvalRecord>> = vec![Vec::new(); args.structures.len()];
+        for seed in 1..=args.seeds {
+            for (structure, recs) in args.structures.iter().zip(records.iter_mut()) {
+                recs.push(run_one(args, &protocol, terrain, structure, seed)?);
+            }
+        }
         let mut all: Vec<PolicyResults> = Vec::new();
         let mut walls = Vec::new();
         let mut joints = Vec::new();
-        for structure in &args.structures {
-            let config = args.configs.join(format!("{structure}_{terrain}.toml"));
+        for (structure, recs) in args.structures.iter().zip(records) {
             let mut seeds = Vec::new();
-            for seed in 1..=args.seeds {
-                let dir = args.out.join(terrain).join(structure).join(format!("seed_{seed}"));
-                let eval_path = dir.join("eval").join("eval.json");
-                let record: EvalRecord = if eval_path.is_file() {
-                    serde_json::from_str(&std::fs::read_to_string(&eval_path)?)
-                        .with_context(|| format!("{}", eval_path.display()))?
-                } else {
-                    let mut cfg = ExperimentConfig::from_file(&config).map_err(anyhow::Error::msg)?;
-                    cfg.train.seed = seed;
-                    cfg.task.env.seed = seed;
-                    if let Some(w) = args.worlds {
-                        cfg.task.env.num_worlds = w;
-                    }
-                    let per_iteration = (cfg.task.env.num_worlds * cfg.ppo.steps_per_env) as u64;
-                    cfg.train.iterations = args.budget.div_ceil(per_iteration).max(1) as usize;
-                    cfg.train.save_interval = cfg.train.save_interval.min(cfg.train.iterations);
-                    eprintln!(
-                        "training {structure} on {terrain} ground, seed {seed}: {} iterations",
-                        cfg.train.iterations
-                    );
-                    let resume = latest_checkpoint(&dir).is_some();
-                    let ckpt = train(cfg, &dir, resume, true)?;
-                    eval_checkpoint(&ckpt, None, &protocol, &dir.join("eval"))?
-                };
+            for (seed, record) in (1..).zip(recs) {
                 walls.push((structure.clone(), seed, record.train_env_steps, record.train_wall_s));
                 joints = record.joints.clone();
                 seeds.push(record.results);
@@ -298,10 +397,10 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
             "\n## {terrain} ground\n\nCost of Transport (Σ|τ q̇| over m g v with the measured speed) and velocity RMSE (rad/s; v_x in m/s), mean over seeds:\n\n"
         );
         report += &table(&protocol.speeds, &all);
-        for (base, with) in [("amp", "amp_imf"), ("hand_crafted", "hand_crafted_imf")] {
-            let b = all.iter().find(|p| p.name == pretty(base));
-            let w = all.iter().find(|p| p.name == pretty(with));
-            if let (Some(b), Some(w)) = (b, w) {
+        // Each IMF structure against its baseline, by structure id: `X_imf…` against `X`.
+        for (with, w) in args.structures.iter().zip(&all) {
+            let Some((base, _)) = with.split_once("_imf") else { continue };
+            if let Some(b) = args.structures.iter().position(|s| s == base).map(|i| &all[i]) {
                 report += "\n";
                 report += &change(&protocol.speeds, b, w);
             }
@@ -316,8 +415,9 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
         let named: Vec<(String, Vec<SpeedResult>)> =
             all.iter().map(|p| (p.name.clone(), p.seeds[0].clone())).collect();
         plots(&plot_dir, &named)?;
+        seed_points(&plot_dir.join("seeds_cot.png"), &protocol.speeds, &all)?;
         report += &format!(
-            "\nPlots: `{0}/power_over_time.png`, `{0}/cot_per_speed.png`, `{0}/xi_gait.png`.\n",
+            "\nPlots: `{0}/seeds_cot.png` (every seed's CoT per speed), `{0}/power_over_time.png`, `{0}/cot_per_speed.png`, `{0}/xi_gait.png` (seed 1).\n",
             plot_dir.display()
         );
     }

@@ -122,12 +122,8 @@ enum BenchWhat {
 }
 
 fn export(checkpoint: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
-    let (policy, _) = learn::runner::load_policy(checkpoint).map_err(anyhow::Error::msg)?;
-    let bytes = learn::onnx::export_actor(&policy);
-    let tmp = out.with_extension("onnx.partial");
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, out)?;
-    eprintln!("{}: actor {:?} with its observation normaliser", out.display(), policy.actor.sizes);
+    let sizes = eval_cmd::export_onnx(checkpoint, out)?;
+    eprintln!("{}: actor {sizes:?} with its observation normaliser", out.display());
     Ok(())
 }
 

@@ -26,10 +26,12 @@ fn register_font() -> Result<()> {
     .map_err(anyhow::Error::msg)
 }
 
-/// One named series of (x, y) points.
+/// One named series of (x, y) points, drawn as a line or as markers.
+#[derive(Default)]
 pub struct Series {
     pub name: String,
     pub points: Vec<(f64, f64)>,
+    pub markers: bool,
 }
 
 /// Panels side by side, each with its own series, written as one PNG.
@@ -67,8 +69,12 @@ pub fn panels(path: &Path, title: &str, x_label: &str, panels: &[(&str, Vec<Seri
             let color = Palette99::pick(k).to_rgba();
             let pts: Vec<(f64, f64)> =
                 s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
-            chart
-                .draw_series(LineSeries::new(pts, color.stroke_width(2)))?
+            let drawn = if s.markers {
+                chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, color.filled())))?
+            } else {
+                chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?
+            };
+            drawn
                 .label(s.name.clone())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
         }

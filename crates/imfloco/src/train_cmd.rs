@@ -70,18 +70,26 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     train(cfg, &out, args.resume, !args.quiet).map(|_| ())
 }
 
-/// The newest checkpoint in `dir/checkpoints`, by iteration number.
-pub fn latest_checkpoint(dir: &Path) -> Option<PathBuf> {
-    let entries = std::fs::read_dir(dir.join("checkpoints")).ok()?;
-    entries
+/// The checkpoints in `dir/checkpoints`, oldest first (by iteration number).
+pub fn checkpoints(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir.join("checkpoints")) else {
+        return Vec::new();
+    };
+    let mut found: Vec<(usize, PathBuf)> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
         .filter_map(|p| {
             let n: usize = p.file_stem()?.to_str()?.strip_prefix("iter_")?.parse().ok()?;
             Some((n, p))
         })
-        .max_by_key(|(n, _)| *n)
-        .map(|(_, p)| p)
+        .collect();
+    found.sort();
+    found.into_iter().map(|(_, p)| p).collect()
+}
+
+/// The newest checkpoint in `dir/checkpoints`, by iteration number.
+pub fn latest_checkpoint(dir: &Path) -> Option<PathBuf> {
+    checkpoints(dir).pop()
 }
 
 /// Trains into `out`; returns the final checkpoint's path.
@@ -157,6 +165,7 @@ pub fn plot_curves(log: &Path, png: &Path) -> Result<()> {
     let series = |name: &str, path: &[&str]| Series {
         name: name.into(),
         points: rows.iter().map(|r| (get(r, &["env_steps"]), get(r, path))).collect(),
+        ..Default::default()
     };
     let mut terms: Vec<String> = rows
         .last()

@@ -18,11 +18,21 @@ pub struct EvalConfig {
     pub settle_s: f64,
     pub measure_s: f64,
     pub seed: u64,
+    /// A run's figures are the mean over its last this many checkpoints, so one unlucky
+    /// checkpoint does not decide a run (`imfloco reproduce`).
+    pub last_checkpoints: usize,
 }
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        Self { worlds: 100, speeds: vec![1.0, 1.5, 2.0], settle_s: 2.0, measure_s: 5.0, seed: 1 }
+        Self {
+            worlds: 100,
+            speeds: vec![1.0, 1.5, 2.0],
+            settle_s: 2.0,
+            measure_s: 5.0,
+            seed: 1,
+            last_checkpoints: 3,
+        }
     }
 }
 
@@ -52,6 +62,40 @@ pub struct SpeedResult {
     /// Episodes that ended early (falls) during the measurement.
     pub falls: usize,
     pub steps: usize,
+}
+
+/// The mean of several evaluations of one run (each a result per speed, same speeds): every
+/// scalar and per-joint / per-foot figure averaged, falls and steps summed, the traces of the
+/// last evaluation kept (a trace is one gait, not a statistic).
+pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
+    let Some(last) = evals.last() else {
+        return Vec::new();
+    };
+    let n = evals.len() as f64;
+    let mean = |f: &dyn Fn(&Vec<SpeedResult>) -> f64| evals.iter().map(f).sum::<f64>() / n;
+    let mean_vec = |k: usize, f: &dyn Fn(&SpeedResult) -> &Vec<f64>| -> Vec<f64> {
+        (0..f(&last[k]).len()).map(|i| evals.iter().map(|e| f(&e[k])[i]).sum::<f64>() / n).collect()
+    };
+    (0..last.len())
+        .map(|k| SpeedResult {
+            speed: last[k].speed,
+            cost_of_transport: mean(&|e| e[k].cost_of_transport),
+            cost_of_transport_positive: mean(&|e| e[k].cost_of_transport_positive),
+            cost_of_transport_signed: mean(&|e| e[k].cost_of_transport_signed),
+            power_abs: mean(&|e| e[k].power_abs),
+            power_positive: mean(&|e| e[k].power_positive),
+            power_signed: mean(&|e| e[k].power_signed),
+            mean_speed: mean(&|e| e[k].mean_speed),
+            rmse: std::array::from_fn(|i| mean(&|e| e[k].rmse[i])),
+            speed_rmse: mean(&|e| e[k].speed_rmse),
+            joint_torque_abs: mean_vec(k, &|r| &r.joint_torque_abs),
+            power_trace: last[k].power_trace.clone(),
+            xi_trace: last[k].xi_trace.clone(),
+            mean_xi: mean_vec(k, &|r| &r.mean_xi),
+            falls: evals.iter().map(|e| e[k].falls).sum(),
+            steps: evals.iter().map(|e| e[k].steps).sum(),
+        })
+        .collect()
 }
 
 /// Runs the protocol for `policy` (trained with `task`), on `task`'s terrain.

@@ -10,3 +10,4 @@ pub mod onnx;
 pub mod ppo;
 pub mod report;
 pub mod runner;
+pub mod stats;

@@ -11,17 +11,7 @@ pub struct PolicyResults {
     pub seeds: Vec<Vec<SpeedResult>>,
 }
 
-fn mean(v: &[f64]) -> f64 {
-    v.iter().sum::<f64>() / v.len().max(1) as f64
-}
-
-fn std(v: &[f64]) -> f64 {
-    if v.len() < 2 {
-        return f64::NAN;
-    }
-    let m = mean(v);
-    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
-}
+use crate::stats::{mean, paired_change, std};
 
 /// A cell's value for each seed: CoT at speed `k`, or an RMSE averaged over speeds.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -80,7 +70,8 @@ pub fn table(speeds: &[f64], policies: &[PolicyResults]) -> String {
 }
 
 /// Change of the IMF policy against its baseline in percent, per cell: the mean over seeds
-/// of (IMF − baseline) / baseline, paired by seed, ± its standard deviation.
+/// of (IMF − baseline) / baseline, paired by seed, with its 95 % bootstrap interval over seeds
+/// and the probability of improvement P(IMF < baseline) (`crate::stats`).
 pub fn change(speeds: &[f64], baseline: &PolicyResults, with_imf: &PolicyResults) -> String {
     let cols = columns(speeds);
     let mut s = String::new();
@@ -92,23 +83,14 @@ pub fn change(speeds: &[f64], baseline: &PolicyResults, with_imf: &PolicyResults
         cols.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(" | ")
     );
     let _ = writeln!(s, "|---|{}", "---|".repeat(cols.len()));
-    let cells: Vec<String> = cols
-        .iter()
-        .map(|(_, c)| {
-            let (b, w) = (baseline.values(*c), with_imf.values(*c));
-            let d: Vec<f64> = b.iter().zip(&w).map(|(b, w)| 100.0 * (w - b) / b).collect();
-            let sd = std(&d);
-            let m = mean(&d);
-            if !m.is_finite() {
-                "–".into()
-            } else if sd.is_finite() {
-                format!("{m:+.1} % ± {sd:.1}")
-            } else {
-                format!("{m:+.1} %")
-            }
-        })
-        .collect();
-    let _ = writeln!(s, "| change | {} |", cells.join(" | "));
+    let cells: Vec<String> =
+        cols.iter().map(|(_, c)| paired_change(&baseline.values(*c), &with_imf.values(*c)).cell()).collect();
+    let _ = writeln!(
+        s,
+        "| change, {} seed(s) [95 % CI], P(improvement) | {} |",
+        baseline.seeds.len().min(with_imf.seeds.len()),
+        cells.join(" | ")
+    );
     s
 }
 

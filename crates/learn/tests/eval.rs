@@ -1,6 +1,6 @@
 //! The evaluation protocol and the report tables.
 
-use learn::eval::{EvalConfig, SpeedResult, evaluate};
+use learn::eval::{EvalConfig, SpeedResult, average_results, evaluate};
 use learn::report::{PolicyResults, change, power_table, table};
 use learn::runner::{ExperimentConfig, Trainer};
 use std::path::PathBuf;
@@ -23,7 +23,14 @@ fn tiny_trainer() -> Trainer {
 fn evaluation_is_deterministic_and_measures_what_it_reports() {
     let mut t = tiny_trainer();
     t.iteration();
-    let protocol = EvalConfig { worlds: 6, speeds: vec![1.0, 2.0], settle_s: 0.2, measure_s: 0.4, seed: 3 };
+    let protocol = EvalConfig {
+        worlds: 6,
+        speeds: vec![1.0, 2.0],
+        settle_s: 0.2,
+        measure_s: 0.4,
+        seed: 3,
+        ..Default::default()
+    };
     let task = t.cfg.task.clone();
     let a = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
     let b = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
@@ -79,8 +86,35 @@ fn report_tables_from_a_synthetic_result() {
     // Means over seeds with their spread: CoT at 1 m/s is 1.1 ± 0.141 for the baseline.
     assert!(t.contains("| Hand-crafted w/o IMF | 1.100 ± 0.141 | 0.800 ± 0.000 | 0.500 ± 0.000 |"), "{t}");
     let c = change(&speeds, &base, &imf);
-    // Paired by seed: (0.9 − 1.0)/1.0 = −10 % and (0.9 − 1.2)/1.2 = −25 % → −17.5 % ± 10.6.
-    assert!(c.contains("| change | -17.5 % ± 10.6 | -25.0 % ± 0.0 |"), "{c}");
+    // Paired by seed: (0.9 − 1.0)/1.0 = −10 % and (0.9 − 1.2)/1.2 = −25 % → −17.5 %; the
+    // bootstrap's means of two seeds are −25, −17.5, −10 (¼, ½, ¼), so the 95 % interval is
+    // [−25, −10]; the IMF policy is better in every seed pair, P = 1.
+    assert!(
+        c.contains("| change, 2 seed(s) [95 % CI], P(improvement) | -17.5 % [-25.0, -10.0], P = 1.00 | -25.0 % [-25.0, -25.0], P = 1.00 |"),
+        "{c}"
+    );
     let p = power_table(&speeds, &[imf], &["FL_knee".into(), "FR_knee".into()]);
     assert!(p.contains("| Hand-crafted w/ IMF | 1 |") && p.contains("| 1.00 | 2.00 |"), "{p}");
+}
+
+#[test]
+fn averaging_checkpoints_means_every_figure_and_sums_falls() {
+    let mut a = result(1.0, 2.0, 0.4);
+    a.falls = 1;
+    a.mean_xi = vec![0.2, 0.4];
+    a.power_trace = vec![1.0];
+    let mut b = result(1.0, 3.0, 0.6);
+    b.falls = 2;
+    b.joint_torque_abs = vec![3.0, 4.0];
+    b.mean_xi = vec![0.4, 0.0];
+    b.power_trace = vec![9.0, 9.0];
+    let m = average_results(&[vec![a], vec![b]]);
+    assert_eq!(m.len(), 1);
+    assert_eq!(m[0].cost_of_transport, 2.5);
+    assert!((m[0].rmse[3] - 0.5).abs() < 1e-15);
+    assert_eq!(m[0].joint_torque_abs, vec![2.0, 3.0]);
+    assert!((m[0].mean_xi[0] - 0.3).abs() < 1e-15 && (m[0].mean_xi[1] - 0.2).abs() < 1e-15);
+    assert_eq!(m[0].falls, 3);
+    // A trace is one gait: the last evaluation's.
+    assert_eq!(m[0].power_trace, vec![9.0, 9.0]);
 }
