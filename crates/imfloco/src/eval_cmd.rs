@@ -220,7 +220,16 @@ fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)]) -> Result<()> {
     )
 }
 
+/// The largest commanded speed `eval` accepts, m/s (the husky runs up to about 2.5).
+const MAX_EVAL_SPEED: f64 = 10.0;
+
 pub fn run_eval(args: &EvalArgs) -> Result<()> {
+    if let Some(v) = args.speeds.iter().find(|v| !(v.is_finite() && v.abs() <= MAX_EVAL_SPEED)) {
+        bail!("--speeds: {v} m/s is outside ±{MAX_EVAL_SPEED} m/s");
+    }
+    if args.worlds == 0 {
+        bail!("--worlds must be >= 1");
+    }
     let protocol = EvalConfig {
         worlds: args.worlds,
         speeds: args.speeds.clone(),

@@ -25,10 +25,10 @@ pub struct RenderArgs {
     /// Snapshots in the strip.
     #[arg(long, default_value_t = 6)]
     pub snapshots: usize,
-    /// Image size of one frame.
-    #[arg(long, default_value_t = 480)]
+    /// Image size of one frame, pixels (16 to 4096).
+    #[arg(long, default_value_t = 480, value_parser = clap::value_parser!(u32).range(16..=4096))]
     pub width: u32,
-    #[arg(long, default_value_t = 360)]
+    #[arg(long, default_value_t = 360, value_parser = clap::value_parser!(u32).range(16..=4096))]
     pub height: u32,
     /// Output folder: strip.png and rollout.gif.
     #[arg(long, default_value = "runs/render")]

@@ -51,6 +51,12 @@ pub fn effective_config(args: &TrainArgs) -> Result<ExperimentConfig> {
     if let Some(i) = args.iterations {
         cfg.train.iterations = i;
     }
+    if args.iterations == Some(0) {
+        bail!("--iterations 0: train at least one iteration");
+    }
+    if args.steps == Some(0) {
+        bail!("--steps 0: the budget must be at least one iteration's worth of environment steps");
+    }
     if let Some(steps) = args.steps {
         let per_iteration = (cfg.task.env.num_worlds * cfg.ppo.steps_per_env) as u64;
         cfg.train.iterations = steps.div_ceil(per_iteration).max(1) as usize;

@@ -202,3 +202,40 @@ fn bad_config_is_a_clear_error() {
     let err = String::from_utf8(out.stderr).unwrap();
     assert!(err.contains("bad.toml") && err.contains("tracking_lin_vell"), "{err}");
 }
+
+/// Bad configs and arguments: a clear error naming the field or argument, a non-zero exit, no
+/// panic (exit 101) and no abort.
+#[test]
+fn bad_inputs_get_clear_errors() {
+    let dir = temp_dir("badinputs");
+    let cases: [(&str, &str); 7] = [
+        ("[ppo]\nactor_hidden = [0]\n", "ppo.actor_hidden[0] = 0"),
+        ("[ppo]\nactor_hidden = []\n", "ppo.actor_hidden = []"),
+        ("[ppo]\ncritic_hidden = [256, 0]\n", "ppo.critic_hidden[1] = 0"),
+        ("[amp]\ndisc_hidden = [0]\n", "amp.disc_hidden[0] = 0"),
+        ("[ppo]\nmini_batches = 100000\n", "ppo.mini_batches = 100000 exceeds"),
+        ("[rewards]\nimf_armature = \"pinocchio\"\n", "pinocchio"),
+        ("[ppo]\nmin_learning_rate = 0.1\nmax_learning_rate = 0.01\n", "ppo.min_learning_rate"),
+    ];
+    for (k, (toml, want)) in cases.iter().enumerate() {
+        let path = dir.join(format!("bad_{k}.toml"));
+        std::fs::write(&path, toml).unwrap();
+        let out = imfloco(&["train", "--config", path.to_str().unwrap(), "--print-config"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.code() == Some(1) && err.contains(want), "{toml:?}: {:?} {err}", out.status);
+    }
+    let cfg = "configs/hand_crafted_flat.toml";
+    for (args, want) in [
+        (vec!["train", "--config", cfg, "--steps", "0", "--print-config"], "--steps 0"),
+        (vec!["train", "--config", cfg, "--iterations", "0", "--print-config"], "--iterations 0"),
+        (vec!["eval", "--checkpoint", "none.safetensors", "--speeds", "1e9"], "--speeds"),
+        (vec!["render", "--checkpoint", "none.safetensors", "--width", "100000"], "--width"),
+    ] {
+        let out = imfloco(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && out.status.code() != Some(101) && err.contains(want),
+            "{args:?}: {err}"
+        );
+    }
+}

@@ -278,6 +278,20 @@ fn dispatch_act_grad_bias<T: Real>(act: Activation, delta: &mut [T], a: &[T], gr
     }
 }
 
+/// Hidden layer sizes of a config field: at least one layer, every one at least 1 wide (the
+/// paper's networks are 512-256-128 and 1024-512; a network without hidden layers is linear).
+pub fn check_hidden(field: &str, hidden: &[usize]) -> Result<(), String> {
+    if hidden.is_empty() {
+        return Err(format!(
+            "{field} = []: at least one hidden layer (the paper's actor and critic are [512, 256, 128])"
+        ));
+    }
+    if let Some(i) = hidden.iter().position(|&h| h == 0) {
+        return Err(format!("{field}[{i}] = 0: every hidden layer needs at least 1 unit"));
+    }
+    Ok(())
+}
+
 /// A multilayer perceptron: `sizes[0]` inputs, hidden layers with `hidden`, output with
 /// `output` activation.
 #[derive(Debug, Clone)]
@@ -515,8 +529,11 @@ pub fn read_tensor<T: Real>(
         return Err(format!("tensor '{name}' has dtype {:?}, expected {:?}", t.dtype(), T::DTYPE));
     }
     let size = std::mem::size_of::<T>();
-    for (dst, chunk) in target.iter_mut().zip(t.data().chunks_exact(size)) {
+    for (i, (dst, chunk)) in target.iter_mut().zip(t.data().chunks_exact(size)).enumerate() {
         *dst = T::from_le_bytes(chunk);
+        if !dst.to_f64().is_finite() {
+            return Err(format!("tensor '{name}' holds a non-finite value ({:?}) at index {i}", *dst));
+        }
     }
     Ok(())
 }
@@ -551,6 +568,18 @@ pub fn write_tensors(
     tensors: &[Tensor],
     metadata: Option<std::collections::HashMap<String, String>>,
 ) -> Result<Vec<u8>, String> {
+    for t in tensors {
+        let bad = match &t.data {
+            TensorData::F32(v) => v.iter().position(|x| !x.is_finite()),
+            TensorData::F64(v) => v.iter().position(|x| !x.is_finite()),
+        };
+        if let Some(i) = bad {
+            return Err(format!(
+                "tensor '{}' holds a non-finite value at index {i} (training diverged); not written",
+                t.name
+            ));
+        }
+    }
     let encoded: Vec<(safetensors::Dtype, Vec<u8>)> = tensors
         .iter()
         .map(|t| {

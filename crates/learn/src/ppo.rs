@@ -78,6 +78,8 @@ impl PpoConfig {
         if self.steps_per_env == 0 || self.learning_epochs == 0 || self.mini_batches == 0 {
             return Err("ppo.steps_per_env, ppo.learning_epochs and ppo.mini_batches must be >= 1".into());
         }
+        crate::nn::check_hidden("ppo.actor_hidden", &self.actor_hidden)?;
+        crate::nn::check_hidden("ppo.critic_hidden", &self.critic_hidden)?;
         for (name, v) in [
             ("learning_rate", self.learning_rate),
             ("init_noise_std", self.init_noise_std),

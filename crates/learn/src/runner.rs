@@ -74,6 +74,17 @@ impl ExperimentConfig {
         if self.amp.enabled && self.amp.motions.is_empty() {
             return Err("amp.motions: AMP needs at least one reference motion".into());
         }
+        crate::nn::check_hidden("amp.disc_hidden", &self.amp.disc_hidden)?;
+        if self.train.iterations == 0 {
+            return Err("train.iterations must be >= 1".into());
+        }
+        let samples = self.task.env.num_worlds * self.ppo.steps_per_env;
+        if self.ppo.mini_batches > samples {
+            return Err(format!(
+                "ppo.mini_batches = {} exceeds the {samples} samples of an iteration (env.num_worlds {} × ppo.steps_per_env {})",
+                self.ppo.mini_batches, self.task.env.num_worlds, self.ppo.steps_per_env
+            ));
+        }
         Ok(())
     }
 
@@ -317,7 +328,11 @@ impl Trainer {
         meta.insert("config".into(), self.cfg.to_toml());
         let bytes = write_tensors(&tensors, Some(meta))?;
         let tmp = path.with_extension("safetensors.partial");
-        std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
+        // A failed write (a full disk) leaves no partial file behind.
+        std::fs::write(&tmp, bytes).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            format!("{}: {e}", tmp.display())
+        })?;
         std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
     }
 

@@ -228,3 +228,23 @@ fn save_and_load_round_trip_and_check_shapes() {
     let mut missing = vec![0.0f32; 3];
     assert!(read_tensor(&st, "actor.0.weight", &[3], &mut missing).unwrap_err().contains("missing"));
 }
+
+#[test]
+fn non_finite_weights_are_neither_written_nor_read() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut net = Mlp::<f32>::new(&[4, 8, 2], Activation::Elu, Activation::Identity, &mut rng);
+    net.weights[1][3] = f32::NAN;
+    let err = write_tensors(&net.named_tensors(""), None).unwrap_err();
+    assert!(err.contains("2.weight") && err.contains("index 3"), "{err}");
+    // A file written by another tool with an infinity in it is refused on load.
+    let mut bad = vec![0u8; 0];
+    for v in [1.0f32, f32::INFINITY, 2.0] {
+        bad.extend_from_slice(&v.to_le_bytes());
+    }
+    let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![3], &bad).unwrap();
+    let bytes = safetensors::serialize(vec![("x".to_string(), view)], None).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut out = vec![0.0f32; 3];
+    let err = read_tensor(&st, "x", &[3], &mut out).unwrap_err();
+    assert!(err.contains("'x'") && err.contains("non-finite") && err.contains("index 1"), "{err}");
+}

@@ -351,13 +351,20 @@ impl Layout {
                 }
             })
             .collect();
-        let names = |patterns: &[String]| -> Vec<bool> {
-            (0..m.ffi().nbody as usize)
-                .map(|b| {
-                    let name = m.id_to_name(MjtObjBase::mjOBJ_BODY, b).unwrap_or("");
-                    patterns.iter().any(|p| name.contains(p.as_str()))
-                })
-                .collect()
+        let body_names: Vec<&str> = (0..m.ffi().nbody as usize)
+            .map(|b| m.id_to_name(MjtObjBase::mjOBJ_BODY, b).unwrap_or(""))
+            .collect();
+        // A pattern matches every body whose name contains it; one that matches none is a typo
+        // that would silently switch a penalty or a termination off.
+        let names = |field: &str, patterns: &[String]| -> Result<Vec<bool>, String> {
+            if let Some(p) = patterns.iter().find(|p| !body_names.iter().any(|n| n.contains(p.as_str()))) {
+                return Err(format!(
+                    "robot.{field}: \"{p}\" matches no body of {} (bodies: {})",
+                    cfg.robot.model.display(),
+                    body_names.iter().filter(|n| !n.is_empty()).copied().collect::<Vec<_>>().join(", ")
+                ));
+            }
+            Ok(body_names.iter().map(|name| patterns.iter().any(|p| name.contains(p.as_str()))).collect())
         };
         let ground_geom =
             m.name_to_id(MjtObjBase::mjOBJ_GEOM, sim::scene::GROUND).ok_or("the scene has no ground geom")?;
@@ -380,8 +387,8 @@ impl Layout {
             default_dof_pos,
             soft_limits,
             foot_bodies: robot.feet.iter().map(|f| f.body).collect(),
-            undesired_bodies: names(&cfg.robot.undesired_contact_bodies),
-            termination_bodies: names(&cfg.robot.termination_contact_bodies),
+            undesired_bodies: names("undesired_contact_bodies", &cfg.robot.undesired_contact_bodies)?,
+            termination_bodies: names("termination_contact_bodies", &cfg.robot.termination_contact_bodies)?,
             ground_geom,
             mass: robot.mass(),
             stand_height: default_qpos[2] - lowest,

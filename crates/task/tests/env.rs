@@ -488,3 +488,16 @@ fn imf_armature_zero_is_the_armature_free_model() {
     let bad = TaskConfig::from_toml("[rewards]\nimf_armature = \"pinocchio\"\n").unwrap_err();
     assert!(bad.contains("imf_armature") || bad.contains("pinocchio"), "{bad}");
 }
+
+/// A contact-body pattern that matches no body is a typo that would switch termination or the
+/// collision penalty off: refused, naming the field and the bodies there are.
+#[test]
+fn contact_body_patterns_must_match_a_body() {
+    let mut cfg = config(1);
+    cfg.robot.termination_contact_bodies = vec!["basee".into()];
+    let Err(err) = LocomotionEnv::new(cfg) else { panic!("a pattern matching no body was accepted") };
+    assert!(
+        err.contains("robot.termination_contact_bodies") && err.contains("basee") && err.contains("base"),
+        "{err}"
+    );
+}
