@@ -1,7 +1,7 @@
 //! `imfloco eval` and `imfloco reproduce`.
 
 use crate::plot::{Series, panels};
-use crate::train_cmd::{checkpoints, latest_checkpoint, train};
+use crate::train_cmd::{Resume, checkpoints, latest_checkpoint, train};
 use anyhow::{Context, Result, bail};
 use learn::eval::{EvalConfig, SpeedResult, average_results, evaluate};
 use learn::report::{PolicyResults, change, power_table, table};
@@ -349,7 +349,11 @@ fn run_one(
     cfg.train.iterations = args.budget.div_ceil(per_iteration).max(1) as usize;
     cfg.train.save_interval = cfg.train.save_interval.min(cfg.train.iterations);
     eprintln!("training {structure} on {terrain} ground, seed {seed}: {} iterations", cfg.train.iterations);
-    let resume = latest_checkpoint(&dir).is_some();
+    let resume = if latest_checkpoint(&dir).is_some() {
+        Resume::Yes { allow_config_change: false }
+    } else {
+        Resume::No
+    };
     let ckpt = train(cfg, &dir, resume, true)?;
     export_onnx(&ckpt, &dir.join("policy.onnx"))?;
     eval_run(&dir, protocol)

@@ -30,6 +30,9 @@ pub struct TrainArgs {
     /// Continue from the newest checkpoint in --out.
     #[arg(long)]
     pub resume: bool,
+    /// With --resume: accept a config that differs from the run's (the change is logged).
+    #[arg(long, requires = "resume")]
+    pub allow_config_change: bool,
     /// Print the full effective configuration and exit.
     #[arg(long)]
     pub print_config: bool,
@@ -73,7 +76,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     let name = args.config.file_stem().and_then(|s| s.to_str()).unwrap_or("run");
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(name));
-    train(cfg, &out, args.resume, !args.quiet).map(|_| ())
+    let resume =
+        if args.resume { Resume::Yes { allow_config_change: args.allow_config_change } } else { Resume::No };
+    train(cfg, &out, resume, !args.quiet).map(|_| ())
 }
 
 /// The checkpoints in `dir/checkpoints`, oldest first (by iteration number).
@@ -98,29 +103,112 @@ pub fn latest_checkpoint(dir: &Path) -> Option<PathBuf> {
     checkpoints(dir).pop()
 }
 
+/// Whether `train` continues a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Resume {
+    No,
+    Yes { allow_config_change: bool },
+}
+
+/// Every leaf of a TOML document as `section.key = value`, sorted.
+fn flat_toml(text: &str) -> std::collections::BTreeMap<String, String> {
+    fn walk(prefix: &str, v: &toml::Value, out: &mut std::collections::BTreeMap<String, String>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, v) in t {
+                    let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                    walk(&key, v, out);
+                }
+            }
+            other => {
+                out.insert(prefix.to_string(), other.to_string());
+            }
+        }
+    }
+    let mut out = std::collections::BTreeMap::new();
+    if let Ok(v) = text.parse::<toml::Value>() {
+        walk("", &v, &mut out);
+    }
+    out
+}
+
+/// The keys whose values differ between two configs, except the budget (`train.iterations`),
+/// which a resume may extend.
+fn config_changes(old: &str, new: &str) -> Vec<String> {
+    let (a, b) = (flat_toml(old), flat_toml(new));
+    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    keys.into_iter()
+        .filter(|k| k.as_str() != "train.iterations" && a.get(*k) != b.get(*k))
+        .map(|k| {
+            let show = |v: Option<&String>| v.cloned().unwrap_or_else(|| "(unset)".into());
+            format!("{k}: {} → {}", show(a.get(k)), show(b.get(k)))
+        })
+        .collect()
+}
+
+/// Keeps the log rows up to `iteration` (a resumed run continues from its checkpoint, so rows
+/// written after it would otherwise repeat); atomic.
+fn truncate_log(path: &Path, iteration: usize) -> Result<()> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
+    let kept: String = text
+        .lines()
+        .filter(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .and_then(|v| v["iteration"].as_u64())
+                .is_some_and(|i| i as usize <= iteration)
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let tmp = path.with_extension("jsonl.partial");
+    std::fs::write(&tmp, kept).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+}
+
 /// Trains into `out`; returns the final checkpoint's path.
-pub fn train(cfg: ExperimentConfig, out: &Path, resume: bool, progress: bool) -> Result<PathBuf> {
+pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) -> Result<PathBuf> {
     std::fs::create_dir_all(out.join("checkpoints"))
         .with_context(|| format!("cannot create {}", out.display()))?;
     let total = cfg.train.iterations;
+    let config_path = out.join("config.toml");
+    let log_path = out.join("log.jsonl");
+    let mut changes = Vec::new();
     let mut trainer = match (resume, latest_checkpoint(out)) {
-        (true, Some(ckpt)) => {
+        (Resume::Yes { allow_config_change }, Some(ckpt)) => {
+            if let Ok(old) = std::fs::read_to_string(&config_path) {
+                changes = config_changes(&old, &cfg.to_toml());
+                if !changes.is_empty() && !allow_config_change {
+                    bail!(
+                        "{}: the config differs from the run's {}:\n  {}\n(--resume --allow-config-change continues anyway and logs the change)",
+                        out.display(),
+                        config_path.display(),
+                        changes.join("\n  ")
+                    );
+                }
+            }
             eprintln!("resuming from {}", ckpt.display());
-            Trainer::resume(cfg.clone(), &ckpt).map_err(anyhow::Error::msg)?
+            let t = Trainer::resume(cfg.clone(), &ckpt).map_err(anyhow::Error::msg)?;
+            truncate_log(&log_path, t.iteration)?;
+            t
         }
-        (true, None) => bail!("--resume: no checkpoint in {}", out.join("checkpoints").display()),
-        (false, Some(_)) => {
+        (Resume::Yes { .. }, None) => {
+            bail!("--resume: no checkpoint in {}", out.join("checkpoints").display())
+        }
+        (Resume::No, Some(_)) => {
             bail!("{} already holds checkpoints: pass --resume, or choose another --out", out.display())
         }
-        (false, None) => Trainer::new(cfg.clone()).map_err(anyhow::Error::msg)?,
+        (Resume::No, None) => Trainer::new(cfg.clone()).map_err(anyhow::Error::msg)?,
     };
-    std::fs::write(out.join("config.toml"), cfg.to_toml()).context("cannot write config.toml")?;
-    let log_path = out.join("log.jsonl");
+    std::fs::write(&config_path, cfg.to_toml()).context("cannot write config.toml")?;
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(&log_path)
         .with_context(|| format!("cannot open {}", log_path.display()))?;
+    if !changes.is_empty() {
+        let event = serde_json::json!({"event": "config_change", "at_iteration": trainer.iteration, "changes": changes});
+        writeln!(log, "{event}")?;
+    }
     let bar = if progress { ProgressBar::new(total as u64) } else { ProgressBar::hidden() };
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} it  {per_sec}  ETA {eta}  {msg}")

@@ -143,6 +143,58 @@ fn train_resume_eval_render_and_export_end_to_end() {
     let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
     let last: serde_json::Value = serde_json::from_str(log.lines().last().unwrap()).unwrap();
     assert_eq!(last["iteration"], 3);
+    // A run killed after logging an iteration past its last checkpoint: the resumed run
+    // logs every iteration exactly once.
+    let mut with_stray = log.clone();
+    with_stray.push_str("{\"iteration\":4,\"env_steps\":0}\n");
+    std::fs::write(run.join("log.jsonl"), with_stray).unwrap();
+    let ckpt3 = std::fs::read(run.join("checkpoints/iter_000003.safetensors")).unwrap();
+    let fourth = imfloco(&["train", "--config", c, "--out", r, "--quiet", "--resume", "--iterations", "4"]);
+    assert!(fourth.status.success(), "{}", String::from_utf8_lossy(&fourth.stderr));
+    let iterations = |run: &Path| -> Vec<u64> {
+        std::fs::read_to_string(run.join("log.jsonl"))
+            .unwrap()
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()?["iteration"].as_u64())
+            .collect()
+    };
+    assert_eq!(iterations(&run), [1, 2, 3, 4]);
+    // Resuming with another config is refused, naming the key, unless allowed (then logged).
+    std::fs::remove_file(run.join("checkpoints/iter_000004.safetensors")).unwrap();
+    let other = imfloco(&[
+        "train",
+        "--config",
+        c,
+        "--out",
+        r,
+        "--quiet",
+        "--resume",
+        "--iterations",
+        "4",
+        "--worlds",
+        "5",
+    ]);
+    let err = String::from_utf8_lossy(&other.stderr);
+    assert!(!other.status.success() && err.contains("env.num_worlds"), "{err}");
+    let allowed = imfloco(&[
+        "train",
+        "--config",
+        c,
+        "--out",
+        r,
+        "--quiet",
+        "--resume",
+        "--iterations",
+        "4",
+        "--worlds",
+        "5",
+        "--allow-config-change",
+    ]);
+    assert!(allowed.status.success(), "{}", String::from_utf8_lossy(&allowed.stderr));
+    let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    assert!(log.contains("\"event\":\"config_change\"") && log.contains("env.num_worlds"), "{log}");
+    assert_eq!(iterations(&run), [1, 2, 3, 4]);
+    std::fs::write(run.join("checkpoints/iter_000003.safetensors"), ckpt3).unwrap();
     let ckpt = run.join("checkpoints/iter_000003.safetensors");
     let ck = ckpt.to_str().unwrap();
     let eval_dir = dir.join("eval");
