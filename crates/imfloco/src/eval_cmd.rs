@@ -272,6 +272,10 @@ pub struct ReproduceArgs {
     pub worlds: Option<usize>,
     #[arg(long, default_value_t = 100)]
     pub eval_worlds: usize,
+    /// Keep cells whose measured speed is more than 20 % off the command (or with falls) in the
+    /// IMF-vs-baseline change (left out by default).
+    #[arg(long)]
+    pub include_flagged: bool,
     /// Each run's figures are the mean over its last this many checkpoints.
     #[arg(long, default_value_t = EvalConfig::default().last_checkpoints)]
     pub last_checkpoints: usize,
@@ -415,7 +419,7 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
             let Some((base, _)) = with.split_once("_imf") else { continue };
             if let Some(b) = args.structures.iter().position(|s| s == base).map(|i| &all[i]) {
                 report += "\n";
-                report += &change(&protocol.speeds, b, w);
+                report += &change(&protocol.speeds, b, w, args.include_flagged);
             }
         }
         report += "\nPower and mean |τ| per joint:\n\n";

@@ -98,6 +98,25 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
         .collect()
 }
 
+/// A measured speed more than this fraction off the command makes a cell unreliable: CoT at
+/// another speed is not the Cost of Transport of the commanded task.
+pub const SPEED_FLAG_FRACTION: f64 = 0.2;
+
+impl SpeedResult {
+    /// Why this cell is not a fair Cost of Transport of the commanded speed, if it is not:
+    /// the measured speed off by more than 20 %, or falls during the measurement.
+    pub fn flag(&self) -> Option<String> {
+        let mut why = Vec::new();
+        if (self.mean_speed - self.speed).abs() > SPEED_FLAG_FRACTION * self.speed.abs() {
+            why.push(format!("measured {:.2} m/s at {} m/s commanded", self.mean_speed, self.speed));
+        }
+        if self.falls > 0 {
+            why.push(format!("{} falls", self.falls));
+        }
+        (!why.is_empty()).then(|| why.join(", "))
+    }
+}
+
 /// Runs the protocol for `policy` (trained with `task`), on `task`'s terrain.
 pub fn evaluate(
     policy: &mut ActorCritic,

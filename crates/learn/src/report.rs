@@ -31,6 +31,31 @@ impl PolicyResults {
             })
             .collect()
     }
+
+    /// Per seed: whether column `c` is flagged (`SpeedResult::flag`; an RMSE column is
+    /// flagged where any speed is).
+    pub fn flagged(&self, c: Column) -> Vec<bool> {
+        self.seeds
+            .iter()
+            .map(|speeds| match c {
+                Column::Cot(k) => speeds[k].flag().is_some(),
+                Column::Rmse(_) => speeds.iter().any(|s| s.flag().is_some()),
+            })
+            .collect()
+    }
+
+    /// Every flag, as "seed k, v m/s: why".
+    pub fn flags(&self) -> Vec<String> {
+        self.seeds
+            .iter()
+            .enumerate()
+            .flat_map(|(i, speeds)| {
+                speeds
+                    .iter()
+                    .filter_map(move |r| r.flag().map(|f| format!("seed {}, {} m/s: {f}", i + 1, r.speed)))
+            })
+            .collect()
+    }
 }
 
 fn columns(speeds: &[f64]) -> Vec<(String, Column)> {
@@ -61,10 +86,26 @@ pub fn table(speeds: &[f64], policies: &[PolicyResults]) -> String {
             .map(|(_, c)| {
                 let v = p.values(*c);
                 let sd = std(&v);
-                if sd.is_finite() { format!("{} ± {}", fmt(mean(&v)), fmt(sd)) } else { fmt(mean(&v)) }
+                let mark = if p.flagged(*c).iter().any(|f| *f) { " ⚠" } else { "" };
+                if sd.is_finite() {
+                    format!("{} ± {}{mark}", fmt(mean(&v)), fmt(sd))
+                } else {
+                    format!("{}{mark}", fmt(mean(&v)))
+                }
             })
             .collect();
         let _ = writeln!(s, "| {} | {} |", p.name, cells.join(" | "));
+    }
+    let flags: Vec<String> = policies
+        .iter()
+        .flat_map(|p| p.flags().into_iter().map(move |f| format!("- ⚠ {}, {f}", p.name)))
+        .collect();
+    if !flags.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n⚠: a cell whose measured speed is more than 20 % off the command, or with falls — not the Cost of Transport of the commanded task:\n\n{}",
+            flags.join("\n")
+        );
     }
     s
 }
@@ -72,7 +113,14 @@ pub fn table(speeds: &[f64], policies: &[PolicyResults]) -> String {
 /// Change of the IMF policy against its baseline in percent, per cell: the mean over seeds
 /// of (IMF − baseline) / baseline, paired by seed, with its 95 % bootstrap interval over seeds
 /// and the probability of improvement P(IMF < baseline) (`crate::stats`).
-pub fn change(speeds: &[f64], baseline: &PolicyResults, with_imf: &PolicyResults) -> String {
+/// Seeds whose cell is flagged in either policy (`SpeedResult::flag`) are left out of that
+/// cell's comparison unless `include_flagged`; the cell then says how many seeds it kept.
+pub fn change(
+    speeds: &[f64],
+    baseline: &PolicyResults,
+    with_imf: &PolicyResults,
+    include_flagged: bool,
+) -> String {
     let cols = columns(speeds);
     let mut s = String::new();
     let _ = writeln!(
@@ -83,8 +131,24 @@ pub fn change(speeds: &[f64], baseline: &PolicyResults, with_imf: &PolicyResults
         cols.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(" | ")
     );
     let _ = writeln!(s, "|---|{}", "---|".repeat(cols.len()));
-    let cells: Vec<String> =
-        cols.iter().map(|(_, c)| paired_change(&baseline.values(*c), &with_imf.values(*c)).cell()).collect();
+    let n = baseline.seeds.len().min(with_imf.seeds.len());
+    let cells: Vec<String> = cols
+        .iter()
+        .map(|(_, c)| {
+            let (bf, wf) = (baseline.flagged(*c), with_imf.flagged(*c));
+            let keep: Vec<usize> = (0..n).filter(|&i| include_flagged || !(bf[i] || wf[i])).collect();
+            let pick = |v: Vec<f64>| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
+            if keep.is_empty() {
+                return "– (every seed flagged)".into();
+            }
+            let cell = paired_change(&pick(baseline.values(*c)), &pick(with_imf.values(*c))).cell();
+            if keep.len() < n {
+                format!("{cell} ({} of {n} seeds; others flagged)", keep.len())
+            } else {
+                cell
+            }
+        })
+        .collect();
     let _ = writeln!(
         s,
         "| change, {} seed(s) [95 % CI], P(improvement) | {} |",

@@ -54,6 +54,7 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
 fn result(speed: f64, cot: f64, pitch: f64) -> SpeedResult {
     SpeedResult {
         speed,
+        mean_speed: speed,
         cost_of_transport: cot,
         rmse: [0.1, 0.0, 0.2, pitch, 0.05],
         joint_torque_abs: vec![1.0, 2.0],
@@ -85,7 +86,7 @@ fn report_tables_from_a_synthetic_result() {
     );
     // Means over seeds with their spread: CoT at 1 m/s is 1.1 ± 0.141 for the baseline.
     assert!(t.contains("| Hand-crafted w/o IMF | 1.100 ± 0.141 | 0.800 ± 0.000 | 0.500 ± 0.000 |"), "{t}");
-    let c = change(&speeds, &base, &imf);
+    let c = change(&speeds, &base, &imf, false);
     // Paired by seed: (0.9 − 1.0)/1.0 = −10 % and (0.9 − 1.2)/1.2 = −25 % → −17.5 %; the
     // bootstrap's means of two seeds are −25, −17.5, −10 (¼, ½, ¼), so the 95 % interval is
     // [−25, −10]; the IMF policy is better in every seed pair, P = 1.
@@ -117,4 +118,26 @@ fn averaging_checkpoints_means_every_figure_and_sums_falls() {
     assert_eq!(m[0].falls, 3);
     // A trace is one gait: the last evaluation's.
     assert_eq!(m[0].power_trace, vec![9.0, 9.0]);
+}
+
+#[test]
+fn flagged_cells_are_marked_and_left_out_of_the_change() {
+    let speeds = [1.0];
+    let base = PolicyResults {
+        name: "base".into(),
+        seeds: vec![vec![result(1.0, 1.0, 0.4)], vec![result(1.0, 1.2, 0.4)], vec![result(1.0, 1.0, 0.4)]],
+    };
+    let mut slow = result(1.0, 0.2, 0.4);
+    slow.mean_speed = 0.5; // a standing policy's CoT looks good and means nothing
+    let imf = PolicyResults {
+        name: "imf".into(),
+        seeds: vec![vec![result(1.0, 0.9, 0.3)], vec![slow], vec![result(1.0, 0.8, 0.3)]],
+    };
+    let t = table(&speeds, &[base.clone(), imf.clone()]);
+    assert!(t.contains("⚠ imf, seed 2, 1 m/s: measured 0.50 m/s at 1 m/s commanded"), "{t}");
+    // Seeds 1 and 3: −10 % and −20 %.
+    let c = change(&speeds, &base, &imf, false);
+    assert!(c.contains("-15.0 %") && c.contains("2 of 3 seeds"), "{c}");
+    let all = change(&speeds, &base, &imf, true);
+    assert!(!all.contains("of 3 seeds") && all.contains("-37.8 %"), "{all}");
 }
