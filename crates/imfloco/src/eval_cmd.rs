@@ -354,7 +354,7 @@ fn run_one(
     cfg.train.save_interval = cfg.train.save_interval.min(cfg.train.iterations);
     eprintln!("training {structure} on {terrain} ground, seed {seed}: {} iterations", cfg.train.iterations);
     let resume = if latest_checkpoint(&dir).is_some() {
-        Resume::Yes { allow_config_change: false }
+        Resume::Yes { allow_config_change: false, from_last_good: false }
     } else {
         Resume::No
     };

@@ -33,6 +33,10 @@ pub struct TrainArgs {
     /// With --resume: accept a config that differs from the run's (the change is logged).
     #[arg(long, requires = "resume")]
     pub allow_config_change: bool,
+    /// With --resume: where the newest checkpoint is damaged or non-finite, resume from the
+    /// newest sound one.
+    #[arg(long, requires = "resume")]
+    pub resume_from_last_good: bool,
     /// Print the full effective configuration and exit.
     #[arg(long)]
     pub print_config: bool,
@@ -76,8 +80,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     let name = args.config.file_stem().and_then(|s| s.to_str()).unwrap_or("run");
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(name));
-    let resume =
-        if args.resume { Resume::Yes { allow_config_change: args.allow_config_change } } else { Resume::No };
+    let resume = if args.resume {
+        Resume::Yes {
+            allow_config_change: args.allow_config_change,
+            from_last_good: args.resume_from_last_good,
+        }
+    } else {
+        Resume::No
+    };
     train(cfg, &out, resume, !args.quiet).map(|_| ())
 }
 
@@ -107,7 +117,29 @@ pub fn latest_checkpoint(dir: &Path) -> Option<PathBuf> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Resume {
     No,
-    Yes { allow_config_change: bool },
+    Yes { allow_config_change: bool, from_last_good: bool },
+}
+
+/// The checkpoint to resume from: the newest if it is sound, else (when allowed) the newest
+/// sound one; an error names the damaged file and the newest good one.
+fn resume_point(out: &Path, newest: PathBuf, from_last_good: bool) -> Result<PathBuf> {
+    let Err(e) = learn::runner::check_checkpoint(&newest) else { return Ok(newest) };
+    let all = checkpoints(out);
+    let good =
+        all.iter().rev().filter(|c| **c != newest).find(|c| learn::runner::check_checkpoint(c).is_ok());
+    match (good, from_last_good) {
+        (Some(g), true) => {
+            eprintln!("{e}\nresuming from the newest sound checkpoint, {}", g.display());
+            Ok(g.clone())
+        }
+        (Some(g), false) => {
+            bail!(
+                "{e}\nthe newest sound checkpoint is {}: --resume --resume-from-last-good continues from it",
+                g.display()
+            )
+        }
+        (None, _) => bail!("{e}\nno sound checkpoint in {}", out.join("checkpoints").display()),
+    }
 }
 
 /// Every leaf of a TOML document as `section.key = value`, sorted.
@@ -174,7 +206,8 @@ pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) 
     let log_path = out.join("log.jsonl");
     let mut changes = Vec::new();
     let mut trainer = match (resume, latest_checkpoint(out)) {
-        (Resume::Yes { allow_config_change }, Some(ckpt)) => {
+        (Resume::Yes { allow_config_change, from_last_good }, Some(newest)) => {
+            let ckpt = resume_point(out, newest, from_last_good)?;
             if let Ok(old) = std::fs::read_to_string(&config_path) {
                 changes = config_changes(&old, &cfg.to_toml());
                 if !changes.is_empty() && !allow_config_change {

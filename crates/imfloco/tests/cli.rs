@@ -194,6 +194,28 @@ fn train_resume_eval_render_and_export_end_to_end() {
     let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
     assert!(log.contains("\"event\":\"config_change\"") && log.contains("env.num_worlds"), "{log}");
     assert_eq!(iterations(&run), [1, 2, 3, 4]);
+    // A damaged newest checkpoint is refused, naming the newest sound one, and
+    // --resume-from-last-good continues from that.
+    let newest = run.join("checkpoints/iter_000004.safetensors");
+    let mut bytes = std::fs::read(&newest).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x01;
+    std::fs::write(&newest, bytes).unwrap();
+    let args =
+        ["train", "--config", c, "--out", r, "--quiet", "--resume", "--iterations", "5", "--worlds", "5"];
+    let refused = imfloco(&args);
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success()
+            && err.contains("iter_000004")
+            && err.contains("damaged")
+            && err.contains("iter_000003")
+            && err.contains("--resume-from-last-good"),
+        "{err}"
+    );
+    let fallback = imfloco(&[&args[..], &["--resume-from-last-good"]].concat());
+    assert!(fallback.status.success(), "{}", String::from_utf8_lossy(&fallback.stderr));
+    assert_eq!(iterations(&run), [1, 2, 3, 4, 5]);
     std::fs::write(run.join("checkpoints/iter_000003.safetensors"), ckpt3).unwrap();
     let ckpt = run.join("checkpoints/iter_000003.safetensors");
     let ck = ckpt.to_str().unwrap();

@@ -563,7 +563,44 @@ impl Tensor {
     }
 }
 
-/// Writes tensors (and string metadata) to a safetensors buffer.
+/// The metadata key of a file's content checksum.
+pub const CHECKSUM_KEY: &str = "content_fnv1a64";
+
+/// FNV-1a (64 bit) over every tensor's name and bytes, in name order: detects a file damaged
+/// after it was written (not tampering).
+fn content_checksum<'a>(named: impl Iterator<Item = (&'a str, &'a [u8])>) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for (name, bytes) in named {
+        for b in name.as_bytes().iter().chain(bytes) {
+            h ^= u64::from(*b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    format!("{h:016x}")
+}
+
+/// Checks a loaded file's content against the checksum it was written with (files written
+/// before checksums existed have none and pass).
+pub fn verify_checksum(
+    st: &safetensors::SafeTensors,
+    metadata: &std::collections::HashMap<String, String>,
+) -> Result<(), String> {
+    let Some(want) = metadata.get(CHECKSUM_KEY) else { return Ok(()) };
+    let mut names: Vec<String> = st.names().into_iter().map(str::to_string).collect();
+    names.sort();
+    let views: Vec<(String, safetensors::tensor::TensorView)> =
+        names.into_iter().filter_map(|n| st.tensor(&n).ok().map(|t| (n, t))).collect();
+    let got = content_checksum(views.iter().map(|(n, t)| (n.as_str(), t.data())));
+    if &got != want {
+        return Err(format!(
+            "content checksum {got} does not match the {want} it was written with: the file is damaged"
+        ));
+    }
+    Ok(())
+}
+
+/// Writes tensors (and string metadata) to a safetensors buffer; with metadata, a content
+/// checksum is added to it.
 pub fn write_tensors(
     tensors: &[Tensor],
     metadata: Option<std::collections::HashMap<String, String>>,
@@ -596,6 +633,13 @@ pub fn write_tensors(
             }
         })
         .collect();
+    let mut metadata = metadata;
+    if let Some(m) = metadata.as_mut() {
+        let mut named: Vec<(&str, &[u8])> =
+            tensors.iter().zip(&encoded).map(|(t, (_, b))| (t.name.as_str(), b.as_slice())).collect();
+        named.sort_by(|a, b| a.0.cmp(b.0));
+        m.insert(CHECKSUM_KEY.into(), content_checksum(named.into_iter()));
+    }
     let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
         .iter()
         .zip(&encoded)

@@ -345,6 +345,7 @@ impl Trainer {
         let meta = header.metadata().clone().unwrap_or_default();
         let get = |k: &str| meta.get(k).cloned().ok_or_else(|| err(format!("metadata '{k}' is missing")));
         let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
+        crate::nn::verify_checksum(&st, &meta).map_err(err)?;
         t.ppo.policy.load_tensors("policy.", &st).map_err(err)?;
         let adam_t = get("adam_t")?.parse().map_err(|_| err("bad adam_t".into()))?;
         let sizes = t.ppo.policy.param_sizes();
@@ -384,6 +385,31 @@ fn rng_from_state(s: &str) -> Result<ChaCha8Rng, String> {
     Ok(rng)
 }
 
+/// Whether a checkpoint file is sound: it parses, its content matches its checksum, and every
+/// tensor is finite. The error names the path and what is wrong.
+pub fn check_checkpoint(path: &Path) -> Result<(), String> {
+    let err = |e: String| format!("{}: {e}", path.display());
+    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
+    let meta = header.metadata().clone().unwrap_or_default();
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
+    crate::nn::verify_checksum(&st, &meta).map_err(err)?;
+    for name in st.names() {
+        let t = st.tensor(name).map_err(|e| err(e.to_string()))?;
+        let n: usize = t.shape().iter().product();
+        match t.dtype() {
+            safetensors::Dtype::F32 => {
+                crate::nn::read_tensor(&st, name, t.shape(), &mut vec![0.0f32; n]).map_err(err)?;
+            }
+            safetensors::Dtype::F64 => {
+                crate::nn::read_tensor(&st, name, t.shape(), &mut vec![0.0f64; n]).map_err(err)?;
+            }
+            other => return Err(err(format!("tensor '{name}' has dtype {other:?}"))),
+        }
+    }
+    Ok(())
+}
+
 /// The policy of a checkpoint and the configuration it was trained with.
 pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, ExperimentConfig), String> {
     let err = |e: String| format!("{}: {e}", path.display());
@@ -393,6 +419,7 @@ pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, ExperimentCo
     let config = meta.get("config").ok_or_else(|| err("not an imfloco checkpoint (no config)".into()))?;
     let cfg = ExperimentConfig::from_toml(config).map_err(|e| err(format!("its config: {e}")))?;
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
+    crate::nn::verify_checksum(&st, &meta).map_err(err)?;
     let dim = |name: &str| {
         st.tensor(name).map(|t| t.shape()[0]).map_err(|_| err(format!("tensor '{name}' is missing")))
     };
