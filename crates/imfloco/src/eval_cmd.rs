@@ -47,8 +47,9 @@ pub struct EvalRecord {
 /// Writes the actor of `checkpoint` with its observation normaliser as ONNX (atomically);
 /// returns the actor's layer sizes.
 pub fn export_onnx(checkpoint: &Path, out: &Path) -> Result<Vec<usize>> {
-    let (policy, _) = load_policy(checkpoint).map_err(anyhow::Error::msg)?;
-    let bytes = learn::onnx::export_actor(&policy);
+    let (policy, cfg) = load_policy(checkpoint).map_err(anyhow::Error::msg)?;
+    let metadata = task::deployment::deployment_metadata(&cfg.task).map_err(anyhow::Error::msg)?;
+    let bytes = learn::onnx::export_actor(&policy, &metadata);
     let tmp = out.with_extension("onnx.partial");
     std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;

@@ -569,14 +569,12 @@ pub const CHECKSUM_KEY: &str = "content_fnv1a64";
 /// FNV-1a (64 bit) over every tensor's name and bytes, in name order: detects a file damaged
 /// after it was written (not tampering).
 fn content_checksum<'a>(named: impl Iterator<Item = (&'a str, &'a [u8])>) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut h = task::deployment::Fnv1a64::default();
     for (name, bytes) in named {
-        for b in name.as_bytes().iter().chain(bytes) {
-            h ^= u64::from(*b);
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
+        h.update(name.as_bytes());
+        h.update(bytes);
     }
-    format!("{h:016x}")
+    h.hex()
 }
 
 /// Checks a loaded file's content against the checksum it was written with (files written

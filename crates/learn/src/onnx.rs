@@ -113,8 +113,9 @@ fn value_info(name: &str, width: usize) -> Pb {
 }
 
 /// The ONNX model bytes of the policy's deterministic action: input `obs` `[batch, num_obs]`,
-/// output `actions` `[batch, num_actions]`.
-pub fn export_actor(policy: &ActorCritic) -> Vec<u8> {
+/// output `actions` `[batch, num_actions]`, with `metadata` as the model's `metadata_props`
+/// (`task::deployment::deployment_metadata`).
+pub fn export_actor(policy: &ActorCritic, metadata: &[(String, String)]) -> Vec<u8> {
     let norm = &policy.obs_normalizer;
     let actor = &policy.actor;
     let mut graph = Pb::default();
@@ -170,5 +171,11 @@ pub fn export_actor(policy: &ActorCritic) -> Vec<u8> {
     model.string(2, "imfloco");
     model.message(7, graph);
     model.message(8, opset);
+    for (k, v) in metadata {
+        let mut entry = Pb::default();
+        entry.string(1, k);
+        entry.string(2, v);
+        model.message(14, entry); // metadata_props: StringStringEntryProto
+    }
     model.0
 }

@@ -90,11 +90,27 @@ fn onnx_export_matches_the_policy() {
     t.iteration();
     let path = temp("onnx");
     t.save_checkpoint(&path).unwrap();
-    let (mut policy, _) = load_policy(&path).unwrap();
-    let bytes = learn::onnx::export_actor(&policy);
-    let model = tract_onnx::onnx()
-        .model_for_read(&mut std::io::Cursor::new(bytes))
-        .unwrap()
+    let (mut policy, cfg) = load_policy(&path).unwrap();
+    let metadata = task::deployment::deployment_metadata(&cfg.task).unwrap();
+    let bytes = learn::onnx::export_actor(&policy, &metadata);
+    let inference = tract_onnx::onnx().model_for_read(&mut std::io::Cursor::new(bytes)).unwrap();
+    // tract reads metadata_props into the model's properties: a deployer's view of the file.
+    let prop = |k: &str| -> String {
+        let t =
+            inference.properties.get(&format!("onnx.metadata_props.{k}")).unwrap_or_else(|| panic!("no {k}"));
+        t.to_plain_array_view::<String>().unwrap().iter().next().unwrap().clone()
+    };
+    let names = prop("action_joint_names");
+    assert_eq!(names.split(',').count(), 12, "{names}");
+    assert!(names.starts_with("FL_"), "{names}");
+    let defaults: Vec<f64> = prop("default_joint_pos").split(',').map(|v| v.parse().unwrap()).collect();
+    assert_eq!(defaults.len(), 12);
+    assert!(defaults.iter().any(|d| d.abs() > 0.1), "the stand pose bends the knees: {defaults:?}");
+    assert_eq!(prop("action_scale"), "0.25");
+    assert_eq!(prop("control_dt_s").parse::<f64>().unwrap(), 0.02);
+    assert!(prop("observation_layout").contains("projected_gravity_b[3]"));
+    assert_eq!(prop("robot_model_fnv1a64").len(), 16);
+    let model = inference
         .with_input_fact(0, f32::fact([3, 56]).into())
         .unwrap()
         .into_optimized()

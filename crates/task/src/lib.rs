@@ -4,6 +4,7 @@
 //! metrics of the evaluation.
 
 pub mod config;
+pub mod deployment;
 pub mod env;
 pub mod metrics;
 pub mod observations;
