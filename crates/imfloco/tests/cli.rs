@@ -313,3 +313,66 @@ fn bad_inputs_get_clear_errors() {
         );
     }
 }
+
+/// `kill -9` in the middle of training, then `--resume`: at most one save interval is lost,
+/// the log holds every iteration once, and every row up to the checkpoint resumed from is the
+/// row an uninterrupted run with the same config and seed writes.
+#[test]
+fn a_killed_run_resumes_without_losing_or_repeating_iterations() {
+    let dir = temp_dir("kill9");
+    let cfg = tiny_config(&dir);
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("iterations = 2\nsave_interval = 1", "iterations = 150\nsave_interval = 5");
+    std::fs::write(&cfg, text).unwrap();
+    let c = cfg.to_str().unwrap();
+    let (whole, killed) = (dir.join("whole"), dir.join("killed"));
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&killed);
+    let out = imfloco(&["train", "--config", c, "--out", whole.to_str().unwrap(), "--quiet"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rows = |run: &Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(run.join("log.jsonl"))
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect()
+    };
+    let mut child = Command::new(env!("CARGO_BIN_EXE_imfloco"))
+        .args(["train", "--config", c, "--out", killed.to_str().unwrap(), "--quiet"])
+        .current_dir(ROOT)
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while rows(&killed).len() < 23 && start.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let at_kill = rows(&killed).len();
+    assert!((23..150).contains(&at_kill), "the run was not caught mid-way ({at_kill} rows)");
+    let out = imfloco(&["train", "--config", c, "--out", killed.to_str().unwrap(), "--quiet", "--resume"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let resumed_from: usize = err
+        .split("iter_")
+        .nth(1)
+        .and_then(|s| s.get(..6))
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no 'resuming from' line: {err}"));
+    assert!(at_kill - resumed_from <= 5, "lost {} iterations (save interval 5)", at_kill - resumed_from);
+    let (a, b) = (rows(&whole), rows(&killed));
+    let iterations: Vec<u64> = b.iter().filter_map(|r| r["iteration"].as_u64()).collect();
+    assert_eq!(iterations, (1..=150).collect::<Vec<u64>>());
+    let deterministic = |r: &serde_json::Value| {
+        (r["env_steps"].clone(), r["mean_reward"].clone(), r["ppo"].clone(), r["episode_terms"].clone())
+    };
+    for i in 0..resumed_from {
+        assert_eq!(
+            deterministic(&a[i]),
+            deterministic(&b[i]),
+            "row {} differs from the uninterrupted run",
+            i + 1
+        );
+    }
+}
