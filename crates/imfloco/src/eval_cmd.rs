@@ -50,9 +50,7 @@ pub fn export_onnx(checkpoint: &Path, out: &Path) -> Result<Vec<usize>> {
     let (policy, cfg) = load_policy(checkpoint).map_err(anyhow::Error::msg)?;
     let metadata = task::deployment::deployment_metadata(&cfg.task).map_err(anyhow::Error::msg)?;
     let bytes = learn::onnx::export_actor(&policy, &metadata);
-    let tmp = out.with_extension("onnx.partial");
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
+    sim::write_atomic(out, bytes).map_err(anyhow::Error::msg)?;
     Ok(policy.actor.sizes.clone())
 }
 
@@ -156,9 +154,7 @@ fn write_record(record: &EvalRecord, out: &Path) -> Result<()> {
 }
 
 fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("partial");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+    sim::write_atomic(path, text).map_err(anyhow::Error::msg)
 }
 
 /// Power over time (the paper's Fig. 4), CoT per speed, and ξ per foot over a gait cycle.

@@ -132,6 +132,17 @@ fn matrix_json(m: &nalgebra::Matrix3<f64>) -> Value {
     ])
 }
 
+/// Removes a file when dropped, unless disarmed (`.0 = None`).
+struct RemoveOnDrop(Option<PathBuf>);
+
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        if let Some(p) = &self.0 {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
 fn batch(args: &ImfArgs, cases: &Path, dir: &Path) -> Result<ExitCode> {
     let input = std::fs::File::open(cases).with_context(|| format!("cannot open {}", cases.display()))?;
     if !dir.is_dir() {
@@ -146,6 +157,8 @@ fn batch(args: &ImfArgs, cases: &Path, dir: &Path) -> Result<ExitCode> {
             (Box::new(BufWriter::new(f)), Some((tmp, p.clone())))
         }
     };
+    // Whatever error ends the batch early, the partial output does not survive it.
+    let mut guard = RemoveOnDrop(partial.as_ref().map(|(tmp, _)| tmp.clone()));
     let mut models = Models { dir: dir.to_path_buf(), loaded: HashMap::new() };
     let (mut ok, mut bad) = (0usize, 0usize);
     for (k, line) in std::io::BufReader::new(input).lines().enumerate() {
@@ -180,6 +193,7 @@ fn batch(args: &ImfArgs, cases: &Path, dir: &Path) -> Result<ExitCode> {
         std::fs::rename(&tmp, &path)
             .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))?;
     }
+    guard.0 = None;
     eprintln!("{ok} cases answered, {bad} rejected");
     Ok(if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(2) })
 }

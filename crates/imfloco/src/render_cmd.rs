@@ -36,12 +36,16 @@ pub struct RenderArgs {
 }
 
 fn save_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
-    let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width, height);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    enc.write_header()?.write_image_data(rgb)?;
-    Ok(())
+    let mut bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut bytes, width, height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.write_header()?
+            .write_image_data(rgb)
+            .with_context(|| format!("{}: PNG encoding", path.display()))?;
+    }
+    sim::write_atomic(path, bytes).map_err(anyhow::Error::msg)
 }
 
 pub fn run(args: &RenderArgs) -> Result<()> {
@@ -105,15 +109,18 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let strip_path = args.out.join("strip.png");
     save_png(&strip_path, (n * w) as u32, h as u32, &joined)?;
     let gif_path = args.out.join("rollout.gif");
-    let file =
-        std::fs::File::create(&gif_path).with_context(|| format!("cannot create {}", gif_path.display()))?;
-    let mut enc = gif::Encoder::new(std::io::BufWriter::new(file), w as u16, h as u16, &[])?;
-    enc.set_repeat(gif::Repeat::Infinite)?;
-    for rgb in &frames {
-        let mut f = gif::Frame::from_rgb_speed(w as u16, h as u16, rgb, 10);
-        f.delay = (2.0 * dt * 100.0).round() as u16;
-        enc.write_frame(&f)?;
+    let mut gif_bytes = Vec::new();
+    {
+        let gif_err = || format!("{}: GIF encoding", gif_path.display());
+        let mut enc = gif::Encoder::new(&mut gif_bytes, w as u16, h as u16, &[]).with_context(gif_err)?;
+        enc.set_repeat(gif::Repeat::Infinite).with_context(gif_err)?;
+        for rgb in &frames {
+            let mut f = gif::Frame::from_rgb_speed(w as u16, h as u16, rgb, 10);
+            f.delay = (2.0 * dt * 100.0).round() as u16;
+            enc.write_frame(&f).with_context(gif_err)?;
+        }
     }
+    sim::write_atomic(&gif_path, gif_bytes).map_err(anyhow::Error::msg)?;
     eprintln!(
         "wrote {} ({n} snapshots) and {} ({} frames)",
         strip_path.display(),

@@ -192,9 +192,7 @@ fn truncate_log(path: &Path, iteration: usize) -> Result<()> {
         })
         .map(|l| format!("{l}\n"))
         .collect();
-    let tmp = path.with_extension("jsonl.partial");
-    std::fs::write(&tmp, kept).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+    sim::write_atomic(path, kept).map_err(anyhow::Error::msg)
 }
 
 /// Trains into `out`; returns the final checkpoint's path.

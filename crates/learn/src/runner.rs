@@ -327,13 +327,7 @@ impl Trainer {
         meta.insert("rng".into(), rng_state(&self.rng));
         meta.insert("config".into(), self.cfg.to_toml());
         let bytes = write_tensors(&tensors, Some(meta))?;
-        let tmp = path.with_extension("safetensors.partial");
-        // A failed write (a full disk) leaves no partial file behind.
-        std::fs::write(&tmp, bytes).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            format!("{}: {e}", tmp.display())
-        })?;
-        std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+        sim::write_atomic(path, bytes)
     }
 
     /// A trainer for `cfg` continuing from a checkpoint: the worlds start fresh episodes.

@@ -137,8 +137,6 @@ impl MotionClip {
     /// Writes the clip (write, then rename, so a reader never sees half a file).
     pub fn save(&self, path: &Path) -> Result<(), String> {
         let text = serde_json::to_string(self).map_err(|e| e.to_string())?;
-        let tmp = path.with_extension("json.partial");
-        std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
-        std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+        sim::write_atomic(path, text)
     }
 }
