@@ -328,7 +328,6 @@ fn rate_line(what: &str, ours: f64, peer: Option<f64>) {
 /// after it on the same machine (`peer`: a Python with torch), and one training iteration of
 /// `config` split into simulation, inference and update.
 pub fn learn(config: &Path, worlds: usize, peer: Option<&Path>) -> Result<()> {
-    learn::blas::check().map_err(anyhow::Error::msg)?;
     let threads = rayon::current_num_threads();
     // Rounds alternate imfloco and the peer so that both see the same machine (these machines
     // drift by tens of percent over minutes); each side's figure is its median over rounds.

@@ -108,7 +108,7 @@ pub fn eval_run(dir: &Path, protocol: &EvalConfig) -> Result<EvalRecord> {
         records.push(eval_checkpoint(ckpt, None, protocol, &dir.join("eval").join(stem))?);
     }
     let evals: Vec<Vec<SpeedResult>> = records.iter().map(|r| r.results.clone()).collect();
-    let last = records.pop().expect("k >= 1");
+    let last = records.pop().with_context(|| format!("{}: no checkpoint evaluated", dir.display()))?;
     let record = EvalRecord {
         results: average_results(&evals),
         averaged_checkpoints: all[all.len() - k..].to_vec(),

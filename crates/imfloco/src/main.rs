@@ -129,6 +129,12 @@ fn export(checkpoint: &std::path::Path, out: &std::path::Path) -> anyhow::Result
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // An IMFLOCO_GEMM that asks for what cannot be had is an error for every command, not a
+    // silent fall-back.
+    if let Err(e) = learn::blas::check() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
     let result = match cli.command {
         Command::Imf(args) => imf_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args).map(|_| ExitCode::SUCCESS),

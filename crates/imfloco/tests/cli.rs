@@ -376,3 +376,15 @@ fn a_killed_run_resumes_without_losing_or_repeating_iterations() {
         );
     }
 }
+
+#[test]
+fn an_unknown_gemm_backend_is_an_error() {
+    let out = Command::new(env!("CARGO_BIN_EXE_imfloco"))
+        .args(["imf", "--model", "models/husky/husky.xml", "--pose", "stand"])
+        .env("IMFLOCO_GEMM", "blis")
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.code() == Some(1) && err.contains("IMFLOCO_GEMM=\"blis\""), "{err}");
+}
