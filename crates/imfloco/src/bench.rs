@@ -306,17 +306,6 @@ fn peer_rates(python: &Path, threads: usize, worlds: usize) -> Result<PeerRates>
 }
 
 /// The CPU's model name, from /proc/cpuinfo.
-pub fn cpu_name() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into())
-}
-
 fn rate_line(what: &str, ours: f64, peer: Option<f64>) {
     match peer {
         Some(p) => println!("  {what}: imfloco {ours:9.0}  PyTorch {p:9.0}  samples/s  = {:.2}x", ours / p),
@@ -357,7 +346,7 @@ pub fn learn(config: &Path, worlds: usize, peer: Option<&Path>) -> Result<()> {
     });
     println!(
         "bench learn: {}, {threads} threads, median of {SAMPLES} samples × {rounds} round(s)",
-        cpu_name()
+        experiment::cpu_name()
     );
     println!("  imfloco GEMM: {}", learn::blas::describe());
     match &theirs {

@@ -5,7 +5,6 @@ mod bench;
 mod eval_cmd;
 mod imf_cmd;
 mod motion_cmd;
-mod plot;
 mod render_cmd;
 mod train_cmd;
 
@@ -37,11 +36,16 @@ enum Command {
     },
     /// Evaluate a checkpoint: CoT per speed, velocity RMSE, power, plots (the paper's protocol).
     Eval(eval_cmd::EvalArgs),
-    /// Train and evaluate the paper's four reward structures; write report.md.
+    /// The paper's study: train and evaluate reward structures × terrains × seeds, or write it
+    /// as a plan of jobs, or join the report from finished runs; writes report.md.
     Reproduce(eval_cmd::ReproduceArgs),
+    /// One job of a study's plan (a line of `reproduce --plan`): train, resuming where it
+    /// stopped, export the final actor, evaluate.
+    Job(eval_cmd::JobArgs),
     /// Snapshots (PNG strip) and a GIF of a rollout, rendered offscreen by MuJoCo.
     Render(render_cmd::RenderArgs),
-    /// Export a checkpoint's actor and observation normaliser as ONNX.
+    /// Export a checkpoint's actor and observation normaliser: ONNX (`.onnx`), or a weights-only
+    /// policy file (`.safetensors`) that `eval` reads.
     Export {
         #[arg(long)]
         checkpoint: PathBuf,
@@ -122,7 +126,12 @@ enum BenchWhat {
 }
 
 fn export(checkpoint: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
-    let sizes = eval_cmd::export_onnx(checkpoint, out)?;
+    if out.extension().is_some_and(|e| e == "safetensors") {
+        learn::runner::save_policy(checkpoint, out).map_err(anyhow::Error::msg)?;
+        eprintln!("{}: actor, log σ and observation normaliser, weights only", out.display());
+        return Ok(());
+    }
+    let sizes = experiment::evaluation::export_onnx(checkpoint, out)?;
     eprintln!("{}: actor {sizes:?} with its observation normaliser", out.display());
     Ok(())
 }
@@ -144,6 +153,7 @@ fn main() -> ExitCode {
             print!("{report}");
             ExitCode::SUCCESS
         }),
+        Command::Job(args) => eval_cmd::run_job(&args).map(|_| ExitCode::SUCCESS),
         Command::Motion { cmd } => motion_cmd::run(&cmd).map(|_| ExitCode::SUCCESS),
         Command::Export { checkpoint, out } => export(&checkpoint, &out).map(|_| ExitCode::SUCCESS),
         Command::Bench { what: BenchWhat::Imf { model, iters } } => {

@@ -388,3 +388,72 @@ fn an_unknown_gemm_backend_is_an_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.code() == Some(1) && err.contains("IMFLOCO_GEMM=\"blis\""), "{err}");
 }
+
+#[test]
+fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_same_again() {
+    let dir = temp_dir("plan");
+    let _ = std::fs::remove_dir_all(dir.join("results"));
+    let configs = dir.join("configs");
+    std::fs::create_dir_all(&configs).unwrap();
+    std::fs::copy(tiny_config(&dir), configs.join("tiny_flat.toml")).unwrap();
+    let (plan, results) = (dir.join("plan.jsonl"), dir.join("results"));
+    let out = imfloco(&[
+        "reproduce",
+        "--structures",
+        "tiny",
+        "--seeds",
+        "2",
+        "--budget",
+        "32",
+        "--eval-worlds",
+        "4",
+        "--last-checkpoints",
+        "2",
+        "--configs",
+        configs.to_str().unwrap(),
+        "--out",
+        results.to_str().unwrap(),
+        "--plan",
+        plan.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let jobs: Vec<serde_json::Value> =
+        std::fs::read_to_string(&plan).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(jobs.len(), 2);
+    // The plan's command, as another machine would run it (with this build's binary).
+    let command = jobs[0]["command"].as_str().unwrap().replacen("imfloco", env!("CARGO_BIN_EXE_imfloco"), 1);
+    let run =
+        Command::new("sh").arg("-c").arg(format!("{command} --quiet")).current_dir(ROOT).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let seed_1 = results.join("flat/tiny/seed_1");
+    assert!(seed_1.join("policy.safetensors").is_file() && seed_1.join("eval/eval.json").is_file());
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(seed_1.join("eval/eval.json")).unwrap()).unwrap();
+    assert_eq!(record["averaged_checkpoints"].as_array().unwrap().len(), 2);
+    // The join lists the job that did not run, and the shipped policy evaluates as recorded.
+    let report = imfloco(&[
+        "reproduce",
+        "--report",
+        "--results",
+        results.to_str().unwrap(),
+        "--jobs",
+        plan.to_str().unwrap(),
+        "--verify",
+    ]);
+    let text = String::from_utf8_lossy(&report.stdout);
+    assert!(report.status.success(), "{}", String::from_utf8_lossy(&report.stderr));
+    assert!(text.contains("- tiny, flat, seed 2 (not started)"), "{text}");
+    let row = text.lines().find(|l| l.contains("flat/tiny/seed_1 |")).expect("a verification row");
+    assert!(row.ends_with("| 0.0e0 |"), "{row}");
+    assert!(results.join("report.md").is_file() && results.join("runs.md").is_file());
+    // The weights-only policy exports to ONNX like a checkpoint.
+    let onnx = dir.join("policy.onnx");
+    let export = imfloco(&[
+        "export",
+        "--checkpoint",
+        seed_1.join("policy.safetensors").to_str().unwrap(),
+        "--out",
+        onnx.to_str().unwrap(),
+    ]);
+    assert!(export.status.success() && onnx.is_file(), "{}", String::from_utf8_lossy(&export.stderr));
+}

@@ -150,16 +150,29 @@ impl ActorCritic {
 
     /// The whole policy — actor, critic, log-std and observation normaliser — as tensors.
     pub fn named_tensors(&self, prefix: &str) -> Vec<Tensor> {
+        // Actor, critic, log σ, normaliser: the order checkpoints have always had.
+        let mut all = self.actor_tensors(prefix);
+        let after_actor = 2 * self.actor.num_layers();
+        all.splice(after_actor..after_actor, self.critic.named_tensors(&format!("{prefix}critic.")));
+        all
+    }
+
+    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
+        self.critic.load_tensors(&format!("{prefix}critic."), st)?;
+        self.load_actor_tensors(prefix, st)
+    }
+
+    /// What a deployed policy needs: actor, log σ and observation normaliser (no critic).
+    pub fn actor_tensors(&self, prefix: &str) -> Vec<Tensor> {
         let mut all = self.actor.named_tensors(&format!("{prefix}actor."));
-        all.extend(self.critic.named_tensors(&format!("{prefix}critic.")));
         all.push(Tensor::f32(format!("{prefix}log_std"), vec![self.log_std.len()], &self.log_std));
         all.extend(self.obs_normalizer.named_tensors(&format!("{prefix}obs_normalizer.")));
         all
     }
 
-    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
+    /// Reads `actor_tensors`; the critic is left as it is.
+    pub fn load_actor_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
         self.actor.load_tensors(&format!("{prefix}actor."), st)?;
-        self.critic.load_tensors(&format!("{prefix}critic."), st)?;
         let n = self.log_std.len();
         read_tensor(st, &format!("{prefix}log_std"), &[n], &mut self.log_std)?;
         self.obs_normalizer.load_tensors(&format!("{prefix}obs_normalizer."), st)

@@ -420,6 +420,33 @@ pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, ExperimentCo
     let (num_obs, num_actions) = (dim("policy.obs_normalizer.mean")?, dim("policy.log_std")?);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut policy = crate::ppo::ActorCritic::new(&cfg.ppo, num_obs, num_actions, &mut rng);
-    policy.load_tensors("policy.", &st).map_err(err)?;
+    if meta.get("format").map(String::as_str) == Some(POLICY_FORMAT) {
+        policy.load_actor_tensors("policy.", &st).map_err(err)?;
+    } else {
+        policy.load_tensors("policy.", &st).map_err(err)?;
+    }
     Ok((policy, cfg))
+}
+
+/// The `format` of a weights-only policy file (`save_policy`).
+pub const POLICY_FORMAT: &str = "imfloco policy 1";
+
+/// Writes the deployable part of a checkpoint — actor, log σ, observation normaliser, the
+/// training config and the checkpoint's counters (`iteration`, `env_steps`, `wall_s`) — as a
+/// safetensors file (atomically), without critic, discriminator or optimiser state.
+/// `load_policy` reads it like a checkpoint; `Trainer::resume` does not.
+pub fn save_policy(checkpoint: &Path, out: &Path) -> Result<(), String> {
+    let err = |e: String| format!("{}: {e}", checkpoint.display());
+    let (policy, cfg) = load_policy(checkpoint)?;
+    let bytes = std::fs::read(checkpoint).map_err(|e| err(e.to_string()))?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
+    let old = header.metadata().clone().unwrap_or_default();
+    let mut meta: HashMap<String, String> = ["iteration", "env_steps", "wall_s"]
+        .iter()
+        .filter_map(|k| Some((k.to_string(), old.get(*k)?.clone())))
+        .collect();
+    meta.insert("format".into(), POLICY_FORMAT.into());
+    meta.insert("config".into(), cfg.to_toml());
+    let bytes = write_tensors(&policy.actor_tensors("policy."), Some(meta))?;
+    sim::write_atomic(out, bytes)
 }

@@ -128,3 +128,26 @@ fn onnx_export_matches_the_policy() {
     }
     let _ = std::fs::remove_file(path);
 }
+
+#[test]
+fn a_weights_only_policy_acts_as_its_checkpoint_and_cannot_be_resumed() {
+    let cfg = tiny("hand_crafted_flat");
+    let mut t = Trainer::new(cfg.clone()).unwrap();
+    t.iteration();
+    let (ckpt, policy) = (temp("full"), temp("policy"));
+    t.save_checkpoint(&ckpt).unwrap();
+    learn::runner::save_policy(&ckpt, &policy).unwrap();
+    let (mut from_ckpt, _) = load_policy(&ckpt).unwrap();
+    let (mut from_policy, policy_cfg) = load_policy(&policy).unwrap();
+    assert_eq!(policy_cfg, cfg);
+    let obs = task::VecEnv::observations(&t.env).to_vec();
+    let n = task::VecEnv::num_envs(&t.env);
+    assert_eq!(from_ckpt.act_inference(&obs, n), from_policy.act_inference(&obs, n));
+    // Weights only: no critic, no optimiser state, smaller than the checkpoint.
+    let bytes = std::fs::read(&policy).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    assert!(st.names().iter().all(|n| !n.contains("critic") && !n.contains("adam")), "{:?}", st.names());
+    assert!(bytes.len() * 3 < std::fs::metadata(&ckpt).unwrap().len() as usize);
+    assert!(Trainer::resume(cfg, &policy).is_err());
+    let _ = (std::fs::remove_file(ckpt), std::fs::remove_file(policy));
+}

@@ -1,0 +1,216 @@
+//! Evaluation runs: the paper's protocol (`learn::eval`) on a checkpoint or a shipped policy,
+//! written as `eval.json`, `eval.md` and plots; a run's figures averaged over its last
+//! checkpoints; the actor exported as ONNX or as a weights-only policy file.
+
+use crate::plot::{Series, panels};
+use crate::run::checkpoints;
+use anyhow::{Context, Result, bail};
+use learn::eval::{EvalConfig, SpeedResult, average_results, evaluate};
+use learn::report::{PolicyResults, power_table, table};
+use learn::runner::load_policy;
+use serde::{Deserialize, Serialize};
+use sim::TerrainKind;
+use std::path::{Path, PathBuf};
+
+/// What `eval` writes as JSON.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalRecord {
+    pub checkpoint: PathBuf,
+    pub terrain: TerrainKind,
+    pub protocol: EvalConfig,
+    pub joints: Vec<String>,
+    pub results: Vec<SpeedResult>,
+    /// Training budget of the checkpoint: environment steps and wall seconds.
+    pub train_env_steps: u64,
+    pub train_wall_s: f64,
+    /// The checkpoints whose evaluations `results` averages (empty: `checkpoint` alone).
+    #[serde(default)]
+    pub averaged_checkpoints: Vec<PathBuf>,
+    /// The machine that evaluated it (`crate::machine`), where recorded.
+    #[serde(default)]
+    pub machine: String,
+}
+
+/// Writes the actor of `checkpoint` with its observation normaliser as ONNX (atomically);
+/// returns the actor's layer sizes.
+pub fn export_onnx(checkpoint: &Path, out: &Path) -> Result<Vec<usize>> {
+    let (policy, cfg) = load_policy(checkpoint).map_err(anyhow::Error::msg)?;
+    let metadata = task::deployment::deployment_metadata(&cfg.task).map_err(anyhow::Error::msg)?;
+    let bytes = learn::onnx::export_actor(&policy, &metadata);
+    sim::write_atomic(out, bytes).map_err(anyhow::Error::msg)?;
+    Ok(policy.actor.sizes.clone())
+}
+
+fn checkpoint_meta(path: &Path) -> (u64, f64) {
+    let read = || -> Option<(u64, f64)> {
+        let bytes = std::fs::read(path).ok()?;
+        let (_, h) = safetensors::SafeTensors::read_metadata(&bytes).ok()?;
+        let m = h.metadata().clone()?;
+        Some((m.get("env_steps")?.parse().ok()?, m.get("wall_s")?.parse().ok()?))
+    };
+    read().unwrap_or((0, f64::NAN))
+}
+
+/// Evaluates one checkpoint or policy file with `protocol` (on `terrain`, default the one it
+/// trained on); writes nothing.
+pub fn evaluate_policy(
+    checkpoint: &Path,
+    terrain: Option<TerrainKind>,
+    protocol: &EvalConfig,
+) -> Result<EvalRecord> {
+    let (mut policy, cfg) = load_policy(checkpoint).map_err(anyhow::Error::msg)?;
+    let mut task = cfg.task.clone();
+    if let Some(t) = terrain {
+        task.terrain.kind = t;
+    }
+    let results = evaluate(&mut policy, &task, protocol).map_err(anyhow::Error::msg)?;
+    let robot = sim::Robot::load(&task.robot.model, &sim::RobotOptions::default())?;
+    let joints = robot.actuators.iter().map(|&j| robot.joints[j].name.clone()).collect();
+    let (train_env_steps, train_wall_s) = checkpoint_meta(checkpoint);
+    Ok(EvalRecord {
+        checkpoint: checkpoint.to_path_buf(),
+        terrain: task.terrain.kind,
+        protocol: protocol.clone(),
+        joints,
+        results,
+        train_env_steps,
+        train_wall_s,
+        averaged_checkpoints: Vec::new(),
+        machine: crate::machine(),
+    })
+}
+
+/// Evaluates one checkpoint and writes `eval.json`, `eval.md` and plots into `out`.
+pub fn eval_checkpoint(
+    checkpoint: &Path,
+    terrain: Option<TerrainKind>,
+    protocol: &EvalConfig,
+    out: &Path,
+) -> Result<EvalRecord> {
+    let record = evaluate_policy(checkpoint, terrain, protocol)?;
+    write_record(&record, out)?;
+    Ok(record)
+}
+
+/// Evaluates the last `protocol.last_checkpoints` checkpoints of the run in `dir` (each into
+/// `dir/eval/<checkpoint>/`) and writes their mean into `dir/eval/eval.json` and `eval.md`.
+pub fn eval_run(dir: &Path, protocol: &EvalConfig) -> Result<EvalRecord> {
+    let all = checkpoints(dir);
+    let k = protocol.last_checkpoints.max(1).min(all.len());
+    if k == 0 {
+        bail!("{}: no checkpoint to evaluate", dir.join("checkpoints").display());
+    }
+    let mut records = Vec::new();
+    for ckpt in &all[all.len() - k..] {
+        let stem = ckpt.file_stem().and_then(|s| s.to_str()).unwrap_or("checkpoint");
+        records.push(eval_checkpoint(ckpt, None, protocol, &dir.join("eval").join(stem))?);
+    }
+    let evals: Vec<Vec<SpeedResult>> = records.iter().map(|r| r.results.clone()).collect();
+    let last = records.pop().with_context(|| format!("{}: no checkpoint evaluated", dir.display()))?;
+    let record = EvalRecord {
+        results: average_results(&evals),
+        averaged_checkpoints: all[all.len() - k..].to_vec(),
+        ..last
+    };
+    write_record(&record, &dir.join("eval"))?;
+    Ok(record)
+}
+
+/// `eval.json`, `eval.md` and the plots of one record into `out`.
+fn write_record(record: &EvalRecord, out: &Path) -> Result<()> {
+    let protocol = &record.protocol;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    write_atomic(&out.join("eval.json"), &serde_json::to_string_pretty(record)?)?;
+    let name = record.checkpoint.display().to_string();
+    let policies = [PolicyResults { name: name.clone(), seeds: vec![record.results.clone()] }];
+    let averaged = if record.averaged_checkpoints.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " Figures are the mean over the run's last {} checkpoints: {}.",
+            record.averaged_checkpoints.len(),
+            record
+                .averaged_checkpoints
+                .iter()
+                .map(|p| format!("`{}`", p.display()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
+    let md = format!(
+        "# Evaluation of {name}\n\n{:?} ground, {} worlds, settle {} s, measure {} s, seed {}.{averaged}\n\n{}\n{}",
+        record.terrain,
+        protocol.worlds,
+        protocol.settle_s,
+        protocol.measure_s,
+        protocol.seed,
+        table(&protocol.speeds, &policies),
+        power_table(&protocol.speeds, &policies, &record.joints)
+    );
+    write_atomic(&out.join("eval.md"), &md)?;
+    plots(out, &[("policy".to_string(), record.results.clone())])
+}
+
+fn write_atomic(path: &Path, text: &str) -> Result<()> {
+    sim::write_atomic(path, text).map_err(anyhow::Error::msg)
+}
+
+/// Power over time (the paper's Fig. 4), CoT per speed, and ξ per foot over a gait cycle.
+pub(crate) fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)]) -> Result<()> {
+    let dt = 0.02;
+    let pick = |rs: &[SpeedResult]| rs.iter().position(|r| (r.speed - 1.5).abs() < 1e-9).unwrap_or(0);
+    let power: Vec<Series> = policies
+        .iter()
+        .map(|(n, rs)| Series {
+            name: format!("{n} @ {} m/s", rs[pick(rs)].speed),
+            points: rs[pick(rs)].power_trace.iter().enumerate().map(|(k, p)| (k as f64 * dt, *p)).collect(),
+            ..Default::default()
+        })
+        .collect();
+    panels(
+        &out.join("power_over_time.png"),
+        "mechanical power Σ|τ q̇|, mean over worlds",
+        "time [s]",
+        &[("power [W]", power)],
+    )?;
+    let cot: Vec<Series> = policies
+        .iter()
+        .map(|(n, rs)| Series {
+            name: n.clone(),
+            points: rs.iter().map(|r| (r.speed, r.cost_of_transport)).collect(),
+            ..Default::default()
+        })
+        .collect();
+    panels(&out.join("cot_per_speed.png"), "Cost of Transport", "commanded speed [m/s]", &[("CoT", cot)])?;
+    let window = (1.0 / dt) as usize;
+    let labels = ["FL", "FR", "RL", "RR"];
+    let titles: Vec<String> = policies.iter().map(|(name, _)| format!("ξ, {name}")).collect();
+    let xi_panels: Vec<(&str, Vec<Series>)> = policies
+        .iter()
+        .zip(&titles)
+        .map(|((_, rs), title)| {
+            let r = &rs[pick(rs)];
+            let feet = r.xi_trace.first().map_or(0, |x| x.len());
+            let series = (0..feet)
+                .map(|k| Series {
+                    name: labels.get(k).map_or(format!("foot {k}"), |s| s.to_string()),
+                    points: r
+                        .xi_trace
+                        .iter()
+                        .take(window)
+                        .enumerate()
+                        .map(|(t, x)| (t as f64 * dt, x[k]))
+                        .collect(),
+                    ..Default::default()
+                })
+                .collect();
+            (title.as_str(), series)
+        })
+        .collect();
+    panels(
+        &out.join("xi_gait.png"),
+        "ξ per foot over one second, world 0, 1.5 m/s command",
+        "time [s]",
+        &xi_panels,
+    )
+}

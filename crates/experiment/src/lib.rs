@@ -1,0 +1,28 @@
+//! imfloco's experiment API — what the command line and the Python package both call:
+//! - [`run`]: a training run's folder, checkpoints and resume;
+//! - [`evaluation`]: the paper's evaluation protocol on checkpoints and shipped policies;
+//! - [`study`]: the paper's study (structures × terrains × seeds) as a plan of independent
+//!   jobs, each runnable on any machine, and the report joined from whatever runs finished.
+
+pub mod evaluation;
+pub mod plot;
+pub mod run;
+pub mod study;
+
+/// The CPU's model name from `/proc/cpuinfo`.
+pub fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// This machine in a few words: cores and CPU.
+pub fn machine() -> String {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!("{cores} cores, {}", cpu_name())
+}

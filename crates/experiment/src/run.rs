@@ -1,0 +1,240 @@
+//! A training run's folder: `config.toml`, `log.jsonl` (one row per PPO iteration),
+//! `training.png`, and `checkpoints/iter_NNNNNN.safetensors` written atomically every
+//! `train.save_interval` iterations; resume from the newest (or newest sound) checkpoint.
+
+use crate::plot::{Series, panels};
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use learn::runner::{ExperimentConfig, IterationLog, Trainer};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// `steps` environment control steps (worlds × steps per env) as whole PPO iterations of `cfg`,
+/// at least one.
+pub fn iterations_for_steps(cfg: &ExperimentConfig, steps: u64) -> usize {
+    let per_iteration = (cfg.task.env.num_worlds * cfg.ppo.steps_per_env) as u64;
+    steps.div_ceil(per_iteration.max(1)).max(1) as usize
+}
+
+/// The checkpoints in `dir/checkpoints`, oldest first (by iteration number).
+pub fn checkpoints(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir.join("checkpoints")) else {
+        return Vec::new();
+    };
+    let mut found: Vec<(usize, PathBuf)> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+        .filter_map(|p| {
+            let n: usize = p.file_stem()?.to_str()?.strip_prefix("iter_")?.parse().ok()?;
+            Some((n, p))
+        })
+        .collect();
+    found.sort();
+    found.into_iter().map(|(_, p)| p).collect()
+}
+
+/// The newest checkpoint in `dir/checkpoints`, by iteration number.
+pub fn latest_checkpoint(dir: &Path) -> Option<PathBuf> {
+    checkpoints(dir).pop()
+}
+
+/// Whether `train` continues a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Resume {
+    No,
+    Yes { allow_config_change: bool, from_last_good: bool },
+}
+
+/// The checkpoint to resume from: the newest if it is sound, else (when allowed) the newest
+/// sound one; an error names the damaged file and the newest good one.
+fn resume_point(out: &Path, newest: PathBuf, from_last_good: bool) -> Result<PathBuf> {
+    let Err(e) = learn::runner::check_checkpoint(&newest) else { return Ok(newest) };
+    let all = checkpoints(out);
+    let good =
+        all.iter().rev().filter(|c| **c != newest).find(|c| learn::runner::check_checkpoint(c).is_ok());
+    match (good, from_last_good) {
+        (Some(g), true) => {
+            eprintln!("{e}\nresuming from the newest sound checkpoint, {}", g.display());
+            Ok(g.clone())
+        }
+        (Some(g), false) => {
+            bail!(
+                "{e}\nthe newest sound checkpoint is {}: --resume --resume-from-last-good continues from it",
+                g.display()
+            )
+        }
+        (None, _) => bail!("{e}\nno sound checkpoint in {}", out.join("checkpoints").display()),
+    }
+}
+
+/// Every leaf of a TOML document as `section.key = value`, sorted.
+fn flat_toml(text: &str) -> std::collections::BTreeMap<String, String> {
+    fn walk(prefix: &str, v: &toml::Value, out: &mut std::collections::BTreeMap<String, String>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, v) in t {
+                    let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                    walk(&key, v, out);
+                }
+            }
+            other => {
+                out.insert(prefix.to_string(), other.to_string());
+            }
+        }
+    }
+    let mut out = std::collections::BTreeMap::new();
+    if let Ok(v) = text.parse::<toml::Value>() {
+        walk("", &v, &mut out);
+    }
+    out
+}
+
+/// The keys whose values differ between two configs, except the budget (`train.iterations`),
+/// which a resume may extend.
+fn config_changes(old: &str, new: &str) -> Vec<String> {
+    let (a, b) = (flat_toml(old), flat_toml(new));
+    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    keys.into_iter()
+        .filter(|k| k.as_str() != "train.iterations" && a.get(*k) != b.get(*k))
+        .map(|k| {
+            let show = |v: Option<&String>| v.cloned().unwrap_or_else(|| "(unset)".into());
+            format!("{k}: {} → {}", show(a.get(k)), show(b.get(k)))
+        })
+        .collect()
+}
+
+/// Keeps the log rows up to `iteration` (a resumed run continues from its checkpoint, so rows
+/// written after it would otherwise repeat); atomic.
+fn truncate_log(path: &Path, iteration: usize) -> Result<()> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
+    let kept: String = text
+        .lines()
+        .filter(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .and_then(|v| v["iteration"].as_u64())
+                .is_some_and(|i| i as usize <= iteration)
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    sim::write_atomic(path, kept).map_err(anyhow::Error::msg)
+}
+
+/// Trains into `out`; returns the final checkpoint's path.
+pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) -> Result<PathBuf> {
+    std::fs::create_dir_all(out.join("checkpoints"))
+        .with_context(|| format!("cannot create {}", out.display()))?;
+    let total = cfg.train.iterations;
+    let config_path = out.join("config.toml");
+    let log_path = out.join("log.jsonl");
+    let mut changes = Vec::new();
+    let mut trainer = match (resume, latest_checkpoint(out)) {
+        (Resume::Yes { allow_config_change, from_last_good }, Some(newest)) => {
+            let ckpt = resume_point(out, newest, from_last_good)?;
+            if let Ok(old) = std::fs::read_to_string(&config_path) {
+                changes = config_changes(&old, &cfg.to_toml());
+                if !changes.is_empty() && !allow_config_change {
+                    bail!(
+                        "{}: the config differs from the run's {}:\n  {}\n(--resume --allow-config-change continues anyway and logs the change)",
+                        out.display(),
+                        config_path.display(),
+                        changes.join("\n  ")
+                    );
+                }
+            }
+            eprintln!("resuming from {}", ckpt.display());
+            let t = Trainer::resume(cfg.clone(), &ckpt).map_err(anyhow::Error::msg)?;
+            truncate_log(&log_path, t.iteration)?;
+            t
+        }
+        (Resume::Yes { .. }, None) => {
+            bail!("--resume: no checkpoint in {}", out.join("checkpoints").display())
+        }
+        (Resume::No, Some(_)) => {
+            bail!("{} already holds checkpoints: pass --resume, or choose another --out", out.display())
+        }
+        (Resume::No, None) => Trainer::new(cfg.clone()).map_err(anyhow::Error::msg)?,
+    };
+    std::fs::write(&config_path, cfg.to_toml()).context("cannot write config.toml")?;
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .with_context(|| format!("cannot open {}", log_path.display()))?;
+    if !changes.is_empty() {
+        let event = serde_json::json!({"event": "config_change", "at_iteration": trainer.iteration, "changes": changes});
+        writeln!(log, "{event}")?;
+    }
+    let bar = if progress { ProgressBar::new(total as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} it  {per_sec}  ETA {eta}  {msg}")
+            .expect("a valid template"),
+    );
+    bar.set_position(trainer.iteration as u64);
+    let mut last_ckpt = latest_checkpoint(out).unwrap_or_default();
+    while trainer.iteration < total {
+        let row = trainer.iteration();
+        writeln!(log, "{}", serde_json::to_string(&row)?)?;
+        bar.set_message(summary(&row));
+        bar.inc(1);
+        if trainer.iteration % cfg.train.save_interval == 0 || trainer.iteration == total {
+            last_ckpt = out.join("checkpoints").join(format!("iter_{:06}.safetensors", trainer.iteration));
+            trainer.save_checkpoint(&last_ckpt).map_err(anyhow::Error::msg)?;
+            log.flush()?;
+            plot_curves(&log_path, &out.join("training.png"))?;
+        }
+    }
+    bar.finish();
+    Ok(last_ckpt)
+}
+
+fn summary(r: &IterationLog) -> String {
+    let track = r
+        .episode_terms
+        .get("tracking_lin_vel")
+        .or(r.episode_terms.get("task_lin_vel"))
+        .copied()
+        .unwrap_or(f64::NAN);
+    format!(
+        "reward/step {:.4}  tracking/ep {:.3}  len {:.0}  kl {:.4}  {:.0} steps/s",
+        r.mean_reward, track, r.mean_episode_length, r.ppo.kl, r.steps_per_s
+    )
+}
+
+/// The training curves from the log: rewards, episode length, CoT and ξ against env steps.
+pub fn plot_curves(log: &Path, png: &Path) -> Result<()> {
+    let text = std::fs::read_to_string(log)?;
+    let rows: Vec<serde_json::Value> = text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
+    let get = |r: &serde_json::Value, path: &[&str]| -> f64 {
+        let mut v = r;
+        for p in path {
+            v = &v[*p];
+        }
+        v.as_f64().unwrap_or(f64::NAN)
+    };
+    let series = |name: &str, path: &[&str]| Series {
+        name: name.into(),
+        points: rows.iter().map(|r| (get(r, &["env_steps"]), get(r, path))).collect(),
+        ..Default::default()
+    };
+    let mut terms: Vec<String> = rows
+        .last()
+        .and_then(|r| r["step_terms"].as_object().map(|o| o.keys().cloned().collect()))
+        .unwrap_or_default();
+    terms.retain(|t| t.contains("vel") && (t.starts_with("tracking") || t.starts_with("task")) || t == "imf");
+    let term_series: Vec<Series> = terms.iter().map(|t| series(t, &["step_terms", t])).collect();
+    panels(
+        png,
+        "training",
+        "environment steps",
+        &[
+            (
+                "reward per step",
+                vec![series("total", &["mean_reward"]), series("style", &["mean_style_reward"])],
+            ),
+            ("reward term per step", term_series),
+            ("episode length [steps]", vec![series("length", &["mean_episode_length"])]),
+            ("CoT / ξ", vec![series("CoT", &["cost_of_transport"]), series("mean ξ", &["mean_xi"])]),
+        ],
+    )
+}

@@ -1,0 +1,570 @@
+//! The paper's study — reward structures × terrains × seeds — as a plan of independent jobs
+//! (one JSON line each, runnable on any machine with `imfloco job`), and its report joined from
+//! whatever finished runs a results folder holds.
+//!
+//! A job's run folder is `<out>/<terrain>/<structure>/seed_<k>/`; a finished job leaves
+//! `eval/eval.json` there (the mean over its last checkpoints, `evaluation::eval_run`) and
+//! `policy.safetensors` (its final actor, weights only). Local `reproduce`, a Ray driver, a
+//! SLURM array or GNU parallel all run the same plan lines, so they cannot drift.
+
+use crate::evaluation::{EvalRecord, eval_run, evaluate_policy, plots};
+use crate::plot::{Series, panels};
+use crate::run::{Resume, iterations_for_steps, latest_checkpoint, train};
+use anyhow::{Context, Result, bail};
+use learn::eval::{EvalConfig, SpeedResult};
+use learn::report::{Column, PolicyResults, change, power_table, table};
+use learn::runner::ExperimentConfig;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// One training-and-evaluation run of the study: everything another machine needs to run it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Job {
+    /// Reward structure id: the config's name without terrain, e.g. `hand_crafted_imf`.
+    pub structure: String,
+    /// `flat` or `rough`.
+    pub terrain: String,
+    pub seed: u64,
+    /// Training budget, environment control steps (converted to whole PPO iterations).
+    pub budget: u64,
+    /// The experiment config, `configs/<structure>_<terrain>.toml`.
+    pub config: PathBuf,
+    /// FNV-1a 64 of the effective config (seed, worlds and iterations applied) as TOML: a job
+    /// refuses to run where the config file no longer gives this config.
+    pub config_hash: String,
+    /// Worlds in training, where the plan overrides the config's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worlds: Option<usize>,
+    /// Worlds of the evaluation protocol, and how many last checkpoints it averages.
+    pub eval_worlds: usize,
+    pub last_checkpoints: usize,
+    /// The run folder: `<out>/<terrain>/<structure>/seed_<k>`.
+    pub run_dir: PathBuf,
+    /// Cores the job uses (its rayon threads).
+    pub cores: usize,
+    /// The exact command that runs the job (`imfloco job …`), resuming where it stopped.
+    pub command: String,
+}
+
+/// What a study is: its matrix and the settings every job shares.
+#[derive(Debug, Clone)]
+pub struct StudySpec {
+    pub terrains: Vec<String>,
+    pub structures: Vec<String>,
+    /// Seeds 1..=seeds.
+    pub seeds: u64,
+    pub budget: u64,
+    pub worlds: Option<usize>,
+    pub eval_worlds: usize,
+    pub last_checkpoints: usize,
+    /// Folder of the configs (`<structure>_<terrain>.toml`) and of the results.
+    pub configs: PathBuf,
+    pub out: PathBuf,
+    pub cores: usize,
+}
+
+/// The display name of a structure id, as the paper's Table II writes it.
+pub fn pretty(structure: &str) -> String {
+    match structure {
+        "amp" => "AMP w/o IMF".into(),
+        "amp_imf" => "AMP w/ IMF".into(),
+        "hand_crafted" => "Hand-crafted w/o IMF".into(),
+        "hand_crafted_imf" => "Hand-crafted w/ IMF".into(),
+        "amp_imf_arm0" => "AMP w/ IMF (armature-free H)".into(),
+        "hand_crafted_imf_arm0" => "Hand-crafted w/ IMF (armature-free H)".into(),
+        other => other.into(),
+    }
+}
+
+/// The baseline an IMF structure is compared with: `X_imf…` against `X`.
+pub fn baseline_of(structure: &str) -> Option<&str> {
+    structure.split_once("_imf").map(|(base, _)| base)
+}
+
+/// The effective config of a job: its config file with seed, worlds and budget applied.
+pub fn job_config(job: &Job) -> Result<ExperimentConfig> {
+    let mut cfg = ExperimentConfig::from_file(&job.config).map_err(anyhow::Error::msg)?;
+    cfg.train.seed = job.seed;
+    cfg.task.env.seed = job.seed;
+    if let Some(w) = job.worlds {
+        cfg.task.env.num_worlds = w;
+    }
+    cfg.train.iterations = iterations_for_steps(&cfg, job.budget);
+    cfg.train.save_interval = cfg.train.save_interval.min(cfg.train.iterations);
+    cfg.validate().map_err(|e| anyhow::anyhow!("{}: {e}", job.config.display()))?;
+    Ok(cfg)
+}
+
+/// The hash a job carries of its effective config.
+pub fn config_hash(cfg: &ExperimentConfig) -> String {
+    task::deployment::fnv1a64_hex(cfg.to_toml().as_bytes())
+}
+
+/// A word for a shell: left bare where it is safe, else single-quoted.
+fn shell_word(s: &str) -> String {
+    if !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "/._-,=:+".contains(c)) {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', r"'\''"))
+    }
+}
+
+/// The `imfloco job` command line that runs `job`.
+pub fn job_command(job: &Job) -> String {
+    let mut words: Vec<String> = vec![
+        "imfloco".into(),
+        "job".into(),
+        "--structure".into(),
+        job.structure.clone(),
+        "--terrain".into(),
+        job.terrain.clone(),
+        "--seed".into(),
+        job.seed.to_string(),
+        "--budget".into(),
+        job.budget.to_string(),
+        "--config".into(),
+        job.config.display().to_string(),
+        "--config-hash".into(),
+        job.config_hash.clone(),
+    ];
+    if let Some(w) = job.worlds {
+        words.extend(["--worlds".into(), w.to_string()]);
+    }
+    words.extend([
+        "--eval-worlds".into(),
+        job.eval_worlds.to_string(),
+        "--last-checkpoints".into(),
+        job.last_checkpoints.to_string(),
+        "--threads".into(),
+        job.cores.to_string(),
+        "--run-dir".into(),
+        job.run_dir.display().to_string(),
+    ]);
+    words.iter().map(|w| shell_word(w)).collect::<Vec<_>>().join(" ")
+}
+
+impl Job {
+    /// The evaluation protocol of the job: the paper's, with its worlds and checkpoints.
+    pub fn protocol(&self) -> EvalConfig {
+        EvalConfig { worlds: self.eval_worlds, last_checkpoints: self.last_checkpoints, ..Default::default() }
+    }
+
+    fn eval_path(&self) -> PathBuf {
+        self.run_dir.join("eval").join("eval.json")
+    }
+}
+
+/// The study's jobs, seed-major (seed 1 of every structure, then seed 2, …) per terrain, so a
+/// study cut off early has complete pairs.
+pub fn plan(spec: &StudySpec) -> Result<Vec<Job>> {
+    if spec.structures.is_empty() {
+        bail!("no structures given");
+    }
+    let mut jobs = Vec::new();
+    for terrain in &spec.terrains {
+        for seed in 1..=spec.seeds {
+            for structure in &spec.structures {
+                let mut job = Job {
+                    structure: structure.clone(),
+                    terrain: terrain.clone(),
+                    seed,
+                    budget: spec.budget,
+                    config: spec.configs.join(format!("{structure}_{terrain}.toml")),
+                    config_hash: String::new(),
+                    worlds: spec.worlds,
+                    eval_worlds: spec.eval_worlds,
+                    last_checkpoints: spec.last_checkpoints,
+                    run_dir: spec.out.join(terrain).join(structure).join(format!("seed_{seed}")),
+                    cores: spec.cores,
+                    command: String::new(),
+                };
+                job.config_hash = config_hash(&job_config(&job)?);
+                job.command = job_command(&job);
+                jobs.push(job);
+            }
+        }
+    }
+    Ok(jobs)
+}
+
+/// The plan as JSON lines, one job each.
+pub fn plan_jsonl(jobs: &[Job]) -> Result<String> {
+    jobs.iter().map(|j| Ok(serde_json::to_string(j)? + "\n")).collect()
+}
+
+/// Reads a plan written by `plan_jsonl`; an error names the file and line.
+pub fn read_plan(path: &Path) -> Result<Vec<Job>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l).with_context(|| format!("{} line {}: not a job", path.display(), i + 1))
+        })
+        .collect()
+}
+
+/// Runs one job: nothing where its evaluation is there; else trains (resuming from the run's
+/// newest checkpoint), writes its final actor as `policy.safetensors` and evaluates its last
+/// checkpoints. Refuses where the config file no longer gives the job's config.
+pub fn run_job(job: &Job, progress: bool) -> Result<EvalRecord> {
+    if let Some(record) = finished(job)? {
+        return Ok(record);
+    }
+    let cfg = job_config(job)?;
+    let hash = config_hash(&cfg);
+    if hash != job.config_hash {
+        bail!(
+            "{}: the config is not the one the job was planned with (config hash {hash}, the job's {}); plan again",
+            job.config.display(),
+            job.config_hash
+        );
+    }
+    eprintln!(
+        "training {} on {} ground, seed {}: {} iterations",
+        job.structure, job.terrain, job.seed, cfg.train.iterations
+    );
+    let resume = if latest_checkpoint(&job.run_dir).is_some() {
+        Resume::Yes { allow_config_change: false, from_last_good: false }
+    } else {
+        Resume::No
+    };
+    let ckpt = train(cfg, &job.run_dir, resume, progress)?;
+    learn::runner::save_policy(&ckpt, &job.run_dir.join("policy.safetensors")).map_err(anyhow::Error::msg)?;
+    eval_run(&job.run_dir, &job.protocol())
+}
+
+/// The job's evaluation, if it finished.
+pub fn finished(job: &Job) -> Result<Option<EvalRecord>> {
+    read_record(&job.eval_path())
+}
+
+fn read_record(path: &Path) -> Result<Option<EvalRecord>> {
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .with_context(|| format!("{}: not an evaluation record", path.display()))
+}
+
+/// One finished run found in a results folder.
+#[derive(Debug, Clone)]
+pub struct FinishedRun {
+    pub terrain: String,
+    pub structure: String,
+    pub seed: u64,
+    pub dir: PathBuf,
+    pub record: EvalRecord,
+}
+
+/// Every finished run under `results` (`<terrain>/<structure>/seed_<k>/eval/eval.json`),
+/// sorted by terrain, structure and seed.
+pub fn finished_runs(results: &Path) -> Result<Vec<FinishedRun>> {
+    let mut runs = Vec::new();
+    let dirs = |p: &Path| -> Vec<(String, PathBuf)> {
+        let Ok(rd) = std::fs::read_dir(p) else { return Vec::new() };
+        let mut v: Vec<(String, PathBuf)> = rd
+            .filter_map(|e| e.ok())
+            .filter(|e| e.path().is_dir())
+            .filter_map(|e| Some((e.file_name().to_str()?.to_string(), e.path())))
+            .collect();
+        v.sort();
+        v
+    };
+    for (terrain, t) in dirs(results) {
+        for (structure, s) in dirs(&t) {
+            for (name, dir) in dirs(&s) {
+                let Some(seed) = name.strip_prefix("seed_").and_then(|k| k.parse().ok()) else { continue };
+                if let Some(record) = read_record(&dir.join("eval").join("eval.json"))? {
+                    runs.push(FinishedRun {
+                        terrain: terrain.clone(),
+                        structure: structure.clone(),
+                        seed,
+                        dir,
+                        record,
+                    });
+                }
+            }
+        }
+    }
+    runs.sort_by(|a, b| (&a.terrain, &a.structure, a.seed).cmp(&(&b.terrain, &b.structure, b.seed)));
+    Ok(runs)
+}
+
+/// Structure ids in the order reports list them: the paper's first, others after, by name.
+fn structure_order(ids: &mut Vec<String>) {
+    const KNOWN: [&str; 6] =
+        ["hand_crafted", "hand_crafted_imf", "hand_crafted_imf_arm0", "amp", "amp_imf", "amp_imf_arm0"];
+    let rank = |s: &str| KNOWN.iter().position(|k| *k == s).unwrap_or(KNOWN.len());
+    ids.sort_by(|a, b| (rank(a), a).cmp(&(rank(b), b)));
+    ids.dedup();
+}
+
+/// The study's report, joined from finished runs.
+#[derive(Debug, Clone)]
+pub struct StudyReport {
+    /// `report.md`: per terrain, the Table II-shaped table (mean ± sd over seeds), every
+    /// IMF-vs-baseline change with its bootstrap CI and probability of improvement, power and
+    /// per-joint torques, mean ξ per foot. Depends only on the runs' evaluations.
+    pub markdown: String,
+    /// `runs.md`: every finished run with its steps, wall time and machine.
+    pub runs: String,
+    /// Jobs of the plan that have not finished, as "structure, terrain, seed k (state)".
+    pub missing: Vec<String>,
+}
+
+/// Builds the report from the finished runs under `results`; with a plan, only its jobs count
+/// and the missing ones are listed. Plots go to `results/<terrain>/`.
+pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Result<StudyReport> {
+    let mut runs = finished_runs(results)?;
+    let mut missing = Vec::new();
+    if let Some(jobs) = plan {
+        runs.retain(|r| {
+            jobs.iter().any(|j| j.terrain == r.terrain && j.structure == r.structure && j.seed == r.seed)
+        });
+        for j in jobs {
+            if !runs.iter().any(|r| r.terrain == j.terrain && r.structure == j.structure && r.seed == j.seed)
+            {
+                let state = latest_checkpoint(&j.run_dir)
+                    .and_then(|c| c.file_stem()?.to_str().map(str::to_string))
+                    .map_or("not started".to_string(), |c| format!("stopped at {c}"));
+                missing.push(format!("{}, {}, seed {} ({state})", j.structure, j.terrain, j.seed));
+            }
+        }
+    }
+    let mut terrains: Vec<String> = runs.iter().map(|r| r.terrain.clone()).collect();
+    terrains.dedup();
+    let mut md = String::from("# The study\n");
+    let mut runs_md = String::from(
+        "# The study's runs\n\n| terrain | structure | seed | env steps | wall [s] | machine |\n|---|---|---|---|---|---|\n",
+    );
+    for terrain in &terrains {
+        let here: Vec<&FinishedRun> = runs.iter().filter(|r| &r.terrain == terrain).collect();
+        let mut ids: Vec<String> = match plan {
+            Some(jobs) => {
+                jobs.iter().filter(|j| &j.terrain == terrain).map(|j| j.structure.clone()).collect()
+            }
+            None => here.iter().map(|r| r.structure.clone()).collect(),
+        };
+        if plan.is_none() {
+            structure_order(&mut ids);
+        } else {
+            let mut seen = std::collections::HashSet::new();
+            ids.retain(|s| seen.insert(s.clone()));
+        }
+        let by_structure: BTreeMap<&str, Vec<&FinishedRun>> = ids
+            .iter()
+            .map(|s| (s.as_str(), here.iter().copied().filter(|r| &r.structure == s).collect()))
+            .collect();
+        md += &terrain_section(terrain, &ids, &by_structure, include_flagged, &results.join(terrain))?;
+        for s in &ids {
+            for r in &by_structure[s.as_str()] {
+                runs_md += &format!(
+                    "| {terrain} | {} | {} | {} | {:.0} | {} |\n",
+                    pretty(s),
+                    r.seed,
+                    r.record.train_env_steps,
+                    r.record.train_wall_s,
+                    if r.record.machine.is_empty() { "–" } else { &r.record.machine }
+                );
+            }
+        }
+    }
+    if runs.is_empty() {
+        md += "\nNo finished run yet.\n";
+    }
+    if !missing.is_empty() {
+        md += &format!("\nNot finished ({} of the plan's jobs):\n\n", missing.len());
+        md += &missing.iter().map(|m| format!("- {m}\n")).collect::<String>();
+    }
+    Ok(StudyReport { markdown: md, runs: runs_md, missing })
+}
+
+fn results_of(name: String, runs: &[&FinishedRun]) -> PolicyResults {
+    PolicyResults { name, seeds: runs.iter().map(|r| r.record.results.clone()).collect() }
+}
+
+/// One terrain's part of the report.
+fn terrain_section(
+    terrain: &str,
+    ids: &[String],
+    by_structure: &BTreeMap<&str, Vec<&FinishedRun>>,
+    include_flagged: bool,
+    plot_dir: &Path,
+) -> Result<String> {
+    let present: Vec<&String> = ids.iter().filter(|s| !by_structure[s.as_str()].is_empty()).collect();
+    let Some(first) = present.first().map(|s| &by_structure[s.as_str()][0].record) else {
+        return Ok(String::new());
+    };
+    let protocol = &first.protocol;
+    let speeds = &protocol.speeds;
+    for s in &present {
+        for r in &by_structure[s.as_str()] {
+            if r.record.protocol.speeds != *speeds || r.record.protocol.worlds != protocol.worlds {
+                bail!(
+                    "{}: evaluated with another protocol than {}",
+                    r.dir.display(),
+                    by_structure[present[0].as_str()][0].dir.display()
+                );
+            }
+        }
+    }
+    let all: Vec<PolicyResults> =
+        present.iter().map(|s| results_of(pretty(s), &by_structure[s.as_str()])).collect();
+    let seeds_of =
+        |s: &str| by_structure[s].iter().map(|r| r.seed.to_string()).collect::<Vec<_>>().join(", ");
+    let mut md = format!(
+        "\n## {terrain} ground\n\nEvaluation: {} worlds at {:?} m/s, settle {} s, measure {} s, domain randomisation off; each run's figures are the mean over its last {} checkpoints. Seeds: {}.\n\nCost of Transport (Σ|τ q̇| over m g v with the measured speed) and velocity RMSE (rad/s; v_x in m/s), mean ± sd over seeds:\n\n",
+        protocol.worlds,
+        speeds,
+        protocol.settle_s,
+        protocol.measure_s,
+        protocol.last_checkpoints,
+        present.iter().map(|s| format!("{} {}", pretty(s), seeds_of(s))).collect::<Vec<_>>().join("; ")
+    );
+    md += &table(speeds, &all);
+    for with in &present {
+        let Some(base) = baseline_of(with) else { continue };
+        let Some(b) = by_structure.get(base).filter(|b| !b.is_empty()) else { continue };
+        // Paired by seed: only seeds both runs have.
+        let w = &by_structure[with.as_str()];
+        let common: Vec<u64> = w.iter().map(|r| r.seed).filter(|k| b.iter().any(|r| r.seed == *k)).collect();
+        if common.is_empty() {
+            continue;
+        }
+        let pick = |runs: &[&FinishedRun], name: String| {
+            let kept: Vec<&FinishedRun> =
+                common.iter().filter_map(|k| runs.iter().find(|r| r.seed == *k).copied()).collect();
+            results_of(name, &kept)
+        };
+        md += "\n";
+        md += &change(speeds, &pick(b, pretty(base)), &pick(w, pretty(with)), include_flagged);
+    }
+    md += "\nPower and mean |τ| per joint, means over seeds:\n\n";
+    md += &power_table(speeds, &all, &first.joints);
+    md += &xi_table(speeds, &all);
+    std::fs::create_dir_all(plot_dir).with_context(|| format!("cannot create {}", plot_dir.display()))?;
+    let named: Vec<(String, Vec<SpeedResult>)> =
+        all.iter().map(|p| (p.name.clone(), p.seeds[0].clone())).collect();
+    plots(plot_dir, &named)?;
+    seed_points(&plot_dir.join("seeds_cot.png"), speeds, &all)?;
+    md += &format!(
+        "\nPlots: `{0}/seeds_cot.png` (every seed's CoT per speed), `{0}/power_over_time.png`, `{0}/cot_per_speed.png`, `{0}/xi_gait.png` (first seed of each).\n",
+        plot_dir.display()
+    );
+    Ok(md)
+}
+
+/// Mean ξ per foot (FL, FR, RL, RR) at each speed, mean over seeds.
+fn xi_table(speeds: &[f64], all: &[PolicyResults]) -> String {
+    let mut s = String::from(
+        "\nMean ξ per foot over worlds and measured steps (FL / FR / RL / RR), mean over seeds:\n\n| policy | ",
+    );
+    s += &speeds.iter().map(|v| format!("{v} m/s")).collect::<Vec<_>>().join(" | ");
+    s += &format!(" |\n|---|{}\n", "---|".repeat(speeds.len()));
+    for p in all {
+        let cells: Vec<String> = (0..speeds.len())
+            .map(|k| {
+                let feet = p.seeds.iter().map(|sd| sd[k].mean_xi.len()).min().unwrap_or(0);
+                (0..feet)
+                    .map(|f| {
+                        let v: Vec<f64> = p.seeds.iter().map(|sd| sd[k].mean_xi[f]).collect();
+                        format!("{:.3}", learn::stats::mean(&v))
+                    })
+                    .collect::<Vec<_>>()
+                    .join(" / ")
+            })
+            .collect();
+        s += &format!("| {} | {} |\n", p.name, cells.join(" | "));
+    }
+    s
+}
+
+/// Every seed's CoT per commanded speed, one colour per structure (offset along x so the
+/// structures do not overlap).
+fn seed_points(path: &Path, speeds: &[f64], all: &[PolicyResults]) -> Result<()> {
+    let width = 0.06;
+    let series: Vec<Series> = all
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let dx = (i as f64 - (all.len() as f64 - 1.0) / 2.0) * width;
+            let points = (0..speeds.len())
+                .flat_map(|k| p.values(Column::Cot(k)).into_iter().map(move |c| (speeds[k] + dx, c)))
+                .collect();
+            Series { name: format!("{} ({} seeds)", p.name, p.seeds.len()), points, markers: true }
+        })
+        .collect();
+    panels(path, "Cost of Transport of every seed", "commanded speed [m/s]", &[("CoT", series)])
+}
+
+/// Runs every job of `jobs` that has not finished, in order, then writes `report.md` and
+/// `runs.md` into `out` and returns the report.
+pub fn reproduce(jobs: &[Job], out: &Path, include_flagged: bool, progress: bool) -> Result<StudyReport> {
+    for job in jobs {
+        run_job(job, progress)?;
+    }
+    write_report(out, Some(jobs), include_flagged)
+}
+
+/// Joins the report from `results` (with a plan: its jobs, the missing ones listed) and writes
+/// `report.md` and `runs.md` there.
+pub fn write_report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Result<StudyReport> {
+    let r = report(results, plan, include_flagged)?;
+    std::fs::create_dir_all(results).with_context(|| format!("cannot create {}", results.display()))?;
+    sim::write_atomic(&results.join("report.md"), &r.markdown).map_err(anyhow::Error::msg)?;
+    sim::write_atomic(&results.join("runs.md"), &r.runs).map_err(anyhow::Error::msg)?;
+    Ok(r)
+}
+
+/// A finished run's shipped policy evaluated again, against the evaluation recorded for its
+/// final checkpoint.
+#[derive(Debug, Clone)]
+pub struct Verification {
+    pub recorded_cot: Vec<f64>,
+    pub live_cot: Vec<f64>,
+    /// The largest relative difference over speeds of CoT, measured speed, power and RMSEs.
+    pub max_relative_difference: f64,
+}
+
+/// Evaluates `run`'s `policy.safetensors` with the protocol its final checkpoint was
+/// evaluated with and compares the two. Same machine, same build: the same numbers.
+pub fn verify_run(run: &FinishedRun) -> Result<Verification> {
+    let policy = run.dir.join("policy.safetensors");
+    if !policy.is_file() {
+        bail!(
+            "{}: missing (the run's final actor; `imfloco export --checkpoint C --out {}` writes it)",
+            policy.display(),
+            policy.display()
+        );
+    }
+    let recorded = match run.record.averaged_checkpoints.last().and_then(|c| c.file_stem()) {
+        Some(stem) => {
+            let path = run.dir.join("eval").join(stem).join("eval.json");
+            read_record(&path)?.with_context(|| format!("{}: missing", path.display()))?
+        }
+        None => run.record.clone(),
+    };
+    let live = evaluate_policy(&policy, Some(recorded.terrain), &recorded.protocol)?;
+    let rel = |a: f64, b: f64| if a == b { 0.0 } else { (a - b).abs() / a.abs().max(b.abs()) };
+    let max_relative_difference = recorded
+        .results
+        .iter()
+        .zip(&live.results)
+        .flat_map(|(a, b)| {
+            [
+                rel(a.cost_of_transport, b.cost_of_transport),
+                rel(a.mean_speed, b.mean_speed),
+                rel(a.power_abs, b.power_abs),
+            ]
+            .into_iter()
+            .chain(a.rmse.iter().zip(&b.rmse).map(|(x, y)| rel(*x, *y)))
+        })
+        .fold(if recorded.results.len() == live.results.len() { 0.0 } else { f64::INFINITY }, f64::max);
+    let cot = |r: &EvalRecord| r.results.iter().map(|s| s.cost_of_transport).collect();
+    Ok(Verification { recorded_cot: cot(&recorded), live_cot: cot(&live), max_relative_difference })
+}

@@ -1,0 +1,192 @@
+//! The study as a plan of jobs, and the report joined from finished runs.
+
+use experiment::evaluation::EvalRecord;
+use experiment::study::{self, Job, StudySpec};
+use learn::eval::{EvalConfig, SpeedResult};
+use std::path::{Path, PathBuf};
+
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("imfloco-study-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A result at each commanded speed that walks at that speed, with CoT `cot[k]`.
+fn results(cot: &[f64]) -> Vec<SpeedResult> {
+    let speeds = [1.0, 1.5, 2.0];
+    cot.iter()
+        .zip(speeds)
+        .map(|(&c, v)| SpeedResult {
+            speed: v,
+            mean_speed: v,
+            cost_of_transport: c,
+            joint_torque_abs: vec![1.0; 12],
+            mean_xi: vec![0.2, 0.2, 0.1, 0.1],
+            ..Default::default()
+        })
+        .collect()
+}
+
+/// Writes a finished run's `eval/eval.json` as `evaluation::eval_run` does.
+fn finished_run(results_dir: &Path, structure: &str, seed: u64, cot: &[f64]) {
+    let dir = results_dir.join("flat").join(structure).join(format!("seed_{seed}")).join("eval");
+    std::fs::create_dir_all(&dir).unwrap();
+    let record = EvalRecord {
+        checkpoint: dir.join("iter_000010.safetensors"),
+        terrain: sim::TerrainKind::Flat,
+        protocol: EvalConfig::default(),
+        joints: (0..12).map(|j| format!("joint_{j}")).collect(),
+        results: results(cot),
+        train_env_steps: 1000,
+        train_wall_s: 10.0,
+        averaged_checkpoints: Vec::new(),
+        machine: String::new(),
+    };
+    std::fs::write(dir.join("eval.json"), serde_json::to_string(&record).unwrap()).unwrap();
+}
+
+fn change_row(report: &str) -> &str {
+    report.lines().find(|l| l.starts_with("| change,")).expect("a change row")
+}
+
+#[test]
+fn the_change_pairs_runs_by_seed_not_by_position() {
+    let dir = temp_dir("pairs");
+    // The baseline has seeds 1, 2, 3; the IMF structure only 2 and 3, each exactly 10 % lower
+    // than the baseline of the same seed. Paired by position it would read +80 %.
+    for (seed, c) in [(1, 1.0), (2, 2.0), (3, 4.0)] {
+        finished_run(&dir, "hand_crafted", seed, &[c, c, c]);
+    }
+    for (seed, c) in [(2, 1.8), (3, 3.6)] {
+        finished_run(&dir, "hand_crafted_imf", seed, &[c, c, c]);
+    }
+    let report = study::report(&dir, None, false).unwrap();
+    let row = change_row(&report.markdown);
+    assert!(row.contains("2 seed(s)"), "{row}");
+    // Every pair is −10 %; of the four (IMF, baseline) pairs over seeds 2 and 3, three have the
+    // IMF policy lower: P = 0.75.
+    assert!(row.contains("-10.0 % [-10.0, -10.0], P = 0.75"), "{row}");
+    assert!(report.markdown.contains("Hand-crafted w/o IMF 1, 2, 3; Hand-crafted w/ IMF 2, 3"));
+    assert!(report.missing.is_empty());
+}
+
+#[test]
+fn a_flagged_cell_leaves_the_change_unless_included() {
+    let dir = temp_dir("flagged");
+    for seed in 1..=2 {
+        finished_run(&dir, "hand_crafted", seed, &[1.0, 1.0, 1.0]);
+        finished_run(&dir, "hand_crafted_imf", seed, &[0.9, 0.9, 0.9]);
+    }
+    // Seed 2 of the IMF policy walks at half the commanded 1 m/s and at a CoT far above.
+    let path = dir.join("flat/hand_crafted_imf/seed_2/eval/eval.json");
+    let mut record: EvalRecord = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    record.results[0].mean_speed = 0.5;
+    record.results[0].cost_of_transport = 3.0;
+    std::fs::write(&path, serde_json::to_string(&record).unwrap()).unwrap();
+    let kept = study::report(&dir, None, false).unwrap();
+    let row = change_row(&kept.markdown);
+    assert!(row.contains("-10.0 % (1 seed) (1 of 2 seeds; others flagged)"), "{row}");
+    let all = study::report(&dir, None, true).unwrap();
+    // (−10 % + 200 %) / 2 = +95 %.
+    assert!(change_row(&all.markdown).contains("+95.0 %"), "{}", change_row(&all.markdown));
+}
+
+/// A configs folder with `tiny_flat.toml`: the shipped hand-crafted config, a few worlds.
+fn tiny_configs(dir: &Path) -> PathBuf {
+    let configs = dir.join("configs");
+    std::fs::create_dir_all(&configs).unwrap();
+    let text = std::fs::read_to_string(Path::new(ROOT).join("configs/hand_crafted_flat.toml")).unwrap();
+    let text =
+        text.replace("num_worlds = 512", "num_worlds = 4").replace("mini_batches = 2", "mini_batches = 1")
+            + &format!("\n[robot]\nmodel = \"{ROOT}/models/husky/husky.xml\"\n");
+    std::fs::write(configs.join("tiny_flat.toml"), text).unwrap();
+    configs
+}
+
+fn spec(dir: &Path) -> StudySpec {
+    StudySpec {
+        terrains: vec!["flat".into()],
+        structures: vec!["tiny".into()],
+        seeds: 2,
+        budget: 1000,
+        worlds: None,
+        eval_worlds: 4,
+        last_checkpoints: 1,
+        configs: tiny_configs(dir),
+        out: dir.join("results"),
+        cores: 2,
+    }
+}
+
+#[test]
+fn a_plan_lists_every_job_with_its_folder_and_round_trips_through_jsonl() {
+    let dir = temp_dir("plan");
+    let mut s = spec(&dir);
+    s.structures = vec!["tiny".into(), "tiny_imf".into()];
+    let imf = std::fs::read_to_string(s.configs.join("tiny_flat.toml"))
+        .unwrap()
+        .replace("stand_still = -0.5\n", "stand_still = -0.5\nimf = 0.15\n");
+    std::fs::write(s.configs.join("tiny_imf_flat.toml"), imf).unwrap();
+    let jobs = study::plan(&s).unwrap();
+    let order: Vec<(&str, u64)> = jobs.iter().map(|j| (j.structure.as_str(), j.seed)).collect();
+    assert_eq!(order, [("tiny", 1), ("tiny_imf", 1), ("tiny", 2), ("tiny_imf", 2)]);
+    assert_eq!(jobs[3].run_dir, dir.join("results/flat/tiny_imf/seed_2"));
+    // The hash is of the effective config: another seed is another config.
+    assert_ne!(jobs[0].config_hash, jobs[2].config_hash);
+    let path = dir.join("plan.jsonl");
+    std::fs::write(&path, study::plan_jsonl(&jobs).unwrap()).unwrap();
+    assert_eq!(study::read_plan(&path).unwrap(), jobs);
+    // A damaged line is an error that names the file and the line.
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, text.replacen("\"seed\":2", "\"seed\":\"two\"", 1)).unwrap();
+    let err = format!("{:#}", study::read_plan(&path).unwrap_err());
+    assert!(err.contains("plan.jsonl line 3"), "{err}");
+}
+
+#[test]
+fn a_job_refuses_a_config_that_changed_since_it_was_planned() {
+    let dir = temp_dir("stale");
+    let s = spec(&dir);
+    let jobs = study::plan(&s).unwrap();
+    let cfg = s.configs.join("tiny_flat.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, text.replace("num_worlds = 4", "num_worlds = 5")).unwrap();
+    let err = format!("{:#}", study::run_job(&jobs[0], false).unwrap_err());
+    assert!(err.contains("plan again"), "{err}");
+    assert!(!jobs[0].run_dir.exists(), "nothing was trained");
+}
+
+#[test]
+fn the_report_lists_the_jobs_of_its_plan_that_did_not_finish() {
+    let dir = temp_dir("missing");
+    let s = spec(&dir);
+    let jobs = study::plan(&s).unwrap();
+    // Seed 2 finished; seed 1 stopped at a checkpoint; a run outside the plan is left out.
+    finished_run(&s.out, "tiny", 2, &[1.0, 1.1, 1.2]);
+    finished_run(&s.out, "other", 1, &[5.0, 5.0, 5.0]);
+    let ckpts = jobs[0].run_dir.join("checkpoints");
+    std::fs::create_dir_all(&ckpts).unwrap();
+    std::fs::write(ckpts.join("iter_000007.safetensors"), b"").unwrap();
+    let r = study::report(&s.out, Some(&jobs), false).unwrap();
+    assert_eq!(r.missing, ["tiny, flat, seed 1 (stopped at iter_000007)"]);
+    assert!(!r.markdown.contains("other"), "{}", r.markdown);
+    assert!(r.markdown.contains("| tiny | 1.000 | 1.100 | 1.200 |"), "{}", r.markdown);
+}
+
+#[test]
+fn a_job_command_is_one_shell_word_per_field_whatever_the_path() {
+    let dir = temp_dir("quote");
+    let mut job: Job = study::plan(&spec(&dir)).unwrap().remove(0);
+    job.run_dir = PathBuf::from("results/it's a run");
+    let cmd = study::job_command(&job);
+    let out =
+        std::process::Command::new("sh").arg("-c").arg(format!("printf '%s\\n' {cmd}")).output().unwrap();
+    let words: Vec<String> = String::from_utf8(out.stdout).unwrap().lines().map(str::to_string).collect();
+    let i = words.iter().position(|w| w == "--run-dir").unwrap();
+    assert_eq!(words[i + 1], "results/it's a run");
+    assert_eq!(words[..2], ["imfloco", "job"]);
+    assert!(words.contains(&job.config_hash));
+}
