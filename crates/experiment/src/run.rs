@@ -103,8 +103,9 @@ fn config_changes(old: &str, new: &str) -> Vec<String> {
         .collect()
 }
 
-/// Keeps the log rows up to `iteration` (a resumed run continues from its checkpoint, so rows
-/// written after it would otherwise repeat); atomic.
+/// Keeps the log rows up to `iteration` — iterations, and events (`at_iteration`) — since a
+/// resumed run continues from its checkpoint and rows written after it would otherwise repeat;
+/// atomic.
 fn truncate_log(path: &Path, iteration: usize) -> Result<()> {
     let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
     let kept: String = text
@@ -112,7 +113,7 @@ fn truncate_log(path: &Path, iteration: usize) -> Result<()> {
         .filter(|l| {
             serde_json::from_str::<serde_json::Value>(l)
                 .ok()
-                .and_then(|v| v["iteration"].as_u64())
+                .and_then(|v| v["iteration"].as_u64().or(v["at_iteration"].as_u64()))
                 .is_some_and(|i| i as usize <= iteration)
         })
         .map(|l| format!("{l}\n"))
@@ -153,7 +154,11 @@ pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) 
         (Resume::No, Some(_)) => {
             bail!("{} already holds checkpoints: pass --resume, or choose another --out", out.display())
         }
-        (Resume::No, None) => Trainer::new(cfg.clone()).map_err(anyhow::Error::msg)?,
+        (Resume::No, None) => {
+            // Rows of an attempt that died before its first checkpoint are not this run's.
+            truncate_log(&log_path, 0)?;
+            Trainer::new(cfg.clone()).map_err(anyhow::Error::msg)?
+        }
     };
     std::fs::write(&config_path, cfg.to_toml()).context("cannot write config.toml")?;
     let mut log = std::fs::OpenOptions::new()
@@ -161,6 +166,12 @@ pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) 
         .append(true)
         .open(&log_path)
         .with_context(|| format!("cannot open {}", log_path.display()))?;
+    if trainer.iteration > 0 {
+        // A resumed run restarts its worlds' episodes: it is not bit-identical to one that ran
+        // through, so the log says where it resumed.
+        let event = serde_json::json!({"event": "resume", "at_iteration": trainer.iteration});
+        writeln!(log, "{event}")?;
+    }
     if !changes.is_empty() {
         let event = serde_json::json!({"event": "config_change", "at_iteration": trainer.iteration, "changes": changes});
         writeln!(log, "{event}")?;

@@ -340,7 +340,7 @@ pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Re
     terrains.dedup();
     let mut md = String::from("# The study\n");
     let mut runs_md = String::from(
-        "# The study's runs\n\n| terrain | structure | seed | env steps | wall [s] | machine |\n|---|---|---|---|---|---|\n",
+        "# The study's runs\n\n| terrain | structure | seed | env steps | wall [s] | resumed at iteration | machine |\n|---|---|---|---|---|---|---|\n",
     );
     for terrain in &terrains {
         let here: Vec<&FinishedRun> = runs.iter().filter(|r| &r.terrain == terrain).collect();
@@ -363,12 +363,18 @@ pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Re
         md += &terrain_section(terrain, &ids, &by_structure, include_flagged, &results.join(terrain))?;
         for s in &ids {
             for r in &by_structure[s.as_str()] {
+                let resumed = resumes(&r.dir);
                 runs_md += &format!(
-                    "| {terrain} | {} | {} | {} | {:.0} | {} |\n",
+                    "| {terrain} | {} | {} | {} | {:.0} | {} | {} |\n",
                     pretty(s),
                     r.seed,
                     r.record.train_env_steps,
                     r.record.train_wall_s,
+                    if resumed.is_empty() {
+                        "–".to_string()
+                    } else {
+                        resumed.iter().map(u64::to_string).collect::<Vec<_>>().join(", ")
+                    },
                     if r.record.machine.is_empty() { "–" } else { &r.record.machine }
                 );
             }
@@ -382,6 +388,17 @@ pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Re
         md += &missing.iter().map(|m| format!("- {m}\n")).collect::<String>();
     }
     Ok(StudyReport { markdown: md, runs: runs_md, missing })
+}
+
+/// The iterations a run resumed at (its log's `resume` events).
+pub fn resumes(run_dir: &Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(run_dir.join("log.jsonl")).unwrap_or_default();
+    text.lines()
+        .filter(|l| l.contains("\"event\""))
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["event"] == "resume")
+        .filter_map(|v| v["at_iteration"].as_u64())
+        .collect()
 }
 
 fn results_of(name: String, runs: &[&FinishedRun]) -> PolicyResults {
@@ -453,8 +470,7 @@ fn terrain_section(
     plots(plot_dir, &named)?;
     seed_points(&plot_dir.join("seeds_cot.png"), speeds, &all)?;
     md += &format!(
-        "\nPlots: `{0}/seeds_cot.png` (every seed's CoT per speed), `{0}/power_over_time.png`, `{0}/cot_per_speed.png`, `{0}/xi_gait.png` (first seed of each).\n",
-        plot_dir.display()
+        "\nPlots, next to this report: `{terrain}/seeds_cot.png` (every seed's CoT per speed), `{terrain}/power_over_time.png`, `{terrain}/cot_per_speed.png`, `{terrain}/xi_gait.png` (first seed of each).\n"
     );
     Ok(md)
 }

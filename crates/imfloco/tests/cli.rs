@@ -193,6 +193,14 @@ fn train_resume_eval_render_and_export_end_to_end() {
     assert!(allowed.status.success(), "{}", String::from_utf8_lossy(&allowed.stderr));
     let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
     assert!(log.contains("\"event\":\"config_change\"") && log.contains("env.num_worlds"), "{log}");
+    // Every resume is in the log, at the iteration it continued from.
+    let resumes: Vec<u64> = log
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["event"] == "resume")
+        .filter_map(|v| v["at_iteration"].as_u64())
+        .collect();
+    assert_eq!(resumes, [2, 3, 3], "{log}");
     assert_eq!(iterations(&run), [1, 2, 3, 4]);
     // A damaged newest checkpoint is refused, naming the newest sound one, and
     // --resume-from-last-good continues from that.

@@ -32,7 +32,9 @@ pub struct PpoConfig {
     pub use_clipped_value_loss: bool,
     /// Running normalisation of the observations (saved with the policy).
     pub normalize_observations: bool,
-    /// Normalised observations are clipped to ± this.
+    /// Normalised observations are clipped to ± this — also with `normalize_observations`
+    /// off, where the statistics stay at mean 0, variance 1 and the clip applies to the raw
+    /// observations (the role of legged_gym's `normalization.clip_observations`, 100 there).
     pub obs_clip: f64,
     /// Bounds of the adaptive learning rate (rsl_rl: 1e-5 and 1e-2).
     pub min_learning_rate: f64,

@@ -1,0 +1,1 @@
+"""imfloco from Python: the Ray driver for the study (`imfloco.ray_study`)."""
