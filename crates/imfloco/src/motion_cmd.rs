@@ -1,7 +1,7 @@
 //! `imfloco motion synth` and `imfloco motion retarget`.
 
 use anyhow::{Context, Result};
-use motion::retarget::{RetargetConfig, parse_keypoints, retarget};
+use motion::retarget::{PRESETS, RetargetConfig, frame_range, parse_keypoints, retarget};
 use motion::synth::{Gait, SynthConfig, synth_keypoints};
 use sim::{Robot, RobotOptions};
 use std::path::{Path, PathBuf};
@@ -36,21 +36,36 @@ pub enum MotionCmd {
         keypoints: PathBuf,
         #[arg(long, default_value = "models/husky/husky.xml")]
         model: PathBuf,
+        /// Named retargeting preset: `dog` for motion_imitation's AI4Animation dog clips,
+        /// `synthetic` for imfloco's own keypoint files.
+        #[arg(long, default_value = "synthetic")]
+        source: String,
+        /// TOML whose fields replace the preset's (any field of the retargeting config).
+        #[arg(long, visible_alias = "retarget")]
+        config: Option<PathBuf>,
+        /// Frames A..B of the keypoint file (A included, B not), e.g. 162..201.
         #[arg(long)]
-        retarget: Option<PathBuf>,
+        frames: Option<String>,
         #[arg(long)]
         out: PathBuf,
     },
 }
 
-fn retarget_config(path: Option<&Path>) -> Result<RetargetConfig> {
+/// The preset named `source` with the fields of the TOML file `path` replacing its own.
+fn retarget_config_for(source: &str, path: Option<&Path>) -> Result<RetargetConfig> {
+    let preset = RetargetConfig::preset(source)
+        .with_context(|| format!("--source {source}: no such preset (presets: {})", PRESETS.join(", ")))?;
     match path {
-        None => Ok(RetargetConfig::default()),
+        None => Ok(preset),
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
-            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
+            preset.with_overrides(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
         }
     }
+}
+
+fn retarget_config(path: Option<&Path>) -> Result<RetargetConfig> {
+    retarget_config_for("synthetic", path)
 }
 
 pub fn run(cmd: &MotionCmd) -> Result<()> {
@@ -73,21 +88,48 @@ pub fn run(cmd: &MotionCmd) -> Result<()> {
             let source =
                 format!("imfloco motion synth --gait {gait:?} --speed {speed} --duration {duration}")
                     .to_lowercase();
-            let clip = retarget(&robot, &kp, &rcfg, &source).map_err(anyhow::Error::msg)?;
+            let (clip, _) = retarget(&robot, &kp, &rcfg, &source).map_err(anyhow::Error::msg)?;
             clip.save(out).map_err(anyhow::Error::msg)?;
             eprintln!("{}: {} frames, {:.2} s", out.display(), clip.frames.len(), clip.duration());
         }
-        MotionCmd::Retarget { keypoints, model, retarget: rpath, out } => {
+        MotionCmd::Retarget { keypoints, model, source, config, frames, out } => {
             let robot = Robot::load(model, &RobotOptions::default())?;
-            let rcfg = retarget_config(rpath.as_deref())?;
+            let rcfg = retarget_config_for(source, config.as_deref())?;
             let text = std::fs::read_to_string(keypoints)
                 .with_context(|| format!("cannot read {}", keypoints.display()))?;
-            let frames =
-                parse_keypoints(&text).map_err(|e| anyhow::anyhow!("{}: {e}", keypoints.display()))?;
-            let clip = retarget(&robot, &frames, &rcfg, &format!("retargeted from {}", keypoints.display()))
+            let all = parse_keypoints(&text).map_err(|e| anyhow::anyhow!("{}: {e}", keypoints.display()))?;
+            let range = match frames {
+                Some(spec) => frame_range(spec, all.len())
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", keypoints.display()))?,
+                None => 0..all.len(),
+            };
+            let what = format!(
+                "retargeted from {} frames {}..{} (preset {source})",
+                keypoints.display(),
+                range.start,
+                range.end
+            );
+            let (clip, report) = retarget(&robot, &all[range.clone()], &rcfg, &what)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", keypoints.display()))?;
             clip.save(out).map_err(anyhow::Error::msg)?;
-            eprintln!("{}: {} frames, {:.2} s", out.display(), clip.frames.len(), clip.duration());
+            eprintln!(
+                "{}: {} frames, {:.2} s; {}",
+                out.display(),
+                clip.frames.len(),
+                clip.duration(),
+                report.summary()
+            );
+            let mut worst: Vec<(usize, f64)> = report.foot_error.iter().copied().enumerate().collect();
+            worst.sort_by(|a, b| b.1.total_cmp(&a.1));
+            let shown: Vec<String> = worst
+                .iter()
+                .take(5)
+                .filter(|(_, e)| *e > report.threshold)
+                .map(|(f, e)| format!("frame {} {:.1} mm", f + range.start, 1e3 * e))
+                .collect();
+            if !shown.is_empty() {
+                eprintln!("  worst frames: {}", shown.join(", "));
+            }
         }
     }
     Ok(())

@@ -93,6 +93,11 @@ pub fn synth_keypoints(
     if robot.feet.len() != 4 {
         return Err(format!("synthetic gaits move four feet; the robot has {}", robot.feet.len()));
     }
+    if rcfg.hip_relative {
+        return Err(
+            "synthetic gaits write absolute toe targets: retarget them with hip_relative = false".into()
+        );
+    }
     if !(cfg.speed.is_finite() && cfg.speed >= 0.0 && cfg.duration > 0.0) {
         return Err(format!("synth: speed {} and duration {} must be >= 0 and > 0", cfg.speed, cfg.duration));
     }

@@ -77,7 +77,8 @@ fn retargeting_recovers_known_joint_angles() {
         frames.push(keypoints_for(Vector3::new(q[0], q[1], q[2]), base, &soles.try_into().unwrap(), &cfg));
         truth.push(q);
     }
-    let clip = retarget(&robot, &frames, &cfg, "fk test").unwrap();
+    let (clip, report) = retarget(&robot, &frames, &cfg, "fk test").unwrap();
+    assert!(report.max_error() < 1e-6 && report.frames_over == 0, "{}", report.summary());
     for (f, q) in clip.frames.iter().zip(&truth) {
         for (k, j) in robot.joints.iter().enumerate() {
             let got = f[FrameLayout::JOINT_POS + k];
@@ -96,7 +97,7 @@ fn synthetic_trot_retargets_to_a_valid_walking_clip() {
     let scfg = SynthConfig { gait: Gait::Trot, speed: 1.0, duration: 1.0, ..Default::default() };
     let kp = synth_keypoints(&robot, &scfg, &rcfg).unwrap();
     assert_eq!(kp.len(), 61);
-    let clip = retarget(&robot, &kp, &rcfg, "synth trot 1.0").unwrap();
+    let (clip, _) = retarget(&robot, &kp, &rcfg, "synth trot 1.0").unwrap();
     clip.validate().unwrap();
     let l = clip.layout();
     // The base moves at the commanded speed, and diagonal feet alternate in stance.
@@ -135,4 +136,142 @@ fn bad_inputs_name_the_line_or_frame() {
     let mut clip = two_frame_clip();
     clip.frames[1].pop();
     assert!(clip.validate().unwrap_err().contains("Frames[1]"));
+}
+
+/// Keypoints of a trotting dog that is not the husky — longer legs (two 0.24 m segments, hips
+/// 0.40 m high), a longer and wider body (hips ±0.25 m fore and aft, ±0.10 m to the sides) —
+/// from its own forward kinematics, in the layout of motion_imitation's dog files (27
+/// keypoints, y up, 60 fps; pelvis 0, neck 3, hips FL 6, FR 11, RL 16, RR 20, knees, toes FL
+/// 10, FR 15, RL 19, RR 23), walking at `speed` m/s along the world heading `yaw` after the
+/// files' rotation (`REF_COORD_ROT` about x, then `REF_ROOT_ROT` 0.47π about z). Also returns,
+/// per frame, the height of each toe above the ground (0 in stance).
+fn trotting_dog(speed: f64, yaw: f64, frames: usize) -> (String, Vec<[f64; 4]>) {
+    let (thigh, shank, hip_height, period, duty, lift) = (0.24, 0.24, 0.40, 0.5, 0.6, 0.08);
+    let hips = [(0.25, 0.10), (0.25, -0.10), (-0.25, 0.10), (-0.25, -0.10)];
+    let phase_offset = [0.0, 0.5, 0.5, 0.0]; // trot: FL with RR, FR with RL
+    let (hip_ids, knee_ids, toe_ids) = ([6, 11, 16, 20], [8, 13, 18, 22], [10, 15, 19, 23]);
+    let stride = speed * period * duty;
+    let to_file =
+        nalgebra::Rotation3::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.47 * std::f64::consts::PI)
+            .inverse();
+    let heading = nalgebra::Rotation3::from_euler_angles(0.0, 0.0, yaw);
+    let mut text = String::new();
+    let mut contacts = Vec::new();
+    for i in 0..frames {
+        let t = i as f64 / 60.0;
+        let body = Vector3::new(speed * t, 0.0, 0.0);
+        let mut kp = vec![body + Vector3::new(-0.3, 0.0, hip_height + 0.06); 27];
+        kp[3] = body + Vector3::new(0.3, 0.0, hip_height + 0.04);
+        let mut heights = [0.0; 4];
+        for k in 0..4 {
+            let phase = (t / period + phase_offset[k]).rem_euclid(1.0);
+            // Toe relative to its hip, in the body's sagittal plane: stance sweeps it back
+            // on the ground, swing brings it forward along a raised arc.
+            let (dx, z) = if phase < duty {
+                (stride / 2.0 - phase / duty * stride, 0.0)
+            } else {
+                let s = (phase - duty) / (1.0 - duty);
+                (
+                    -stride / 2.0 + stride * (1.0 - (std::f64::consts::PI * s).cos()) / 2.0,
+                    lift * (std::f64::consts::PI * s).sin(),
+                )
+            };
+            heights[k] = z;
+            let hip = body + Vector3::new(hips[k].0, hips[k].1, hip_height);
+            let toe = hip + Vector3::new(dx, 0.0, z - hip_height);
+            // The knee by the leg's own two-link geometry, bent backwards.
+            let reach = (toe - hip).norm();
+            assert!(reach < thigh + shank, "the source leg reaches its toe");
+            let along = (toe - hip) / reach;
+            let a = (thigh * thigh - shank * shank + reach * reach) / (2.0 * reach);
+            let h = (thigh * thigh - a * a).sqrt();
+            let knee = hip + along * a + Vector3::new(along.z, 0.0, -along.x) * h;
+            kp[hip_ids[k]] = hip;
+            kp[knee_ids[k]] = knee;
+            kp[toe_ids[k]] = toe;
+        }
+        contacts.push(heights);
+        for p in kp {
+            let q = to_file * (heading * p);
+            text += &format!("{:.5},\t{:.5},\t{:.5},\t", q.x, q.y, q.z);
+        }
+        text += "\n";
+    }
+    (text, contacts)
+}
+
+#[test]
+fn a_dog_of_other_proportions_retargets_with_its_legs_and_its_contact_pattern() {
+    let robot = husky();
+    let yaw = 0.6;
+    let (text, contacts) = trotting_dog(0.8, yaw, 120);
+    let frames = parse_keypoints(&text).unwrap();
+    let cfg = RetargetConfig::preset("dog").unwrap();
+    let (clip, report) = retarget(&robot, &frames, &cfg, "a longer-legged dog").unwrap();
+    clip.validate().unwrap();
+    assert!(report.max_error() < 2e-3 && report.frames_over == 0, "{}", report.summary());
+    let l = clip.layout();
+    let m = &robot.model;
+    let mut touchdowns = vec![Vec::new(); 4];
+    let mut lifted = [false; 4];
+    for (i, f) in clip.frames.iter().enumerate() {
+        // Every joint inside its range.
+        for (k, j) in robot.joints.iter().enumerate() {
+            let id = m.name_to_id(sim::mujoco_rs::prelude::MjtObjBase::mjOBJ_JOINT, &j.name).unwrap();
+            let [lo, hi] = m.jnt_range()[id];
+            assert!(
+                !m.jnt_limited()[id] || (lo..=hi).contains(&f[FrameLayout::JOINT_POS + k]),
+                "{} at frame {i}",
+                j.name
+            );
+        }
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(f[3], f[4], f[5], f[6]));
+        let (roll, pitch, heading) = q.euler_angles();
+        assert!(roll.abs() < 1e-9 && pitch.abs() < 0.1, "upright: roll {roll}, pitch {pitch}");
+        assert!((heading - yaw).abs() < 0.02, "heading {heading} vs the source's {yaw}");
+        // Left feet to the left, front feet to the front (base frame).
+        let foot = |k: usize| {
+            Vector3::new(f[l.foot_pos() + 3 * k], f[l.foot_pos() + 3 * k + 1], f[l.foot_pos() + 3 * k + 2])
+        };
+        for (k, (sx, sy)) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)].iter().enumerate() {
+            assert!(foot(k).x * sx > 0.05 && foot(k).y * sy > 0.03, "foot {k} at {:?}, frame {i}", foot(k));
+        }
+        // The source's contact pattern: each foot as high above the ground as the source's
+        // toe (scaled), so down exactly when it is down.
+        let base = Vector3::new(f[0], f[1], f[2]);
+        for k in 0..4 {
+            let z = (base + q * foot(k)).z;
+            assert!((z - cfg.scale * contacts[i][k]).abs() < 2e-3, "foot {k}, frame {i}: {z} m");
+            if z < 1e-3 && lifted[k] {
+                touchdowns[k].push(i);
+            }
+            lifted[k] = z >= 1e-3;
+        }
+    }
+    // A trot: diagonal pairs land together, the two pairs half a period apart.
+    assert!(!touchdowns[0].is_empty() && !touchdowns[1].is_empty());
+    assert_eq!(touchdowns[0], touchdowns[3], "FL and RR land together");
+    assert_eq!(touchdowns[1], touchdowns[2], "FR and RL land together");
+    assert_ne!(touchdowns[0], touchdowns[1]);
+    // The base travels as the source's body does: 0.8 m/s along its heading.
+    let (a, b) = (&clip.frames[0], &clip.frames[119]);
+    let travel = Vector3::new(b[0] - a[0], b[1] - a[1], 0.0);
+    assert!((travel.norm() / (119.0 / 60.0) - 0.8 * cfg.scale).abs() < 0.01, "{travel:?}");
+    assert!((travel.y.atan2(travel.x) - yaw).abs() < 0.01);
+}
+
+#[test]
+fn a_preset_is_overridden_field_by_field_and_frames_are_cut() {
+    let dog = RetargetConfig::preset("dog").unwrap();
+    let c = dog.with_overrides("scale = 0.7\nroot_offset = [0.0, 0.0, -0.1]\n").unwrap();
+    assert_eq!((c.scale, c.root_offset), (0.7, [0.0, 0.0, -0.1]));
+    assert_eq!(RetargetConfig { scale: dog.scale, root_offset: dog.root_offset, ..c }, dog);
+    let err = dog.with_overrides("scael = 0.7\n").unwrap_err();
+    assert!(err.contains("scael"), "{err}");
+    assert_eq!(motion::retarget::frame_range("162..201", 593).unwrap(), 162..201);
+    assert_eq!(motion::retarget::frame_range("..10", 593).unwrap(), 0..10);
+    assert_eq!(motion::retarget::frame_range("500..", 593).unwrap(), 500..593);
+    for bad in ["5..5", "0..600", "a..b", "12"] {
+        assert!(motion::retarget::frame_range(bad, 593).is_err(), "{bad}");
+    }
 }
