@@ -465,3 +465,44 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
     ]);
     assert!(export.status.success() && onnx.is_file(), "{}", String::from_utf8_lossy(&export.stderr));
 }
+
+#[test]
+fn a_motion_clip_renders_on_the_robot_and_a_foreign_clip_is_refused() {
+    let dir = temp_dir("render-motion");
+    let out = dir.join("render");
+    let r = imfloco(&[
+        "render",
+        "--motion",
+        "models/husky/motions/trot_1.0.json",
+        "--snapshots",
+        "3",
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let png = std::fs::read(out.join("strip.png")).unwrap();
+    assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 3 * 64);
+    assert_eq!(u32::from_be_bytes(png[20..24].try_into().unwrap()), 48);
+    let gif = std::fs::read(out.join("motion.gif")).unwrap();
+    assert_eq!(&gif[..6], b"GIF89a");
+    // A clip of another robot's joints is an error naming the joint, and writes nothing.
+    let clip = std::fs::read_to_string(Path::new(ROOT).join("models/husky/motions/trot_1.0.json")).unwrap();
+    let foreign = dir.join("foreign.json");
+    std::fs::write(&foreign, clip.replace("\"FL_knee\"", "\"front_left_knee\"")).unwrap();
+    let other = dir.join("other");
+    let bad = imfloco(&["render", "--motion", foreign.to_str().unwrap(), "--out", other.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        !bad.status.success() && err.contains("'front_left_knee'") && err.contains("foreign.json"),
+        "{err}"
+    );
+    assert!(!other.exists());
+    let preset =
+        imfloco(&["motion", "retarget", "--source", "cat", "--keypoints", "k.txt", "--out", "m.json"]);
+    let err = String::from_utf8_lossy(&preset.stderr);
+    assert!(!preset.status.success() && err.contains("synthetic, dog"), "{err}");
+}
