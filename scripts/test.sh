@@ -12,4 +12,5 @@ cd "$ROOT"
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --quiet -- -D warnings
 cargo test --workspace
+./scripts/install_python.sh .venv
 IMFLOCO_BIN="$ROOT/target/debug/imfloco" .venv/bin/python -m pytest -q python/tests

@@ -67,7 +67,7 @@ def test_a_killed_worker_is_retried_and_the_report_matches_a_local_reproduce(pla
     imfloco("reproduce", "--jobs", str(plan_path), "--out", str(tmp / "local"))
 
     scratch, results = tmp / "scratch", tmp / "ray"
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "python"))
+    env = dict(os.environ)
     driver = subprocess.Popen(
         [
             sys.executable, "-m", "imfloco.ray_study", "--plan", str(plan_path), "--results", str(results),
@@ -106,7 +106,7 @@ def test_a_damaged_plan_line_is_an_error_naming_the_line(plan, tmp_path):
     bad = tmp_path / "bad.jsonl"
     lines = plan_path.read_text().splitlines()
     bad.write_text("\n".join([lines[0], "{not json"]) + "\n")
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "python"))
+    env = dict(os.environ)
     out = subprocess.run(
         [sys.executable, "-m", "imfloco.ray_study", "--plan", str(bad)], cwd=ROOT, env=env, capture_output=True, text=True
     )

@@ -31,6 +31,11 @@ pub struct EvalRecord {
     pub machine: String,
 }
 
+/// A record as the JSON `eval.json` holds.
+pub fn record_json(record: &EvalRecord) -> Result<String> {
+    Ok(serde_json::to_string_pretty(record)?)
+}
+
 /// Writes the actor of `checkpoint` with its observation normaliser as ONNX (atomically);
 /// returns the actor's layer sizes.
 pub fn export_onnx(checkpoint: &Path, out: &Path) -> Result<Vec<usize>> {

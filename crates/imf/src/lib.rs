@@ -113,6 +113,8 @@ pub fn check_epsilon(epsilon: f64) -> Result<f64, ImfError> {
 #[derive(Debug, Clone)]
 pub struct ImfWorkspace {
     nv: usize,
+    /// Leading base (floating-joint) coordinates of `H` and `J`: 6 for a free-floating base.
+    n_base: usize,
     /// Lower-triangular Cholesky factor of `H`, row-major nv × nv.
     l: Vec<f64>,
     /// `Y = L⁻¹ Jᵀ`, stored as 3 columns of length nv.
@@ -123,14 +125,22 @@ pub struct ImfWorkspace {
 impl ImfWorkspace {
     /// Scratch space for `nv = 6 + n` velocities, `n ≥ 0` (`n = 0`: a single rigid body, `ξ = 0`).
     pub fn new(nv: usize) -> Result<Self, ImfError> {
-        if nv < BASE_DOFS {
+        Self::with_base(nv, BASE_DOFS)
+    }
+
+    /// Scratch space for `nv` velocities of which the first `n_base` are the base's
+    /// (`3 ≤ n_base ≤ nv`; 6 for a free-floating base, as [`Self::new`]).
+    pub fn with_base(nv: usize, n_base: usize) -> Result<Self, ImfError> {
+        if n_base < 3 || nv < n_base {
             return Err(ImfError::Shape {
                 what: "H",
-                expected: format!("nv × nv with nv ≥ {BASE_DOFS} (6 base coordinates + joints)"),
+                expected: format!(
+                    "nv × nv with nv ≥ n_base ≥ 3 (n_base = {n_base} base coordinates + joints)"
+                ),
                 got: format!("{nv} × {nv}"),
             });
         }
-        Ok(Self { nv, l: vec![0.0; nv * nv], y: vec![0.0; 3 * nv], factored: false })
+        Ok(Self { nv, n_base, l: vec![0.0; nv * nv], y: vec![0.0; 3 * nv], factored: false })
     }
 
     /// Number of velocity coordinates this workspace serves.
@@ -226,8 +236,8 @@ impl ImfWorkspace {
                 }
                 Matrix3::new(g[0], g[1], g[2], g[1], g[3], g[4], g[2], g[4], g[5])
             };
-            let locked_mobility = gram(0..BASE_DOFS);
-            let d = gram(BASE_DOFS..n);
+            let locked_mobility = gram(0..self.n_base);
+            let d = gram(self.n_base..n);
             let mobility = locked_mobility + d;
             // Λ_L⁻¹ is a Gram matrix: positive definite unless J_b is rank-deficient, and
             // then Λ⁻¹ = Λ_L⁻¹ + D may still be; both must be.

@@ -94,6 +94,10 @@ pub struct WorldTask {
     pub column: usize,
     spawn: Vector3<f64>,
     pub obs: Vec<f32>,
+    /// The observation of the state an episode ended in, before its reset (written only
+    /// where `record_final_obs` is on: a Gymnasium `final_obs`).
+    pub final_obs: Vec<f32>,
+    record_final_obs: bool,
     /// Discriminator state the last step reached (before any reset): its transition's s_{t+1}.
     pub amp_state: Vec<f32>,
     /// Discriminator state now (after a reset): the next transition's s_t.
@@ -174,6 +178,8 @@ impl LocomotionEnv {
                 column: i % columns,
                 spawn: Vector3::zeros(),
                 obs: vec![0.0; obs_dim],
+                final_obs: vec![0.0; obs_dim],
+                record_final_obs: false,
                 amp_state: vec![0.0; amp_dim],
                 amp_now: vec![0.0; amp_dim],
                 reward: 0.0,
@@ -209,6 +215,13 @@ impl LocomotionEnv {
         };
         env.reset_all();
         Ok(env)
+    }
+
+    /// Whether each world keeps the observation its episode ended in (`WorldTask::final_obs`,
+    /// before the reset), for interfaces that bootstrap time-outs from it (Gymnasium's
+    /// `final_obs`). Off by default: it draws observation noise once more per ended episode.
+    pub fn record_final_observations(&mut self, on: bool) {
+        self.tasks.iter_mut().for_each(|t| t.record_final_obs = on);
     }
 
     /// Names of the active reward terms (the order of `WorldTask::episode_sums`).
@@ -555,6 +568,10 @@ fn step_world(
             task.finished = Some((task.episode_sums.clone(), task.episode_steps));
             reset_world(cfg, layout, terrain, world, task, false);
             observe(cfg, layout, terrain, table, world, task);
+            if task.record_final_obs {
+                // No state to end in: the blow-up's episode "ends" in its reset.
+                task.final_obs.copy_from_slice(&task.obs);
+            }
             return;
         }
     };
@@ -651,6 +668,10 @@ fn step_world(
     // The discriminator's s_{t+1} is the state the step reached, before any reset.
     write_amp_state(layout, terrain, world, task);
     if task.terminated || task.timeout {
+        if task.record_final_obs {
+            write_policy_obs(cfg, layout, world, task);
+            task.final_obs.copy_from_slice(&task.obs);
+        }
         task.finished = Some((task.episode_sums.clone(), task.episode_steps));
         reset_world(cfg, layout, terrain, world, task, true);
         position_stage(cfg, table, world);

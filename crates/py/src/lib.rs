@@ -1,0 +1,394 @@
+//! `imfloco._imfloco`: the Python extension. Thin bindings over the library crates — the IMF
+//! (`imf`), the robot and physics (`sim`), the environment (`task`), and the experiment API
+//! (`experiment`) that the command line uses too. The Python package `imfloco` wraps these in
+//! its public API (`python/imfloco/__init__.py`).
+
+use numpy::ndarray::{Array1, Array2, Array4};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyReadonlyArray3, PyReadonlyArray4,
+    PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+use task::VecEnv;
+
+/// `(feet, xi, reward)` of `imf_of_model`.
+type FeetImf<'py> = (Vec<String>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
+
+/// `(obs, reward, terminated, truncated, info)` of `Env.step`, as Gymnasium's `step`.
+type StepResult<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<f32>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyDict>,
+);
+
+fn value_error(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn runtime_error(e: impl std::fmt::Display) -> PyErr {
+    PyRuntimeError::new_err(format!("{e:#}"))
+}
+
+/// The IMF of `F` feet in each of `N` states from a simulator's matrices (the paper's eqs.
+/// 5–12; crate `imf`): `h` is `[N, nv, nv]` (base coordinates first), `j` is `[N, F, 3, nv]`
+/// (each foot point's linear Jacobian). Returns `xi [N, F]`, `reward [N, F]` and, with
+/// `return_lambda`, `Lambda` and `Lambda_L` `[N, F, 3, 3]`. States are spread over threads,
+/// without the GIL; a bad state is an error naming its index.
+#[pyfunction]
+#[pyo3(signature = (h, j, n_base = 6, epsilon = imf::DEFAULT_EPSILON, return_lambda = false))]
+fn imf_from_matrices<'py>(
+    py: Python<'py>,
+    h: PyReadonlyArray3<'py, f64>,
+    j: PyReadonlyArray4<'py, f64>,
+    n_base: usize,
+    epsilon: f64,
+    return_lambda: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    imf::check_epsilon(epsilon).map_err(value_error)?;
+    let (hs, js) = (h.shape().to_vec(), j.shape().to_vec());
+    let (n, nv) = (hs[0], hs[1]);
+    if hs[2] != nv {
+        return Err(value_error(format!("H has shape {hs:?}: expected [N, nv, nv]")));
+    }
+    if js[0] != n || js[2] != 3 || js[3] != nv {
+        return Err(value_error(format!(
+            "J has shape {js:?}: expected [N, F, 3, nv] = [{n}, F, 3, {nv}] for H of shape {hs:?}"
+        )));
+    }
+    let feet = js[1];
+    let (h, j) = (h.as_slice().map_err(value_error)?, j.as_slice().map_err(value_error)?);
+    // Fails early on a bad n_base, before any thread starts.
+    imf::ImfWorkspace::with_base(nv, n_base).map_err(value_error)?;
+    let per_state = py.detach(|| {
+        (0..n)
+            .into_par_iter()
+            .map_init(
+                || imf::ImfWorkspace::with_base(nv, n_base).expect("checked above"),
+                |ws, i| {
+                    let mut out = vec![imf::FootImf::default(); feet];
+                    ws.factor(&h[i * nv * nv..(i + 1) * nv * nv])
+                        .and_then(|()| ws.feet(&j[i * feet * 3 * nv..(i + 1) * feet * 3 * nv], &mut out))
+                        .map(|()| out)
+                        .map_err(|e| format!("state {i}: {e}"))
+                },
+            )
+            .collect::<Result<Vec<_>, String>>()
+    });
+    let per_state = per_state.map_err(value_error)?;
+    let xi = Array2::from_shape_fn((n, feet), |(i, f)| per_state[i][f].xi);
+    let reward = xi.mapv(|x| imf::imf_reward(x, epsilon));
+    let (xi, reward) = (xi.into_pyarray(py), reward.into_pyarray(py));
+    if !return_lambda {
+        return Ok((xi, reward).into_pyobject(py)?.into_any());
+    }
+    let lam = |locked: bool| {
+        Array4::from_shape_fn((n, feet, 3, 3), |(i, f, r, c)| {
+            let m = if locked { per_state[i][f].lambda_locked() } else { per_state[i][f].lambda() };
+            m[(r, c)]
+        })
+        .into_pyarray(py)
+    };
+    Ok((xi, reward, lam(false), lam(true)).into_pyobject(py)?.into_any())
+}
+
+/// The IMF of a robot's feet in configurations `qpos [N, nq]` (MJCF or URDF; feet: frames
+/// named *foot or *toe unless given; `armature` replaces every joint's armature, kg m²).
+/// Returns `(feet, xi [N, F], reward [N, F])`.
+#[pyfunction]
+#[pyo3(signature = (model, qpos, feet = None, armature = None, epsilon = imf::DEFAULT_EPSILON))]
+fn imf_of_model<'py>(
+    py: Python<'py>,
+    model: PathBuf,
+    qpos: PyReadonlyArray2<'py, f64>,
+    feet: Option<Vec<String>>,
+    armature: Option<f64>,
+    epsilon: f64,
+) -> PyResult<FeetImf<'py>> {
+    imf::check_epsilon(epsilon).map_err(value_error)?;
+    let robot =
+        sim::Robot::load(&model, &sim::RobotOptions { feet, passive: Vec::new() }).map_err(value_error)?;
+    let (n, nq) = (qpos.shape()[0], qpos.shape()[1]);
+    if nq != robot.nq() {
+        return Err(value_error(format!(
+            "qpos has {nq} columns; {} has nq = {}",
+            model.display(),
+            robot.nq()
+        )));
+    }
+    let q = qpos.as_slice().map_err(value_error)?;
+    let nf = robot.feet.len();
+    let rows = py.detach(|| {
+        let mut d = sim::Dynamics::new(&robot);
+        let mut out = Vec::new();
+        (0..n)
+            .map(|i| {
+                d.set_qpos(&q[i * nq..(i + 1) * nq]).map_err(|e| format!("qpos[{i}]: {e}"))?;
+                d.feet_imf(armature, &mut out).map_err(|e| format!("qpos[{i}]: {e}"))?;
+                Ok(out.iter().map(|f| f.xi).collect::<Vec<f64>>())
+            })
+            .collect::<Result<Vec<_>, String>>()
+    });
+    let rows = rows.map_err(value_error)?;
+    let xi = Array2::from_shape_fn((n, nf), |(i, f)| rows[i][f]);
+    let reward = xi.mapv(|x| imf::imf_reward(x, epsilon));
+    Ok((robot.feet.iter().map(|f| f.name.clone()).collect(), xi.into_pyarray(py), reward.into_pyarray(py)))
+}
+
+/// A path of a config, where it is relative and not found from the working directory: taken
+/// from the folder above the config's (the repository's layout: `configs/` beside `models/`).
+fn resolve(path: &Path, config: &Path) -> PathBuf {
+    if path.is_absolute() || path.exists() {
+        return path.to_path_buf();
+    }
+    let root = config.parent().and_then(Path::parent).unwrap_or(Path::new("."));
+    let candidate = root.join(path);
+    if candidate.exists() { candidate } else { path.to_path_buf() }
+}
+
+fn experiment_config(config: &Path) -> PyResult<learn::runner::ExperimentConfig> {
+    let mut cfg = learn::runner::ExperimentConfig::from_file(config).map_err(value_error)?;
+    cfg.task.robot.model = resolve(&cfg.task.robot.model, config);
+    cfg.amp.motions = cfg.amp.motions.iter().map(|m| resolve(m, config)).collect();
+    Ok(cfg)
+}
+
+/// The husky locomotion environment of a config (`task::LocomotionEnv`), vectorised, with the
+/// same-step autoreset of IsaacLab and rsl_rl: after a step, the observation of a world whose
+/// episode ended is its reset observation, and `final_obs` holds the one it ended in.
+#[pyclass(module = "imfloco._imfloco", unsendable)]
+struct Env {
+    env: task::LocomotionEnv,
+}
+
+#[pymethods]
+impl Env {
+    #[new]
+    #[pyo3(signature = (config, num_envs = None, seed = None))]
+    fn new(config: PathBuf, num_envs: Option<usize>, seed: Option<u64>) -> PyResult<Self> {
+        let cfg = experiment_config(&config)?;
+        let mut task = cfg.task;
+        if let Some(n) = num_envs {
+            if n == 0 {
+                return Err(value_error("num_envs must be >= 1"));
+            }
+            task.env.num_worlds = n;
+        }
+        if let Some(s) = seed {
+            task.env.seed = s;
+        }
+        let mut env = task::LocomotionEnv::new(task).map_err(value_error)?;
+        env.record_final_observations(true);
+        Ok(Self { env })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.env.num_envs()
+    }
+
+    #[getter]
+    fn num_obs(&self) -> usize {
+        self.env.num_obs()
+    }
+
+    #[getter]
+    fn num_actions(&self) -> usize {
+        self.env.num_actions()
+    }
+
+    /// Control period, s.
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.env.cfg.sim.control_dt()
+    }
+
+    /// Actions are clipped to ± this.
+    #[getter]
+    fn action_clip(&self) -> f64 {
+        self.env.cfg.observations.clip_actions
+    }
+
+    #[getter]
+    fn reward_terms(&self) -> Vec<String> {
+        self.env.reward_names().iter().map(|s| s.to_string()).collect()
+    }
+
+    /// Resets every world; returns the observations `[N, num_obs]`.
+    fn reset<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        self.env.reset_all();
+        self.observations(py)
+    }
+
+    fn observations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        let (n, d) = (self.env.num_envs(), self.env.num_obs());
+        Array2::from_shape_vec((n, d), self.env.observations().to_vec()).expect("n × d").into_pyarray(py)
+    }
+
+    /// One control step of every world with `actions [N, num_actions]` (float32). Returns
+    /// `(obs, reward, terminated, truncated, info)`; `info` holds `final_obs [N, num_obs]`
+    /// (valid where an episode ended), `episode_length` and `episode_<term>` sums (valid there
+    /// too), `xi [N, F]` (NaN where not computed), `contact [N, F]`, `power_abs`,
+    /// `power_positive`, `power_signed` [N] (W, the step's mean), `speed [N]` (m/s) and
+    /// `blew_up [N]`.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<StepResult<'py>> {
+        let (n, na) = (self.env.num_envs(), self.env.num_actions());
+        if actions.shape() != [n, na] {
+            return Err(value_error(format!(
+                "actions have shape {:?}: expected [{n}, {na}]",
+                actions.shape()
+            )));
+        }
+        let a = actions.as_slice().map_err(value_error)?.to_vec();
+        if let Some(i) = a.iter().position(|v| !v.is_finite()) {
+            return Err(value_error(format!("actions[{}, {}] is not finite", i / na, i % na)));
+        }
+        let env = &mut self.env;
+        py.detach(|| {
+            env.step(&a);
+        });
+        let tasks = &self.env.tasks;
+        let d = self.env.num_obs();
+        let rewards = Array1::from_iter(tasks.iter().map(|t| t.reward as f32));
+        let terminated = Array1::from_iter(tasks.iter().map(|t| t.terminated));
+        let truncated = Array1::from_iter(tasks.iter().map(|t| t.timeout && !t.terminated));
+        let info = PyDict::new(py);
+        let done: Vec<bool> = tasks.iter().map(|t| t.finished.is_some()).collect();
+        let final_obs =
+            Array2::from_shape_fn((n, d), |(i, k)| if done[i] { tasks[i].final_obs[k] } else { f32::NAN });
+        info.set_item("final_obs", final_obs.into_pyarray(py))?;
+        info.set_item("_final_obs", Array1::from(done.clone()).into_pyarray(py))?;
+        let length = Array1::from_iter(tasks.iter().map(|t| t.finished.as_ref().map_or(0, |f| f.1 as u64)));
+        info.set_item("episode_length", length.into_pyarray(py))?;
+        for (k, name) in self.env.reward_names().iter().enumerate() {
+            let sums =
+                Array1::from_iter(tasks.iter().map(|t| t.finished.as_ref().map_or(f64::NAN, |f| f.0[k])));
+            info.set_item(format!("episode_{name}"), sums.into_pyarray(py))?;
+        }
+        let nf = tasks.first().map_or(0, |t| t.metrics.xi.len());
+        info.set_item(
+            "xi",
+            Array2::from_shape_fn((n, nf), |(i, f)| tasks[i].metrics.xi[f]).into_pyarray(py),
+        )?;
+        info.set_item(
+            "contact",
+            Array2::from_shape_fn((n, nf), |(i, f)| tasks[i].metrics.contact[f]).into_pyarray(py),
+        )?;
+        let per_world = |f: &dyn Fn(&task::env::WorldTask) -> f64| {
+            Array1::from_iter(tasks.iter().map(f)).into_pyarray(py)
+        };
+        info.set_item("power_abs", per_world(&|t| t.metrics.power.abs))?;
+        info.set_item("power_positive", per_world(&|t| t.metrics.power.positive))?;
+        info.set_item("power_signed", per_world(&|t| t.metrics.power.signed))?;
+        info.set_item("speed", per_world(&|t| t.metrics.speed_xy))?;
+        info.set_item("blew_up", Array1::from_iter(tasks.iter().map(|t| t.blew_up)).into_pyarray(py))?;
+        Ok((
+            self.observations(py),
+            rewards.into_pyarray(py),
+            terminated.into_pyarray(py),
+            truncated.into_pyarray(py),
+            info,
+        ))
+    }
+}
+
+/// Trains the config into `out` (`experiment::run::train`: progress, log.jsonl, atomic
+/// checkpoints; `resume` continues from the newest). Returns the final checkpoint's path.
+#[pyfunction]
+#[pyo3(signature = (config, out, steps = None, iterations = None, seed = None, num_envs = None, resume = false, progress = true))]
+#[allow(clippy::too_many_arguments)]
+fn train(
+    py: Python<'_>,
+    config: PathBuf,
+    out: PathBuf,
+    steps: Option<u64>,
+    iterations: Option<usize>,
+    seed: Option<u64>,
+    num_envs: Option<usize>,
+    resume: bool,
+    progress: bool,
+) -> PyResult<PathBuf> {
+    let mut cfg = experiment_config(&config)?;
+    if let Some(s) = seed {
+        cfg.train.seed = s;
+        cfg.task.env.seed = s;
+    }
+    if let Some(n) = num_envs {
+        cfg.task.env.num_worlds = n;
+    }
+    if let Some(i) = iterations {
+        cfg.train.iterations = i;
+    }
+    if let Some(s) = steps {
+        cfg.train.iterations = experiment::run::iterations_for_steps(&cfg, s);
+    }
+    cfg.train.save_interval = cfg.train.save_interval.min(cfg.train.iterations.max(1));
+    cfg.validate().map_err(value_error)?;
+    let how = if resume {
+        experiment::run::Resume::Yes { allow_config_change: false, from_last_good: false }
+    } else {
+        experiment::run::Resume::No
+    };
+    py.detach(|| experiment::run::train(cfg, &out, how, progress)).map_err(runtime_error)
+}
+
+/// The paper's evaluation protocol on a checkpoint or `policy.safetensors`
+/// (`experiment::evaluation`): returns the record as JSON text, and with `out` writes
+/// `eval.json`, `eval.md` and the plots there.
+#[pyfunction]
+#[pyo3(signature = (checkpoint, worlds = 100, speeds = vec![1.0, 1.5, 2.0], seed = 1, out = None))]
+fn evaluate(
+    py: Python<'_>,
+    checkpoint: PathBuf,
+    worlds: usize,
+    speeds: Vec<f64>,
+    seed: u64,
+    out: Option<PathBuf>,
+) -> PyResult<String> {
+    if worlds == 0 || speeds.is_empty() {
+        return Err(value_error("worlds must be >= 1 and speeds not empty"));
+    }
+    let protocol = learn::eval::EvalConfig { worlds, speeds, seed, ..Default::default() };
+    let record = py
+        .detach(|| match &out {
+            Some(dir) => experiment::evaluation::eval_checkpoint(&checkpoint, None, &protocol, dir),
+            None => experiment::evaluation::evaluate_policy(&checkpoint, None, &protocol),
+        })
+        .map_err(runtime_error)?;
+    serde_json_string(&record)
+}
+
+fn serde_json_string(record: &experiment::evaluation::EvalRecord) -> PyResult<String> {
+    experiment::evaluation::record_json(record).map_err(runtime_error)
+}
+
+/// The actor of a checkpoint with its observation normaliser as ONNX (or, for a
+/// `.safetensors` path, weights only).
+#[pyfunction]
+fn export_onnx(checkpoint: PathBuf, out: PathBuf) -> PyResult<()> {
+    if out.extension().is_some_and(|e| e == "safetensors") {
+        return learn::runner::save_policy(&checkpoint, &out).map_err(runtime_error);
+    }
+    experiment::evaluation::export_onnx(&checkpoint, &out).map(|_| ()).map_err(runtime_error)
+}
+
+#[pymodule]
+fn _imfloco(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(imf_from_matrices, m)?)?;
+    m.add_function(wrap_pyfunction!(imf_of_model, m)?)?;
+    m.add_function(wrap_pyfunction!(train, m)?)?;
+    m.add_function(wrap_pyfunction!(evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(export_onnx, m)?)?;
+    m.add_class::<Env>()?;
+    m.add("DEFAULT_EPSILON", imf::DEFAULT_EPSILON)?;
+    Ok(())
+}
