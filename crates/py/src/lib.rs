@@ -219,6 +219,21 @@ impl Env {
         self.env.reward_names().iter().map(|s| s.to_string()).collect()
     }
 
+    /// Control steps per second of `steps` steps with zero actions, stepped natively without
+    /// any Python in between: the reference `scripts/bench_python.py` compares `step` with,
+    /// in alternating rounds on the same worlds (`imfloco bench env`'s workload).
+    fn native_rate(&mut self, py: Python<'_>, steps: usize) -> f64 {
+        let env = &mut self.env;
+        py.detach(|| {
+            let zeros = vec![0.0f32; env.num_envs() * env.num_actions()];
+            let start = std::time::Instant::now();
+            for _ in 0..steps {
+                env.step(&zeros);
+            }
+            (env.num_envs() * steps) as f64 / start.elapsed().as_secs_f64()
+        })
+    }
+
     /// Resets every world; returns the observations `[N, num_obs]`.
     fn reset<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
         self.env.reset_all();
@@ -263,8 +278,10 @@ impl Env {
         let truncated = Array1::from_iter(tasks.iter().map(|t| t.timeout && !t.terminated));
         let info = PyDict::new(py);
         let done: Vec<bool> = tasks.iter().map(|t| t.finished.is_some()).collect();
-        let final_obs =
-            Array2::from_shape_fn((n, d), |(i, k)| if done[i] { tasks[i].final_obs[k] } else { f32::NAN });
+        let mut final_obs = Array2::from_elem((n, d), f32::NAN);
+        for (i, t) in tasks.iter().enumerate().filter(|(i, _)| done[*i]) {
+            final_obs.row_mut(i).as_slice_mut().expect("a standard layout").copy_from_slice(&t.final_obs);
+        }
         info.set_item("final_obs", final_obs.into_pyarray(py))?;
         info.set_item("_final_obs", Array1::from(done.clone()).into_pyarray(py))?;
         let length = Array1::from_iter(tasks.iter().map(|t| t.finished.as_ref().map_or(0, |f| f.1 as u64)));
