@@ -464,6 +464,7 @@ fn terrain_section(
     md += "\nPower and mean |τ| per joint, means over seeds:\n\n";
     md += &power_table(speeds, &all, &first.joints);
     md += &xi_table(speeds, &all);
+    md += &phase_table(speeds, &all);
     std::fs::create_dir_all(plot_dir).with_context(|| format!("cannot create {}", plot_dir.display()))?;
     let named: Vec<(String, Vec<SpeedResult>)> =
         all.iter().map(|p| (p.name.clone(), p.seeds[0].clone())).collect();
@@ -498,6 +499,63 @@ fn xi_table(speeds: &[f64], all: &[PolicyResults]) -> String {
         s += &format!("| {} | {} |\n", p.name, cells.join(" | "));
     }
     s
+}
+
+/// ξ per foot by gait phase — stance, swing, touchdown — and the duty factor, per policy and
+/// speed, means over seeds (left out when no run recorded them).
+fn phase_table(speeds: &[f64], all: &[PolicyResults]) -> String {
+    let recorded =
+        |p: &PolicyResults| p.seeds.iter().all(|sd| sd.iter().all(|r| !r.mean_xi_touchdown.is_empty()));
+    if !all.iter().all(recorded) {
+        return String::new();
+    }
+    let feet = ["FL", "FR", "RL", "RR"];
+    let nf = all[0].seeds[0][0].mean_xi_touchdown.len();
+    let mut s = String::from(
+        "\nξ by gait phase, per foot: stance / swing / touchdown (the first step of a contact), and the duty factor; means over worlds, steps and seeds:\n\n| policy | speed |",
+    );
+    for f in 0..nf {
+        s += &format!(" {} |", feet.get(f).copied().unwrap_or("foot"));
+    }
+    s += &format!("\n|---|---|{}\n", "---|".repeat(nf));
+    for p in all {
+        for (k, v) in speeds.iter().enumerate() {
+            let m = |f: &dyn Fn(&SpeedResult) -> f64| {
+                learn::stats::mean(&p.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>())
+            };
+            let cells: Vec<String> = (0..nf)
+                .map(|f| {
+                    format!(
+                        "{:.3} / {:.3} / {:.3}, duty {:.2}",
+                        m(&|r| r.mean_xi_stance[f]),
+                        m(&|r| r.mean_xi_swing[f]),
+                        m(&|r| r.mean_xi_touchdown[f]),
+                        m(&|r| r.duty_factor[f])
+                    )
+                })
+                .collect();
+            s += &format!("| {} | {v} | {} |\n", p.name, cells.join(" | "));
+        }
+    }
+    s
+}
+
+/// Evaluates again, with its own recorded protocol, every finished run under `results` whose
+/// checkpoints are still there (they are not committed), so that its record gains what the
+/// evaluation measures now; returns one line per run saying what was done.
+pub fn reevaluate(results: &Path) -> Result<Vec<String>> {
+    let mut done = Vec::new();
+    for run in finished_runs(results)? {
+        let protocol = run.record.protocol.clone();
+        let have = crate::run::checkpoints(&run.dir).len();
+        if have < protocol.last_checkpoints.max(1) {
+            done.push(format!("{}: kept as recorded ({have} checkpoints here)", run.dir.display()));
+            continue;
+        }
+        eval_run(&run.dir, &protocol)?;
+        done.push(format!("{}: evaluated again", run.dir.display()));
+    }
+    Ok(done)
 }
 
 /// Every seed's CoT per commanded speed, one colour per structure (offset along x so the

@@ -108,6 +108,10 @@ pub struct ReproduceArgs {
     /// recorded evaluation.
     #[arg(long, requires = "report")]
     pub verify: bool,
+    /// With --report: first evaluate again every finished run whose checkpoints are here
+    /// (its record gains what the evaluation measures now; the figures it had stay the same).
+    #[arg(long, requires = "report")]
+    pub reevaluate: bool,
 }
 
 fn default_cores() -> usize {
@@ -158,6 +162,11 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
     if args.report {
         let results = args.results.as_deref().unwrap_or(&args.out);
         let plan = args.jobs.as_ref().map(|_| jobs.as_slice());
+        if args.reevaluate {
+            for line in study::reevaluate(results)? {
+                eprintln!("{line}");
+            }
+        }
         let mut out = study::write_report(results, plan, args.include_flagged)?.markdown;
         if args.verify {
             out += &verify(results)?;

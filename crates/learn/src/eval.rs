@@ -59,6 +59,17 @@ pub struct SpeedResult {
     pub xi_trace: Vec<Vec<f64>>,
     /// Mean ξ per foot over worlds and steps.
     pub mean_xi: Vec<f64>,
+    /// Mean ξ per foot by gait phase: in stance (foot in contact), in swing, and at
+    /// touchdown (the first step of a contact: the impact the IMF is about).
+    #[serde(default)]
+    pub mean_xi_stance: Vec<f64>,
+    #[serde(default)]
+    pub mean_xi_swing: Vec<f64>,
+    #[serde(default)]
+    pub mean_xi_touchdown: Vec<f64>,
+    /// Fraction of measured steps each foot is in contact.
+    #[serde(default)]
+    pub duty_factor: Vec<f64>,
     /// Episodes that ended early (falls) during the measurement.
     pub falls: usize,
     pub steps: usize,
@@ -74,7 +85,9 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
     let n = evals.len() as f64;
     let mean = |f: &dyn Fn(&Vec<SpeedResult>) -> f64| evals.iter().map(f).sum::<f64>() / n;
     let mean_vec = |k: usize, f: &dyn Fn(&SpeedResult) -> &Vec<f64>| -> Vec<f64> {
-        (0..f(&last[k]).len()).map(|i| evals.iter().map(|e| f(&e[k])[i]).sum::<f64>() / n).collect()
+        // Records written before a field existed hold it empty: the common length.
+        let len = evals.iter().map(|e| f(&e[k]).len()).min().unwrap_or(0);
+        (0..len).map(|i| evals.iter().map(|e| f(&e[k])[i]).sum::<f64>() / n).collect()
     };
     (0..last.len())
         .map(|k| SpeedResult {
@@ -92,6 +105,10 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
             power_trace: last[k].power_trace.clone(),
             xi_trace: last[k].xi_trace.clone(),
             mean_xi: mean_vec(k, &|r| &r.mean_xi),
+            mean_xi_stance: mean_vec(k, &|r| &r.mean_xi_stance),
+            mean_xi_swing: mean_vec(k, &|r| &r.mean_xi_swing),
+            mean_xi_touchdown: mean_vec(k, &|r| &r.mean_xi_touchdown),
+            duty_factor: mean_vec(k, &|r| &r.duty_factor),
             falls: evals.iter().map(|e| e[k].falls).sum(),
             steps: evals.iter().map(|e| e[k].steps).sum(),
         })
@@ -114,6 +131,51 @@ impl SpeedResult {
             why.push(format!("{} falls", self.falls));
         }
         (!why.is_empty()).then(|| why.join(", "))
+    }
+}
+
+/// Sums of ξ per foot by gait phase over worlds and steps.
+struct PhaseXi {
+    /// Per foot: (sum, count) in stance, in swing, at touchdown; steps in contact, steps.
+    stance: Vec<(f64, usize)>,
+    swing: Vec<(f64, usize)>,
+    touchdown: Vec<(f64, usize)>,
+    contact: Vec<(usize, usize)>,
+}
+
+impl PhaseXi {
+    fn new(feet: usize) -> Self {
+        Self {
+            stance: vec![(0.0, 0); feet],
+            swing: vec![(0.0, 0); feet],
+            touchdown: vec![(0.0, 0); feet],
+            contact: vec![(0, 0); feet],
+        }
+    }
+
+    /// One world's step: ξ and contact per foot, and contact at the step before.
+    fn add(&mut self, xi: &[f64], contact: &[bool], last: &[bool]) {
+        for k in 0..xi.len() {
+            self.contact[k].0 += usize::from(contact[k]);
+            self.contact[k].1 += 1;
+            if !xi[k].is_finite() {
+                continue;
+            }
+            let phase = if contact[k] { &mut self.stance[k] } else { &mut self.swing[k] };
+            *phase = (phase.0 + xi[k], phase.1 + 1);
+            if contact[k] && !last[k] {
+                self.touchdown[k] = (self.touchdown[k].0 + xi[k], self.touchdown[k].1 + 1);
+            }
+        }
+    }
+
+    /// Means (NaN where a phase never occurred): stance, swing, touchdown, duty factor.
+    fn means(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+        let mean = |v: &[(f64, usize)]| {
+            v.iter().map(|(s, c)| if *c > 0 { s / *c as f64 } else { f64::NAN }).collect()
+        };
+        let duty = self.contact.iter().map(|(c, n)| *c as f64 / (*n).max(1) as f64).collect();
+        (mean(&self.stance), mean(&self.swing), mean(&self.touchdown), duty)
     }
 }
 
@@ -146,18 +208,22 @@ pub fn evaluate(
             ..Default::default()
         };
         let mut xi_count = vec![0usize; nf];
+        let mut phases = PhaseXi::new(nf);
+        let mut last_contact: Vec<Vec<bool>> = env.tasks.iter().map(|t| t.metrics.contact.clone()).collect();
         for _ in 0..measure {
             let actions = policy.act_inference(env.observations(), n);
             let step = env.step(&actions);
             r.falls += step.dones.iter().filter(|d| **d).count();
             let mut p = 0.0;
-            for task in &env.tasks {
+            for (task, last) in env.tasks.iter().zip(&mut last_contact) {
                 p += task.metrics.power.abs;
                 r.joint_torque_abs.iter_mut().zip(&task.metrics.torque_abs).for_each(|(a, b)| *a += b);
                 for (k, x) in task.metrics.xi.iter().enumerate().filter(|(_, x)| x.is_finite()) {
                     r.mean_xi[k] += x;
                     xi_count[k] += 1;
                 }
+                phases.add(&task.metrics.xi, &task.metrics.contact, last);
+                last.copy_from_slice(&task.metrics.contact);
             }
             r.power_trace.push(p / n as f64);
             r.xi_trace.push(env.tasks[0].metrics.xi.clone());
@@ -177,7 +243,31 @@ pub fn evaluate(
         r.steps = m.steps as usize;
         r.joint_torque_abs.iter_mut().for_each(|v| *v /= (measure * n) as f64);
         r.mean_xi.iter_mut().zip(&xi_count).for_each(|(v, c)| *v /= (*c).max(1) as f64);
+        (r.mean_xi_stance, r.mean_xi_swing, r.mean_xi_touchdown, r.duty_factor) = phases.means();
         out.push(r);
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::PhaseXi;
+
+    #[test]
+    fn xi_is_split_by_stance_swing_and_touchdown() {
+        // One foot over five steps: swing, touchdown, stance, stance (ξ not computed), swing.
+        let mut p = PhaseXi::new(1);
+        let steps = [(0.5, false), (0.4, true), (0.2, true), (f64::NAN, true), (0.6, false)];
+        let mut last = [false];
+        for (xi, c) in steps {
+            p.add(&[xi], &[c], &last);
+            last = [c];
+        }
+        let (stance, swing, touchdown, duty) = p.means();
+        assert!((stance[0] - 0.3).abs() < 1e-12, "{stance:?}");
+        assert!((swing[0] - 0.55).abs() < 1e-12, "{swing:?}");
+        assert!((touchdown[0] - 0.4).abs() < 1e-12, "{touchdown:?}");
+        assert!((duty[0] - 0.6).abs() < 1e-12, "{duty:?}");
+        assert!(PhaseXi::new(1).means().2[0].is_nan(), "no touchdown: NaN, not 0");
+    }
 }
