@@ -3,6 +3,7 @@
 //! fixed window is measured — Cost of Transport with the measured speed, velocity RMSE per
 //! axis, the three power variants, per-joint mean |τ|, traces of power and ξ.
 
+use crate::env::TrainEnv;
 use crate::ppo::ActorCritic;
 use serde::{Deserialize, Serialize};
 use task::metrics::{MetricsAccumulator, Power};
@@ -61,11 +62,11 @@ pub struct SpeedResult {
     pub mean_xi: Vec<f64>,
     /// Mean ξ per foot by gait phase: in stance (foot in contact), in swing, and at
     /// touchdown (the first step of a contact: the impact the IMF is about).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "nan_from_null")]
     pub mean_xi_stance: Vec<f64>,
-    #[serde(default)]
+    #[serde(default, deserialize_with = "nan_from_null")]
     pub mean_xi_swing: Vec<f64>,
-    #[serde(default)]
+    #[serde(default, deserialize_with = "nan_from_null")]
     pub mean_xi_touchdown: Vec<f64>,
     /// Fraction of measured steps each foot is in contact.
     #[serde(default)]
@@ -134,6 +135,12 @@ impl SpeedResult {
     }
 }
 
+/// A vector whose NaN entries JSON holds as `null` (serde_json writes NaN so).
+fn nan_from_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    let v: Vec<Option<f64>> = Vec::deserialize(d)?;
+    Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+}
+
 /// Sums of ξ per foot by gait phase over worlds and steps.
 struct PhaseXi {
     /// Per foot: (sum, count) in stance, in swing, at touchdown; steps in contact, steps.
@@ -200,7 +207,7 @@ pub fn evaluate(
         }
         env.take_metrics();
         let na = env.num_actions();
-        let nf = env.tasks[0].metrics.xi.len();
+        let nf = env.world_extras(0).metrics.xi.len();
         let mut r = SpeedResult {
             speed,
             joint_torque_abs: vec![0.0; na],
@@ -209,24 +216,26 @@ pub fn evaluate(
         };
         let mut xi_count = vec![0usize; nf];
         let mut phases = PhaseXi::new(nf);
-        let mut last_contact: Vec<Vec<bool>> = env.tasks.iter().map(|t| t.metrics.contact.clone()).collect();
+        let mut last_contact: Vec<Vec<bool>> =
+            (0..n).map(|i| env.world_extras(i).metrics.contact.clone()).collect();
         for _ in 0..measure {
             let actions = policy.act_inference(env.observations(), n);
             let step = env.step(&actions);
             r.falls += step.dones.iter().filter(|d| **d).count();
             let mut p = 0.0;
-            for (task, last) in env.tasks.iter().zip(&mut last_contact) {
-                p += task.metrics.power.abs;
-                r.joint_torque_abs.iter_mut().zip(&task.metrics.torque_abs).for_each(|(a, b)| *a += b);
-                for (k, x) in task.metrics.xi.iter().enumerate().filter(|(_, x)| x.is_finite()) {
+            for (i, last) in last_contact.iter_mut().enumerate() {
+                let m = env.world_extras(i).metrics;
+                p += m.power.abs;
+                r.joint_torque_abs.iter_mut().zip(&m.torque_abs).for_each(|(a, b)| *a += b);
+                for (k, x) in m.xi.iter().enumerate().filter(|(_, x)| x.is_finite()) {
                     r.mean_xi[k] += x;
                     xi_count[k] += 1;
                 }
-                phases.add(&task.metrics.xi, &task.metrics.contact, last);
-                last.copy_from_slice(&task.metrics.contact);
+                phases.add(&m.xi, &m.contact, last);
+                last.copy_from_slice(&m.contact);
             }
             r.power_trace.push(p / n as f64);
-            r.xi_trace.push(env.tasks[0].metrics.xi.clone());
+            r.xi_trace.push(env.world_extras(0).metrics.xi.clone());
         }
         let m: MetricsAccumulator = env.take_metrics();
         let mass = env.mass();
@@ -269,5 +278,13 @@ mod tests {
         assert!((touchdown[0] - 0.4).abs() < 1e-12, "{touchdown:?}");
         assert!((duty[0] - 0.6).abs() < 1e-12, "{duty:?}");
         assert!(PhaseXi::new(1).means().2[0].is_nan(), "no touchdown: NaN, not 0");
+    }
+
+    #[test]
+    fn a_phase_that_never_occurred_survives_the_json_round_trip() {
+        let r = super::SpeedResult { mean_xi_touchdown: vec![0.2, f64::NAN], ..Default::default() };
+        let back: super::SpeedResult = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert_eq!(back.mean_xi_touchdown[0], 0.2);
+        assert!(back.mean_xi_touchdown[1].is_nan());
     }
 }

@@ -1,8 +1,10 @@
-//! Learning for imfloco: the MLP engine, PPO (rsl_rl's), and AMP's discriminator — all behind
-//! the one environment interface `task::VecEnv`; nothing here touches MuJoCo.
+//! Learning for imfloco: the MLP engine, PPO (rsl_rl's), and AMP's discriminator — the trainer
+//! sees its environment through `env::TrainEnv` (`task::VecEnv` plus a step's extras) only;
+//! nothing here touches MuJoCo.
 
 pub mod amp;
 pub mod blas;
+pub mod env;
 pub mod eval;
 pub mod nn;
 pub mod normalizer;

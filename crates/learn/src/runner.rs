@@ -4,6 +4,7 @@
 //! checkpoints that hold everything needed to resume.
 
 use crate::amp::{AmpConfig, DiscStats, Discriminator, ReplayBuffer};
+use crate::env::TrainEnv;
 use crate::nn::{Tensor, write_tensors};
 use crate::ppo::{Ppo, PpoConfig, UpdateStats};
 use motion::MotionLibrary;
@@ -13,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::time::Instant;
-use task::{LocomotionEnv, TaskConfig, VecEnv};
+use task::{LocomotionEnv, TaskConfig};
 
 /// How long to train and how often to save.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -133,10 +134,12 @@ pub struct IterationLog {
     pub blowups: u64,
 }
 
-/// Policy, optimiser, discriminator and environment.
-pub struct Trainer {
+/// Policy, optimiser, discriminator and environment. The environment is read only through
+/// [`TrainEnv`]; `Trainer::new` builds the config's `LocomotionEnv`, `Trainer::with_env` takes
+/// any other.
+pub struct Trainer<E = LocomotionEnv> {
     pub cfg: ExperimentConfig,
-    pub env: LocomotionEnv,
+    pub env: E,
     pub ppo: Ppo,
     pub disc: Option<(Discriminator, ReplayBuffer, MotionLibrary)>,
     pub rng: ChaCha8Rng,
@@ -147,16 +150,29 @@ pub struct Trainer {
 }
 
 impl Trainer {
+    /// A trainer on the config's own environment.
     pub fn new(cfg: ExperimentConfig) -> Result<Self, String> {
         cfg.validate()?;
         let env = LocomotionEnv::new(cfg.task.clone())?;
+        Self::with_env(cfg, env)
+    }
+
+    /// A trainer for `cfg` continuing from a checkpoint: the worlds start fresh episodes.
+    pub fn resume(cfg: ExperimentConfig, path: &Path) -> Result<Self, String> {
+        let mut t = Self::new(cfg)?;
+        t.load_checkpoint(path)?;
+        Ok(t)
+    }
+}
+
+impl<E: TrainEnv> Trainer<E> {
+    /// A trainer for `cfg` on `env` (whose task `cfg.task` should describe).
+    pub fn with_env(cfg: ExperimentConfig, env: E) -> Result<Self, String> {
+        cfg.validate()?;
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.train.seed);
         let ppo = Ppo::new(cfg.ppo.clone(), env.num_obs(), env.num_actions(), &mut rng);
         let disc = if cfg.amp.enabled {
-            let robot = &env.worlds.robot;
-            let joints: Vec<String> = robot.joints.iter().map(|j| j.name.clone()).collect();
-            let feet: Vec<String> = robot.feet.iter().map(|f| f.name.clone()).collect();
-            let lib = MotionLibrary::load(&cfg.amp.motions, &joints, &feet)?;
+            let lib = MotionLibrary::load(&cfg.amp.motions, &env.joint_names(), &env.foot_names())?;
             let d = Discriminator::new(cfg.amp.clone(), env.amp_dim(), &mut rng);
             let replay = ReplayBuffer::new(2 * env.amp_dim(), cfg.amp.replay_capacity);
             Some((d, replay, lib))
@@ -229,14 +245,14 @@ impl Trainer {
             t_inf += ti.elapsed().as_secs_f64();
             reward_sum += rewards.iter().map(|r| f64::from(*r)).sum::<f64>();
             self.ppo.record(&rewards, &dones, &timeouts);
-            for t in &self.env.tasks {
-                step_terms.iter_mut().zip(&t.per_term).for_each(|(a, b)| *a += b);
-                if let Some((sums, len)) = &t.finished {
+            for w in (0..envs).map(|i| self.env.world_extras(i)) {
+                step_terms.iter_mut().zip(w.per_term).for_each(|(a, b)| *a += b);
+                if let Some((sums, len)) = w.finished {
                     episodes += 1;
                     length_sum += len;
                     term_sums.iter_mut().zip(sums).for_each(|(a, b)| *a += b);
                 }
-                for x in t.metrics.xi.iter().filter(|x| x.is_finite()) {
+                for x in w.metrics.xi.iter().filter(|x| x.is_finite()) {
                     xi.0 += x;
                     xi.1 += 1;
                 }
@@ -303,7 +319,7 @@ impl Trainer {
             mean_xi: if xi.1 > 0 { xi.0 / xi.1 as f64 } else { f64::NAN },
             cost_of_transport: metrics.cost_of_transport(self.env.mass()),
             mean_speed: metrics.mean_speed(),
-            blowups: self.env.worlds.blowups(),
+            blowups: self.env.blowups(),
         }
     }
 
@@ -330,9 +346,10 @@ impl Trainer {
         sim::write_atomic(path, bytes)
     }
 
-    /// A trainer for `cfg` continuing from a checkpoint: the worlds start fresh episodes.
-    pub fn resume(cfg: ExperimentConfig, path: &Path) -> Result<Self, String> {
-        let mut t = Self::new(cfg)?;
+    /// Loads a checkpoint's networks, normalisers, optimiser state, counters and random
+    /// stream into this trainer (whose config must have the checkpoint's sizes).
+    pub fn load_checkpoint(&mut self, path: &Path) -> Result<(), String> {
+        let t = self;
         let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
         let err = |e: String| format!("{}: {e}", path.display());
         let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
@@ -356,7 +373,7 @@ impl Trainer {
         t.env_steps = get("env_steps")?.parse().map_err(|_| err("bad env_steps".into()))?;
         t.elapsed_before = get("wall_s")?.parse().unwrap_or(0.0);
         t.rng = rng_from_state(&get("rng")?).map_err(err)?;
-        Ok(t)
+        Ok(())
     }
 }
 
