@@ -93,7 +93,7 @@ pub fn eval_checkpoint(
     out: &Path,
 ) -> Result<EvalRecord> {
     let record = evaluate_policy(checkpoint, terrain, protocol)?;
-    write_record(&record, out)?;
+    write_record(&record, out, true)?;
     Ok(record)
 }
 
@@ -108,7 +108,10 @@ pub fn eval_run(dir: &Path, protocol: &EvalConfig) -> Result<EvalRecord> {
     let mut records = Vec::new();
     for ckpt in &all[all.len() - k..] {
         let stem = ckpt.file_stem().and_then(|s| s.to_str()).unwrap_or("checkpoint");
-        records.push(eval_checkpoint(ckpt, None, protocol, &dir.join("eval").join(stem))?);
+        // Each checkpoint's own figures (eval.json, eval.md); the plots only for their mean.
+        let record = evaluate_policy(ckpt, None, protocol)?;
+        write_record(&record, &dir.join("eval").join(stem), false)?;
+        records.push(record);
     }
     let evals: Vec<Vec<SpeedResult>> = records.iter().map(|r| r.results.clone()).collect();
     let last = records.pop().with_context(|| format!("{}: no checkpoint evaluated", dir.display()))?;
@@ -117,12 +120,12 @@ pub fn eval_run(dir: &Path, protocol: &EvalConfig) -> Result<EvalRecord> {
         averaged_checkpoints: all[all.len() - k..].to_vec(),
         ..last
     };
-    write_record(&record, &dir.join("eval"))?;
+    write_record(&record, &dir.join("eval"), true)?;
     Ok(record)
 }
 
-/// `eval.json`, `eval.md` and the plots of one record into `out`.
-fn write_record(record: &EvalRecord, out: &Path) -> Result<()> {
+/// `eval.json`, `eval.md` and (with `with_plots`) the plots of one record into `out`.
+fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) -> Result<()> {
     let protocol = &record.protocol;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     write_atomic(&out.join("eval.json"), &serde_json::to_string_pretty(record)?)?;
@@ -153,7 +156,10 @@ fn write_record(record: &EvalRecord, out: &Path) -> Result<()> {
         power_table(&protocol.speeds, &policies, &record.joints)
     );
     write_atomic(&out.join("eval.md"), &md)?;
-    plots(out, &[("policy".to_string(), record.results.clone())])
+    if with_plots {
+        plots(out, &[("policy".to_string(), record.results.clone())])?;
+    }
+    Ok(())
 }
 
 fn write_atomic(path: &Path, text: &str) -> Result<()> {

@@ -34,7 +34,9 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
     let task = t.cfg.task.clone();
     let a = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
     let b = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
-    assert_eq!(a, b, "same checkpoint and seed, same results");
+    // Compared as JSON: a gait phase that never occurred in the short window is NaN in both.
+    let json = |r: &Vec<learn::eval::SpeedResult>| serde_json::to_string(r).unwrap();
+    assert_eq!(json(&a), json(&b), "same checkpoint and seed, same results");
     for r in &a {
         assert_eq!(r.steps, 6 * 20);
         assert_eq!(r.power_trace.len(), 20);
