@@ -85,6 +85,9 @@ impl TaskConfig {
             zero_below: 0.0,
         };
         t.rewards.imf_metrics = true;
+        // ξ in an evaluation is the robot's own (the model's H, armature included), whatever
+        // H the IMF reward used in training, so every structure's ξ is on one scale.
+        t.rewards.imf_armature = ImfArmature::Model;
         t
     }
 

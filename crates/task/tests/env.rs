@@ -501,3 +501,13 @@ fn contact_body_patterns_must_match_a_body() {
         "{err}"
     );
 }
+
+#[test]
+fn an_evaluation_measures_xi_with_the_robots_own_h() {
+    // A structure whose IMF reward uses an armature-free H is still evaluated on the model's.
+    let mut cfg = task::TaskConfig::default();
+    cfg.rewards.imf_armature = task::config::ImfArmature::Value(0.0);
+    let eval = cfg.for_evaluation(1.5, 4, 10.0);
+    assert_eq!(eval.rewards.imf_armature, task::config::ImfArmature::Model);
+    assert!(eval.rewards.imf_metrics && !eval.domain_rand.enabled && !eval.observations.noise);
+}
