@@ -144,7 +144,7 @@ def test_the_vector_env_follows_gymnasium_with_same_step_autoreset(tmp_path):
     rng = np.random.default_rng(0)
     trajectory, ended = [], 0
     for t in range(12):  # 0.2 s episodes of 0.02 s steps: every world times out at step 10
-        a = env.action_space.sample() * 0 + rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
         obs, r, term, trunc, info = env.step(a)
         trajectory.append(obs.copy())
         assert r.shape == (4,) and term.dtype == bool and trunc.dtype == bool
@@ -209,6 +209,7 @@ def test_a_cleanrl_style_ppo_loop_on_the_vector_env_changes_its_return(tmp_path)
             W += 1e-3 * O.T @ g / len(O)
             V += 1e-3 * O.T @ (ret - O @ V) / len(O)
     assert np.isfinite(returns).all() and np.isfinite(W).all()
+    assert np.abs(W).max() > 0 and np.abs(V).max() > 0, "the updates moved the policy and the value"
     assert abs(returns[-1] - returns[0]) > 1e-4, returns
 
 

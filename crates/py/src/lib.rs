@@ -381,11 +381,7 @@ fn evaluate(
             None => experiment::evaluation::evaluate_policy(&checkpoint, None, &protocol),
         })
         .map_err(runtime_error)?;
-    serde_json_string(&record)
-}
-
-fn serde_json_string(record: &experiment::evaluation::EvalRecord) -> PyResult<String> {
-    experiment::evaluation::record_json(record).map_err(runtime_error)
+    experiment::evaluation::record_json(&record).map_err(runtime_error)
 }
 
 /// The actor of a checkpoint with its observation normaliser as ONNX (or, for a
