@@ -12,6 +12,9 @@ Workloads (the paper's sizes; crates/imfloco/src/bench.rs times the same):
       (D(expert)-1)^2 + (D(policy)+1)^2 plus w_gp * mean ||dD/dx||^2 at the expert samples
       (create_graph=True), backward + Adam
   inference: the actor's forward pass under no_grad at a rollout batch (the number of worlds)
+With --bf16, every forward pass and loss runs under torch.autocast("cpu", dtype=torch.bfloat16)
+(PyTorch's mixed precision: bf16 products, f32 master weights and optimiser) — the peer of
+imfloco's precision = "bf16".
 Rates are samples/s: the median of --samples timings of several steps each, after warm-up.
 """
 import argparse
@@ -50,7 +53,9 @@ def main():
     ap.add_argument("--samples", type=int, default=5)
     ap.add_argument("--batch", type=int, default=4096)
     ap.add_argument("--inference-batch", type=int, default=256)
+    ap.add_argument("--bf16", action="store_true")
     args = ap.parse_args()
+    autocast = lambda: torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.bf16)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     b = args.batch
@@ -62,7 +67,8 @@ def main():
 
     def actor_step():
         opt.zero_grad(set_to_none=True)
-        loss = ((actor(x) - y) ** 2).mean()
+        with autocast():
+            loss = ((actor(x).float() - y) ** 2).mean()
         loss.backward()
         opt.step()
 
@@ -74,18 +80,19 @@ def main():
     def disc_step():
         dopt.zero_grad(set_to_none=True)
         e = xe.clone().requires_grad_(True)
-        de = disc(e)
-        dp = disc(xp)
-        loss = ((de - 1) ** 2).mean() + ((dp + 1) ** 2).mean()
-        g = torch.autograd.grad(de.sum(), e, create_graph=True)[0]
-        loss = loss + 10.0 * (g.pow(2).sum(dim=1)).mean()
+        with autocast():
+            de = disc(e).float()
+            dp = disc(xp).float()
+            loss = ((de - 1) ** 2).mean() + ((dp + 1) ** 2).mean()
+            g = torch.autograd.grad(de.sum(), e, create_graph=True)[0]
+            loss = loss + 10.0 * (g.float().pow(2).sum(dim=1)).mean()
         loss.backward()
         dopt.step()
 
     xi = torch.rand(args.inference_batch, 56) * 2 - 1
 
     def inference():
-        with torch.no_grad():
+        with torch.no_grad(), autocast():
             actor(xi)
 
     out = {

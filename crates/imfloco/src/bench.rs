@@ -2,6 +2,7 @@
 //! and noisy; compare nothing across runs).
 
 use anyhow::{Context, Result};
+use learn::blas::Precision;
 use sim::{Dynamics, Robot, RobotOptions};
 use std::path::Path;
 use std::time::Instant;
@@ -244,12 +245,13 @@ const SAMPLES: usize = 5;
 const ROUNDS: usize = 3;
 const BATCH: usize = 4096;
 
-fn learn_rates(worlds: usize) -> LearnRates {
+fn learn_rates(worlds: usize, precision: Precision) -> LearnRates {
     use learn::nn::{Activation, Adam, Mlp};
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut actor =
         Mlp::<f32>::new(&[56, 512, 256, 128, 12], Activation::Elu, Activation::Identity, &mut rng);
+    actor.precision = precision;
     let x: Vec<f32> = (0..BATCH * 56).map(|_| rng.gen_range(-1.0..1.0)).collect();
     let mut adam = Adam::new(1e-5);
     // The peer's loss: mean squared output (target 0), so ∂L/∂y = 2y / (B · 12).
@@ -266,7 +268,7 @@ fn learn_rates(worlds: usize) -> LearnRates {
     let inference = time_us(SAMPLES, 200, || {
         actor.forward(&xi, worlds);
     });
-    let amp = learn::amp::AmpConfig::default();
+    let amp = learn::amp::AmpConfig { precision, ..Default::default() };
     let mut disc = learn::amp::Discriminator::new(amp, 51, &mut rng);
     let expert: Vec<f32> = (0..BATCH * 102).map(|_| rng.gen_range(-1.0..1.0)).collect();
     let policy: Vec<f32> = (0..BATCH * 102).map(|_| rng.gen_range(-1.0..1.0)).collect();
@@ -281,12 +283,13 @@ fn learn_rates(worlds: usize) -> LearnRates {
 }
 
 /// Runs `scripts/bench_torch.py` under `python` with the same thread count and batch sizes.
-fn peer_rates(python: &Path, threads: usize, worlds: usize) -> Result<PeerRates> {
+fn peer_rates(python: &Path, threads: usize, worlds: usize, precision: Precision) -> Result<PeerRates> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/bench_torch.py");
     let out = std::process::Command::new(python)
         .arg(&script)
         .args(["--threads", &threads.to_string(), "--samples", &SAMPLES.to_string()])
         .args(["--batch", &BATCH.to_string(), "--inference-batch", &worlds.to_string()])
+        .args(if precision == Precision::Bf16 { &["--bf16"][..] } else { &[] })
         .output()
         .with_context(|| format!("--peer {}: cannot run it", python.display()))?;
     if !out.status.success() {
@@ -316,7 +319,8 @@ fn rate_line(what: &str, ours: f64, peer: Option<f64>) {
 /// Samples per second of the learner at the paper's sizes against a PyTorch peer run right
 /// after it on the same machine (`peer`: a Python with torch), and one training iteration of
 /// `config` split into simulation, inference and update.
-pub fn learn(config: &Path, worlds: usize, peer: Option<&Path>) -> Result<()> {
+pub fn learn(config: &Path, worlds: usize, peer: Option<&Path>, precision: Precision) -> Result<()> {
+    learn::blas::precision_available(precision).map_err(anyhow::Error::msg)?;
     let threads = rayon::current_num_threads();
     // Rounds alternate imfloco and the peer so that both see the same machine (these machines
     // drift by tens of percent over minutes); each side's figure is its median over rounds.
@@ -324,9 +328,9 @@ pub fn learn(config: &Path, worlds: usize, peer: Option<&Path>) -> Result<()> {
     let mut ours = Vec::new();
     let mut theirs = Vec::new();
     for _ in 0..rounds {
-        ours.push(learn_rates(worlds));
+        ours.push(learn_rates(worlds, precision));
         if let Some(p) = peer {
-            theirs.push(peer_rates(p, threads, worlds)?);
+            theirs.push(peer_rates(p, threads, worlds, precision)?);
         }
     }
     let median = |mut v: Vec<f64>| {
@@ -345,8 +349,9 @@ pub fn learn(config: &Path, worlds: usize, peer: Option<&Path>) -> Result<()> {
         ..theirs.swap_remove(0)
     });
     println!(
-        "bench learn: {}, {threads} threads, median of {SAMPLES} samples × {rounds} round(s)",
-        experiment::cpu_name()
+        "bench learn: {}, {threads} threads, median of {SAMPLES} samples × {rounds} round(s), products in {}",
+        experiment::cpu_name(),
+        if precision == Precision::Bf16 { "bf16 (f32 accumulation)" } else { "f32" }
     );
     println!("  imfloco GEMM: {}", learn::blas::describe());
     match &theirs {
@@ -371,13 +376,16 @@ pub fn learn(config: &Path, worlds: usize, peer: Option<&Path>) -> Result<()> {
         ours.inference,
         theirs.as_ref().map(|p| p.inference),
     );
-    iteration_split(config, worlds)
+    iteration_split(config, worlds, precision)
 }
 
-/// One training iteration of `config` at `worlds` worlds: the mean of 3 after a warm-up.
-fn iteration_split(config: &Path, worlds: usize) -> Result<()> {
+/// One training iteration of `config` at `worlds` worlds (every network's products at
+/// `precision`): the mean of 3 after a warm-up.
+fn iteration_split(config: &Path, worlds: usize, precision: Precision) -> Result<()> {
     let mut cfg = learn::runner::ExperimentConfig::from_file(config).map_err(anyhow::Error::msg)?;
     cfg.task.env.num_worlds = worlds;
+    cfg.ppo.precision = precision;
+    cfg.amp.precision = precision;
     let mut trainer = learn::runner::Trainer::new(cfg).map_err(anyhow::Error::msg)?;
     trainer.iteration();
     let mut rows = Vec::new();

@@ -90,6 +90,21 @@ pub struct ImfArgs {
     pub epsilon: f64,
 }
 
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum PrecisionArg {
+    F32,
+    Bf16,
+}
+
+impl From<PrecisionArg> for learn::blas::Precision {
+    fn from(p: PrecisionArg) -> Self {
+        match p {
+            PrecisionArg::F32 => Self::F32,
+            PrecisionArg::Bf16 => Self::Bf16,
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum BenchWhat {
     /// µs per 4-foot IMF against one physics step of the same model.
@@ -110,6 +125,10 @@ enum BenchWhat {
         /// A Python with torch: runs the PyTorch peer (scripts/bench_torch.py) in the same run.
         #[arg(long)]
         peer: Option<PathBuf>,
+        /// The products' number format on both sides: f32, or bf16 (imfloco's `precision =
+        /// "bf16"` option against the peer under `torch.autocast(dtype=torch.bfloat16)`).
+        #[arg(long, value_enum, default_value = "f32")]
+        precision: PrecisionArg,
     },
     /// Control steps per second of the environment against raw physics stepping.
     Env {
@@ -159,8 +178,8 @@ fn main() -> ExitCode {
         Command::Bench { what: BenchWhat::Imf { model, iters } } => {
             bench::imf(&model, iters).map(|_| ExitCode::SUCCESS)
         }
-        Command::Bench { what: BenchWhat::Learn { config, worlds, peer } } => {
-            bench::learn(&config, worlds, peer.as_deref()).map(|_| ExitCode::SUCCESS)
+        Command::Bench { what: BenchWhat::Learn { config, worlds, peer, precision } } => {
+            bench::learn(&config, worlds, peer.as_deref(), precision.into()).map(|_| ExitCode::SUCCESS)
         }
         Command::Bench { what: BenchWhat::Env { config, worlds, steps } } => {
             bench::env(config.as_deref(), &worlds, steps).map(|_| ExitCode::SUCCESS)

@@ -2,7 +2,8 @@
 //! loss and gradient penalty of eq. 13, the style reward of eq. 14, a replay buffer of policy
 //! transitions, and a running normaliser of discriminator states.
 
-use crate::nn::{Activation, Adam, Mlp, Tensor, gradient_penalty};
+use crate::blas::Precision;
+use crate::nn::{Activation, Adam, Mlp, Tensor, backward_with_gradient_penalty};
 use crate::normalizer::Normalizer;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -23,6 +24,10 @@ pub struct AmpConfig {
     pub replay_capacity: usize,
     /// Reference motion files (JSON), relative to the working directory.
     pub motions: Vec<std::path::PathBuf>,
+    /// The number format of the discriminator's products: "f32" (default) or "bf16" (see
+    /// `crate::blas::Precision`); left out of the written config while it is the default.
+    #[serde(skip_serializing_if = "Precision::is_f32")]
+    pub precision: Precision,
 }
 
 impl Default for AmpConfig {
@@ -38,6 +43,7 @@ impl Default for AmpConfig {
                 "models/husky/motions/trot_1.0.json".into(),
                 "models/husky/motions/pace_1.5.json".into(),
             ],
+            precision: Precision::F32,
         }
     }
 }
@@ -108,8 +114,10 @@ impl Discriminator {
     pub fn new(cfg: AmpConfig, state_dim: usize, rng: &mut ChaCha8Rng) -> Self {
         let sizes: Vec<usize> =
             std::iter::once(2 * state_dim).chain(cfg.disc_hidden.iter().copied()).chain([1]).collect();
+        let mut net = Mlp::new(&sizes, Activation::LeakyRelu, Activation::Identity, rng);
+        net.precision = cfg.precision;
         Self {
-            net: Mlp::new(&sizes, Activation::LeakyRelu, Activation::Identity, rng),
+            net,
             adam: Adam::new(cfg.learning_rate),
             normalizer: Normalizer::new(state_dim),
             cfg,
@@ -159,8 +167,7 @@ impl Discriminator {
             .map(|d| 2.0 * (d - 1.0) / ne as f32)
             .chain(dp.iter().map(|d| 2.0 * (d + 1.0) / np as f32))
             .collect();
-        let gp = gradient_penalty(&mut self.net, self.cfg.grad_penalty, ne);
-        self.net.backward_params(&grad);
+        let gp = backward_with_gradient_penalty(&mut self.net, &grad, self.cfg.grad_penalty, ne);
         self.adam.step(self.net.params_and_grads());
         let mean = |v: &[f32]| v.iter().map(|x| f64::from(*x)).sum::<f64>() / v.len().max(1) as f64;
         let loss = de.iter().map(|d| f64::from((d - 1.0).powi(2))).sum::<f64>() / ne as f64

@@ -12,11 +12,20 @@
 //! - **`gemm`** (the pure-Rust crate, with its AVX-512 `x86-v4` kernels, also dispatched at run
 //!   time), where MKL is absent or `IMFLOCO_GEMM=gemm` asks for it.
 //!
+//! - **bf16 on oneMKL** ([`Precision::Bf16`], an option, off by default): both operands rounded
+//!   to bfloat16 (round to nearest even), products accumulated in f32 by
+//!   `cblas_gemm_bf16bf16f32`, which runs on AMX tiles where the CPU has them (Sapphire Rapids
+//!   and later) and on AVX512-BF16 or an emulation elsewhere. The master weights, the
+//!   gradients and Adam stay f32 (mixed precision as in PyTorch's `torch.autocast(dtype=bfloat16)`).
+//!
 //! `IMFLOCO_GEMM=mkl|gemm` forces a backend (`mkl` fails loudly where it cannot load);
 //! `IMFLOCO_MKL_DIR` names the folder holding `libmkl_rt.so.3` (default: the `vendor/` folder
 //! this build was made in, then the loader's search path). Results are bit-identical for one
 //! backend, machine and thread count; they differ in the last bits between backends.
 
+use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
+use std::ops::Range;
 use std::sync::OnceLock;
 
 /// Which GEMM runs.
@@ -35,6 +44,42 @@ impl Backend {
     }
 }
 
+/// The number format of the GEMM's operands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// f32 operands and accumulation (the default).
+    #[default]
+    F32,
+    /// bfloat16 operands, f32 accumulation (oneMKL's `cblas_gemm_bf16bf16f32`); f64 products
+    /// stay f64.
+    Bf16,
+}
+
+impl Precision {
+    pub fn is_f32(&self) -> bool {
+        *self == Precision::F32
+    }
+}
+
+/// `cblas_gemm_bf16bf16f32`: bf16 (as `u16`) operands, f32 `C`.
+type CblasGemmBf16 = unsafe extern "C" fn(
+    i32,
+    i32,
+    i32,
+    i32,
+    i32,
+    i32,
+    f32,
+    *const u16,
+    i32,
+    *const u16,
+    i32,
+    f32,
+    *mut f32,
+    i32,
+);
+
 /// `cblas_?gemm` of MKL's LP64 interface.
 type CblasGemm<T> =
     unsafe extern "C" fn(i32, i32, i32, i32, i32, i32, T, *const T, i32, *const T, i32, T, *mut T, i32);
@@ -50,6 +95,8 @@ const MKL_CBWR_AUTO: i32 = 2;
 pub struct Mkl {
     sgemm: CblasGemm<f32>,
     dgemm: CblasGemm<f64>,
+    /// Absent in MKL builds older than 2020.
+    gemm_bf16: Option<CblasGemmBf16>,
     version: String,
     _lib: libloading::Library,
 }
@@ -99,6 +146,9 @@ fn init_mkl(lib: libloading::Library) -> Result<Mkl, String> {
         Ok(Mkl {
             sgemm: std::mem::transmute::<*const (), CblasGemm<f32>>(sym(b"cblas_sgemm\0")?),
             dgemm: std::mem::transmute::<*const (), CblasGemm<f64>>(sym(b"cblas_dgemm\0")?),
+            gemm_bf16: sym(b"cblas_gemm_bf16bf16f32\0")
+                .ok()
+                .map(|p| std::mem::transmute::<*const (), CblasGemmBf16>(p)),
             version,
             _lib: lib,
         })
@@ -164,10 +214,13 @@ pub trait Scalar: Copy + Send + Sync + 'static {
     fn add(self, other: Self) -> Self;
     #[doc(hidden)]
     fn cblas(mkl: &Mkl) -> CblasGemm<Self>;
+    /// The slice as f32 where `Self` is f32 (the bf16 path's operands).
+    fn as_f32(x: &[Self]) -> Option<&[f32]>;
+    fn as_f32_mut(x: &mut [Self]) -> Option<&mut [f32]>;
 }
 
 macro_rules! scalar {
-    ($t:ty, $gemm:ident) => {
+    ($t:ty, $gemm:ident, $as:expr, $as_mut:expr) => {
         impl Scalar for $t {
             fn one() -> Self {
                 1.0
@@ -181,12 +234,18 @@ macro_rules! scalar {
             fn cblas(mkl: &Mkl) -> CblasGemm<Self> {
                 mkl.$gemm
             }
+            fn as_f32(x: &[Self]) -> Option<&[f32]> {
+                $as(x)
+            }
+            fn as_f32_mut(x: &mut [Self]) -> Option<&mut [f32]> {
+                $as_mut(x)
+            }
         }
     };
 }
 
-scalar!(f32, sgemm);
-scalar!(f64, dgemm);
+scalar!(f32, sgemm, Some, Some);
+scalar!(f64, dgemm, |_| None, |_| None);
 
 /// A row-major operand: `data` with leading dimension `ld`, used as is or transposed.
 #[derive(Clone, Copy)]
@@ -223,9 +282,82 @@ pub fn gemm<T: Scalar>(m: usize, n: usize, k: usize, a: Op<T>, b: Op<T>, c: &mut
     gemm_on(chosen().backend, m, n, k, a, b, c, accumulate)
 }
 
+/// [`gemm`] at a given [`Precision`]: `Bf16` runs f32 products on oneMKL's bf16 GEMM where
+/// [`precision_available`] says it loaded (f64 products, and every product where it did not,
+/// run as [`gemm`]).
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_with<T: Scalar>(
+    precision: Precision,
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Op<T>,
+    b: Op<T>,
+    c: &mut [T],
+    accumulate: bool,
+) {
+    let bf16 = chosen().mkl.as_ref().and_then(|m| m.gemm_bf16);
+    if let (Precision::Bf16, Some(f), Some(a32), Some(b32)) =
+        (precision, bf16, T::as_f32(a.data), T::as_f32(b.data))
+    {
+        if check_shapes(m, n, k, &a, &b, c, accumulate) {
+            let c32 = T::as_f32_mut(c).expect("C has the operands' type");
+            let a32 = Op { data: a32, ld: a.ld, trans: a.trans };
+            let b32 = Op { data: b32, ld: b.ld, trans: b.trans };
+            gemm_bf16(f, m, n, k, a32, b32, &mut c32[..m * n], accumulate);
+        }
+        return;
+    }
+    gemm(m, n, k, a, b, c, accumulate)
+}
+
+/// Whether `precision` runs as asked in this process (bf16 needs oneMKL with
+/// `cblas_gemm_bf16bf16f32`), or why not.
+pub fn precision_available(precision: Precision) -> Result<(), String> {
+    match precision {
+        Precision::F32 => Ok(()),
+        Precision::Bf16 => match &chosen().mkl {
+            Some(m) if m.gemm_bf16.is_some() => Ok(()),
+            Some(m) => {
+                Err(format!("precision = \"bf16\" needs cblas_gemm_bf16bf16f32, which {} lacks", m.version))
+            }
+            None => Err(format!(
+                "precision = \"bf16\" needs oneMKL ({}); run scripts/setup_mkl.sh",
+                chosen().note
+            )),
+        },
+    }
+}
+
 /// Whether oneMKL loaded in this process.
 pub fn mkl_available() -> bool {
     chosen().mkl.is_some()
+}
+
+/// Bounds checks shared by every path; handles the empty cases and returns whether a product
+/// remains to be computed.
+fn check_shapes<T: Scalar>(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &Op<T>,
+    b: &Op<T>,
+    c: &mut [T],
+    accumulate: bool,
+) -> bool {
+    if m == 0 || n == 0 {
+        return false;
+    }
+    assert!(c.len() >= m * n, "gemm: C holds {} < {m} × {n}", c.len());
+    if k == 0 {
+        if !accumulate {
+            c[..m * n].fill(T::zero());
+        }
+        return false;
+    }
+    assert!(a.data.len() > a.at(m - 1, k - 1), "gemm: A is smaller than {m} × {k}");
+    assert!(b.data.len() > b.at(k - 1, n - 1), "gemm: B is smaller than {k} × {n}");
+    true
 }
 
 /// [`gemm`] on a given backend (MKL falls back to the `gemm` crate where it did not load);
@@ -241,18 +373,7 @@ pub fn gemm_on<T: Scalar>(
     c: &mut [T],
     accumulate: bool,
 ) {
-    if m == 0 || n == 0 {
-        return;
-    }
-    assert!(c.len() >= m * n, "gemm: C holds {} < {m} × {n}", c.len());
-    if k > 0 {
-        assert!(a.data.len() > a.at(m - 1, k - 1), "gemm: A is smaller than {m} × {k}");
-        assert!(b.data.len() > b.at(k - 1, n - 1), "gemm: B is smaller than {k} × {n}");
-    }
-    if k == 0 {
-        if !accumulate {
-            c[..m * n].fill(T::zero());
-        }
+    if !check_shapes(m, n, k, &a, &b, c, accumulate) {
         return;
     }
     let c = &mut c[..m * n];
@@ -262,11 +383,12 @@ pub fn gemm_on<T: Scalar>(
     }
 }
 
-/// MKL's sequential GEMM, split into independent blocks run on the rayon pool: blocks of rows
-/// of `C` (or of columns, where `C` has fewer rows than columns), or — for the weight
-/// gradients' shape, a small `C` summed over a long `k` (the batch) — two halves of `k`
-/// added at the end. The blocks do not depend on the pool's size below two threads, so one
-/// and two threads give the same bits.
+/// One block of a split product: rows × columns × depth of `C = op(A) op(B)`, into the block
+/// starting at address `c_ptr` with leading dimension `ldc`, accumulating or not.
+trait BlockCall: Fn(Range<usize>, Range<usize>, Range<usize>, usize, usize, bool) + Sync {}
+impl<F: Fn(Range<usize>, Range<usize>, Range<usize>, usize, usize, bool) + Sync> BlockCall for F {}
+
+/// MKL's sequential GEMM, split into independent blocks run on the rayon pool.
 #[allow(clippy::too_many_arguments)]
 fn mkl_split<T: Scalar>(
     f: CblasGemm<T>,
@@ -278,42 +400,158 @@ fn mkl_split<T: Scalar>(
     c: &mut [T],
     accumulate: bool,
 ) {
-    // One call on the block rows × cols × depth of the product, into `c_ptr` (leading
-    // dimension `ldc`), accumulating or not.
-    let call = |rows: std::ops::Range<usize>,
-                cols: std::ops::Range<usize>,
-                depth: std::ops::Range<usize>,
-                c_ptr: usize,
-                ldc: usize,
-                acc: bool| {
-        let (mm, nn, kk) = (rows.len(), cols.len(), depth.len());
-        if mm == 0 || nn == 0 {
-            return;
-        }
-        let a_off = a.at(rows.start, depth.start);
-        let b_off = b.at(depth.start, cols.start);
-        // SAFETY: the asserts in `gemm` bound every access of op(A) and op(B); the blocks of C
-        // given to different threads are disjoint (rows, columns, or a separate buffer), and
-        // `c_ptr` points at the block's first element with leading dimension `ldc`.
-        unsafe {
-            f(
-                CBLAS_ROW_MAJOR,
-                if a.trans { CBLAS_TRANS } else { CBLAS_NO_TRANS },
-                if b.trans { CBLAS_TRANS } else { CBLAS_NO_TRANS },
-                mm as i32,
-                nn as i32,
-                kk as i32,
-                T::one(),
-                a.data.as_ptr().add(a_off),
-                a.ld as i32,
-                b.data.as_ptr().add(b_off),
-                b.ld as i32,
-                if acc { T::one() } else { T::zero() },
-                c_ptr as *mut T,
-                ldc as i32,
-            )
-        }
+    let call =
+        |rows: Range<usize>, cols: Range<usize>, depth: Range<usize>, c_ptr: usize, ldc: usize, acc: bool| {
+            let (mm, nn, kk) = (rows.len(), cols.len(), depth.len());
+            if mm == 0 || nn == 0 {
+                return;
+            }
+            let a_off = a.at(rows.start, depth.start);
+            let b_off = b.at(depth.start, cols.start);
+            // SAFETY: the asserts in `check_shapes` bound every access of op(A) and op(B); the
+            // blocks of C given to different threads are disjoint (rows, columns, or a separate
+            // buffer), and `c_ptr` points at the block's first element with leading dimension `ldc`.
+            unsafe {
+                f(
+                    CBLAS_ROW_MAJOR,
+                    cblas_trans(a.trans),
+                    cblas_trans(b.trans),
+                    mm as i32,
+                    nn as i32,
+                    kk as i32,
+                    T::one(),
+                    a.data.as_ptr().add(a_off),
+                    a.ld as i32,
+                    b.data.as_ptr().add(b_off),
+                    b.ld as i32,
+                    if acc { T::one() } else { T::zero() },
+                    c_ptr as *mut T,
+                    ldc as i32,
+                )
+            }
+        };
+    split_blocks(m, n, k, c, accumulate, call);
+}
+
+fn cblas_trans(trans: bool) -> i32 {
+    if trans { CBLAS_TRANS } else { CBLAS_NO_TRANS }
+}
+
+thread_local! {
+    /// The bf16 copies of the operands, kept between calls on this thread.
+    static BF16_SCRATCH: RefCell<(Vec<u16>, Vec<u16>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// oneMKL's bf16 GEMM: op(A) and op(B) rounded to bf16 (the spans the product reads), split
+/// over the pool as [`mkl_split`] splits f32 products.
+#[allow(clippy::too_many_arguments)]
+fn gemm_bf16(
+    f: CblasGemmBf16,
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Op<f32>,
+    b: Op<f32>,
+    c: &mut [f32],
+    accumulate: bool,
+) {
+    let mut run = |a16: &mut Vec<u16>, b16: &mut Vec<u16>| {
+        to_bf16(&a.data[..=a.at(m - 1, k - 1)], a16);
+        to_bf16(&b.data[..=b.at(k - 1, n - 1)], b16);
+        let (a16, b16) = (a16.as_slice(), b16.as_slice());
+        let call = |rows: Range<usize>,
+                    cols: Range<usize>,
+                    depth: Range<usize>,
+                    c_ptr: usize,
+                    ldc: usize,
+                    acc: bool| {
+            let (mm, nn, kk) = (rows.len(), cols.len(), depth.len());
+            if mm == 0 || nn == 0 {
+                return;
+            }
+            // SAFETY: the bf16 copies have the f32 operands' layout and the spans
+            // `check_shapes` bounded; C's blocks are disjoint as in `mkl_split`.
+            unsafe {
+                f(
+                    CBLAS_ROW_MAJOR,
+                    cblas_trans(a.trans),
+                    cblas_trans(b.trans),
+                    mm as i32,
+                    nn as i32,
+                    kk as i32,
+                    1.0,
+                    a16.as_ptr().add(a.at(rows.start, depth.start)),
+                    a.ld as i32,
+                    b16.as_ptr().add(b.at(depth.start, cols.start)),
+                    b.ld as i32,
+                    if acc { 1.0 } else { 0.0 },
+                    c_ptr as *mut f32,
+                    ldc as i32,
+                )
+            }
+        };
+        split_blocks(m, n, k, c, accumulate, call);
     };
+    // A nested call on this thread (a rayon worker stealing another product while it waits)
+    // gets buffers of its own.
+    BF16_SCRATCH.with(|s| match s.try_borrow_mut() {
+        Ok(mut bufs) => {
+            let (a16, b16) = &mut *bufs;
+            run(a16, b16)
+        }
+        Err(_) => run(&mut Vec::new(), &mut Vec::new()),
+    });
+}
+
+/// Rounds to bfloat16, to nearest even (NaN stays NaN), as `torch.Tensor.to(torch.bfloat16)`.
+/// `dst` is overwritten without being cleared first.
+pub fn to_bf16(src: &[f32], dst: &mut Vec<u16>) {
+    const CHUNK: usize = 1 << 15;
+    dst.clear();
+    dst.reserve(src.len());
+    let convert = |s: &[f32], d: &mut [std::mem::MaybeUninit<u16>]| {
+        crate::nn::with_simd(
+            #[inline(always)]
+            || {
+                for (d, s) in d.iter_mut().zip(s) {
+                    d.write(bf16_bits(*s));
+                }
+            },
+        )
+    };
+    let spare = &mut dst.spare_capacity_mut()[..src.len()];
+    if src.len() < 4 * CHUNK {
+        convert(src, spare);
+    } else {
+        use rayon::prelude::*;
+        spare.par_chunks_mut(CHUNK).zip(src.par_chunks(CHUNK)).for_each(|(d, s)| convert(s, d));
+    }
+    // SAFETY: every one of the first src.len() elements was written above.
+    unsafe { dst.set_len(src.len()) };
+}
+
+/// One f32 rounded to bf16 bits (round to nearest, ties to even).
+#[inline(always)]
+pub fn bf16_bits(x: f32) -> u16 {
+    let bits = x.to_bits();
+    let rounded = (bits.wrapping_add(0x7fff + ((bits >> 16) & 1)) >> 16) as u16;
+    let nan = (bits & 0x7fff_ffff) > 0x7f80_0000;
+    if nan { ((bits >> 16) as u16) | 0x0040 } else { rounded }
+}
+
+/// Splits a product into independent blocks run on the rayon pool: blocks of rows of `C` (or
+/// of columns, where `C` has fewer rows than columns), or — for the weight gradients' shape, a
+/// small `C` summed over a long `k` (the batch) — two halves of `k` added at the end. The
+/// blocks do not depend on the pool's size below two threads, so one and two threads give the
+/// same bits.
+fn split_blocks<T: Scalar>(
+    m: usize,
+    n: usize,
+    k: usize,
+    c: &mut [T],
+    accumulate: bool,
+    call: impl BlockCall,
+) {
     let base = c.as_mut_ptr() as usize;
     let size = std::mem::size_of::<T>();
     if m * n * k < PAR_MIN_MACS {
@@ -321,6 +559,7 @@ fn mkl_split<T: Scalar>(
         return;
     }
     let blocks = rayon::current_num_threads().max(2);
+    let call = &call;
     if k >= 4 * m.max(n) {
         // Two halves of k: the first into C, the second into a buffer added to C.
         let half = k / 2;

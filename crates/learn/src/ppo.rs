@@ -2,6 +2,7 @@
 //! log-std, a critic, GAE, the clipped surrogate and clipped value loss, an entropy bonus,
 //! an adaptive learning rate from the KL divergence, and gradient-norm clipping.
 
+use crate::blas::Precision;
 use crate::nn::{Activation, Adam, Mlp, Tensor, clip_grad_norm, read_tensor};
 use crate::normalizer::Normalizer;
 use rand::Rng;
@@ -39,6 +40,11 @@ pub struct PpoConfig {
     /// Bounds of the adaptive learning rate (rsl_rl: 1e-5 and 1e-2).
     pub min_learning_rate: f64,
     pub max_learning_rate: f64,
+    /// The number format of the actor's and critic's products: "f32" (default) or "bf16"
+    /// (bf16 operands, f32 accumulation and master weights; `crate::blas::Precision`). Left
+    /// out of the written config while it is the default.
+    #[serde(skip_serializing_if = "crate::blas::Precision::is_f32")]
+    pub precision: Precision,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -71,6 +77,7 @@ impl Default for PpoConfig {
             obs_clip: 5.0,
             min_learning_rate: 1e-5,
             max_learning_rate: 1e-2,
+            precision: Precision::F32,
         }
     }
 }
@@ -126,14 +133,14 @@ impl ActorCritic {
                 .chain(std::iter::once(out))
                 .collect::<Vec<_>>()
         };
+        let mut actor =
+            Mlp::new(&sizes(&cfg.actor_hidden, num_actions), Activation::Elu, Activation::Identity, rng);
+        let mut critic = Mlp::new(&sizes(&cfg.critic_hidden, 1), Activation::Elu, Activation::Identity, rng);
+        actor.precision = cfg.precision;
+        critic.precision = cfg.precision;
         Self {
-            actor: Mlp::new(
-                &sizes(&cfg.actor_hidden, num_actions),
-                Activation::Elu,
-                Activation::Identity,
-                rng,
-            ),
-            critic: Mlp::new(&sizes(&cfg.critic_hidden, 1), Activation::Elu, Activation::Identity, rng),
+            actor,
+            critic,
             log_std: vec![cfg.init_noise_std.ln() as f32; num_actions],
             grad_log_std: vec![0.0; num_actions],
             obs_normalizer: Normalizer { clip: cfg.obs_clip, ..Normalizer::new(num_obs) },

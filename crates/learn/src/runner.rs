@@ -169,6 +169,10 @@ impl<E: TrainEnv> Trainer<E> {
     /// A trainer for `cfg` on `env` (whose task `cfg.task` should describe).
     pub fn with_env(cfg: ExperimentConfig, env: E) -> Result<Self, String> {
         cfg.validate()?;
+        crate::blas::precision_available(cfg.ppo.precision).map_err(|e| format!("ppo.{e}"))?;
+        if cfg.amp.enabled {
+            crate::blas::precision_available(cfg.amp.precision).map_err(|e| format!("amp.{e}"))?;
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.train.seed);
         let ppo = Ppo::new(cfg.ppo.clone(), env.num_obs(), env.num_actions(), &mut rng);
         let disc = if cfg.amp.enabled {

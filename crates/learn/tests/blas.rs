@@ -87,3 +87,64 @@ fn one_and_two_threads_give_the_same_bits() {
         }
     }
 }
+
+#[test]
+fn bf16_rounding_is_to_nearest_even() {
+    use learn::blas::bf16_bits;
+    // bf16 keeps 8 bits of significand: 1 + 2⁻⁸ lies halfway between 1 and 1 + 2⁻⁷.
+    let f = |bits: u32| bf16_bits(f32::from_bits(bits));
+    assert_eq!(bf16_bits(1.0), 0x3f80);
+    assert_eq!(bf16_bits(-2.5), 0xc020);
+    assert_eq!(f(0x3f80_8000), 0x3f80, "tie, even below");
+    assert_eq!(f(0x3f81_8000), 0x3f82, "tie, even above");
+    assert_eq!(f(0x3f80_8001), 0x3f81, "above the tie");
+    assert_eq!(f(0x3f80_7fff), 0x3f80, "below the tie");
+    assert_eq!(bf16_bits(f32::INFINITY), 0x7f80);
+    assert_eq!(f(0x7f7f_ffff), 0x7f80, "f32::MAX rounds to infinity");
+    let nan = bf16_bits(f32::NAN);
+    assert!(nan & 0x7f80 == 0x7f80 && nan & 0x007f != 0, "NaN stays NaN: {nan:#x}");
+    assert!(bf16_bits(f32::from_bits(0x7f80_0001)) & 0x007f != 0, "a NaN with low payload bits only");
+}
+
+#[test]
+fn bf16_products_are_the_f32_accumulated_products_of_rounded_operands() {
+    use learn::blas::{Precision, gemm_with, precision_available};
+    if let Err(e) = precision_available(Precision::Bf16) {
+        eprintln!("bf16 products are not available here: {e}");
+        return;
+    }
+    let round = |v: f64| f64::from(f32::from_bits(u32::from(learn::blas::bf16_bits(v as f32)) << 16));
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    for (m, n, k) in SHAPES {
+        for (ta, tb, acc) in
+            [(false, false, false), (false, true, true), (true, false, false), (true, true, true)]
+        {
+            let a: Vec<f32> = (0..m * k).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let b: Vec<f32> = (0..k * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let c0: Vec<f32> = (0..m * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let (lda, ldb) = (if ta { m } else { k }, if tb { k } else { n });
+            let a64: Vec<f64> = a.iter().map(|v| round(f64::from(*v))).collect();
+            let b64: Vec<f64> = b.iter().map(|v| round(f64::from(*v))).collect();
+            let c64: Vec<f64> = c0.iter().map(|v| f64::from(*v)).collect();
+            let want = reference(
+                m,
+                n,
+                k,
+                &Op { data: &a64[..], ld: lda, trans: ta },
+                &Op { data: &b64[..], ld: ldb, trans: tb },
+                &c64,
+                acc,
+            );
+            let mut c = c0.clone();
+            let (oa, ob) = (Op { data: &a[..], ld: lda, trans: ta }, Op { data: &b[..], ld: ldb, trans: tb });
+            gemm_with(Precision::Bf16, m, n, k, oa, ob, &mut c, acc);
+            let err = c.iter().zip(&want).map(|(x, y)| (f64::from(*x) - y).abs()).fold(0.0, f64::max);
+            // Exact products of bf16 operands, summed in f32: f32 rounding only.
+            assert!(err < 1e-5 * k as f64, "bf16 {m}×{n}×{k} ta={ta} tb={tb} acc={acc}: {err}");
+            // And not the f32 product (the operands were rounded).
+            let mut c32 = c0.clone();
+            gemm_with(Precision::F32, m, n, k, oa, ob, &mut c32, acc);
+            assert!(c32 != c, "bf16 {m}×{n}×{k}: identical to the f32 product");
+        }
+    }
+}

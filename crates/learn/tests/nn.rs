@@ -2,7 +2,8 @@
 #![allow(clippy::needless_range_loop)] // finite differences walk parameters by index
 
 use learn::nn::{
-    Activation, Adam, Mlp, clip_grad_norm, fast_exp, gradient_penalty, read_tensor, write_tensors,
+    Activation, Adam, Mlp, backward_with_gradient_penalty, clip_grad_norm, fast_exp, gradient_penalty,
+    read_tensor, write_tensors,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -137,6 +138,74 @@ fn gradient_penalty_holds_for_one_three_and_no_hidden_layers() {
     check_gradient_penalty(&[6, 1], 3, 3);
 }
 
+/// `F = Σ_b e_b D(x_b) + w · mean_{b < rows} ‖∂D/∂x_b‖²` from forward and backward passes alone
+/// (the penalty by its definition), for central finite differences.
+fn loss_and_penalty(net: &Mlp<f64>, x: &[f64], e: &[f64], w: f64, rows: usize) -> f64 {
+    let mut net = net.clone();
+    let n_in = net.input_dim();
+    let batch = e.len();
+    let d = net.forward(x, batch).to_vec();
+    let loss: f64 = d.iter().zip(e).map(|(d, e)| d * e).sum();
+    if rows == 0 {
+        return loss;
+    }
+    net.forward(&x[..rows * n_in], rows);
+    let g = net.backward(&vec![1.0; rows]).to_vec();
+    loss + w * g.iter().map(|g| g * g).sum::<f64>() / rows as f64
+}
+
+/// The fused backward pass of a loss and the penalty against central finite differences of
+/// [`loss_and_penalty`], for every weight and bias.
+fn check_backward_with_penalty(sizes: &[usize], batch: usize, rows: usize) {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let w = 10.0;
+    let mut net = Mlp::<f64>::new(sizes, Activation::LeakyRelu, Activation::Identity, &mut rng);
+    let x: Vec<f64> = (0..batch * sizes[0]).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let e: Vec<f64> = (0..batch).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    net.forward(&x, batch);
+    net.zero_grad();
+    let penalty = backward_with_gradient_penalty(&mut net, &e, w, rows);
+    let d: f64 = net.output().iter().zip(&e).map(|(d, e)| d * e).sum();
+    let value = loss_and_penalty(&net, &x, &e, w, rows);
+    assert!((d + penalty - value).abs() < 1e-12 * value.abs().max(1.0), "{sizes:?}: penalty {penalty}");
+    let eps = 1e-6;
+    let check = |analytic: f64, up: f64, down: f64, what: String| {
+        let fd = (up - down) / (2.0 * eps);
+        assert!(
+            (fd - analytic).abs() <= 1e-6 * (fd.abs() + analytic.abs()).max(1e-4),
+            "{what}: {fd} vs {analytic}"
+        );
+    };
+    for l in 0..net.num_layers() {
+        for k in 0..net.weights[l].len() {
+            let mut probe = net.clone();
+            probe.weights[l][k] += eps;
+            let up = loss_and_penalty(&probe, &x, &e, w, rows);
+            probe.weights[l][k] -= 2.0 * eps;
+            let down = loss_and_penalty(&probe, &x, &e, w, rows);
+            check(net.grad_weights[l][k], up, down, format!("{sizes:?} W{l}[{k}]"));
+        }
+        for k in 0..net.biases[l].len() {
+            let mut probe = net.clone();
+            probe.biases[l][k] += eps;
+            let up = loss_and_penalty(&probe, &x, &e, w, rows);
+            probe.biases[l][k] -= 2.0 * eps;
+            let down = loss_and_penalty(&probe, &x, &e, w, rows);
+            check(net.grad_biases[l][k], up, down, format!("{sizes:?} b{l}[{k}]"));
+        }
+    }
+}
+
+#[test]
+fn loss_and_penalty_backward_matches_finite_differences() {
+    check_backward_with_penalty(&[6, 9, 7, 1], 8, 3);
+    check_backward_with_penalty(&[6, 9, 7, 1], 5, 5);
+    check_backward_with_penalty(&[6, 5, 4, 3, 1], 6, 4);
+    check_backward_with_penalty(&[6, 9, 1], 4, 2);
+    check_backward_with_penalty(&[6, 1], 3, 3);
+    check_backward_with_penalty(&[6, 9, 7, 1], 4, 0);
+}
+
 /// Forward, backward and the gradient penalty of the paper's discriminator at a training
 /// batch, on a pool of `threads`: every output and gradient, as bits.
 fn discriminator_bits(threads: usize) -> Vec<u32> {
@@ -150,8 +219,7 @@ fn discriminator_bits(threads: usize) -> Vec<u32> {
         let dy: Vec<f32> = (0..batch).map(|_| rng.gen_range(-1.0..1.0)).collect();
         net.zero_grad();
         let mut bits: Vec<u32> = net.forward(&x, batch).iter().map(|v| v.to_bits()).collect();
-        net.backward_params(&dy);
-        bits.push((gradient_penalty(&mut net, 10.0, 400) as f32).to_bits());
+        bits.push((backward_with_gradient_penalty(&mut net, &dy, 10.0, 400) as f32).to_bits());
         bits.extend(net.grad_weights.iter().chain(&net.grad_biases).flatten().map(|v| v.to_bits()));
         bits
     })
@@ -247,4 +315,35 @@ fn non_finite_weights_are_neither_written_nor_read() {
     let mut out = vec![0.0f32; 3];
     let err = read_tensor(&st, "x", &[3], &mut out).unwrap_err();
     assert!(err.contains("'x'") && err.contains("non-finite") && err.contains("index 1"), "{err}");
+}
+
+/// bf16 products (f32 accumulation) give the discriminator's loss-and-penalty gradients to
+/// within bf16's precision of the f32 ones, and do change them.
+#[test]
+fn bf16_discriminator_gradients_stay_close_to_f32() {
+    use learn::blas::{Precision, precision_available};
+    if let Err(e) = precision_available(Precision::Bf16) {
+        eprintln!("bf16 products are not available here: {e}");
+        return;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let mut net =
+        Mlp::<f32>::new(&[102, 1024, 512, 1], Activation::LeakyRelu, Activation::Identity, &mut rng);
+    let batch = 512;
+    let x: Vec<f32> = (0..batch * 102).map(|_| rng.gen_range(-2.0..2.0)).collect();
+    let e: Vec<f32> = (0..batch).map(|_| rng.gen_range(-1.0..1.0) / batch as f32).collect();
+    let grads = |net: &mut Mlp<f32>, p: Precision| {
+        net.precision = p;
+        net.forward(&x, batch);
+        net.zero_grad();
+        let gp = backward_with_gradient_penalty(net, &e, 10.0, batch / 2);
+        (gp, net.grad_weights.concat())
+    };
+    let (gp32, g32) = grads(&mut net, Precision::F32);
+    let (gp16, g16) = grads(&mut net, Precision::Bf16);
+    let norm = |v: &[f32]| v.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
+    let diff: Vec<f32> = g32.iter().zip(&g16).map(|(a, b)| a - b).collect();
+    let rel = norm(&diff) / norm(&g32);
+    assert!(rel > 1e-5 && rel < 2e-2, "relative gradient difference {rel}");
+    assert!((gp16 - gp32).abs() < 1e-2 * gp32, "penalty {gp16} vs {gp32}");
 }
