@@ -282,9 +282,9 @@ pub fn gemm<T: Scalar>(m: usize, n: usize, k: usize, a: Op<T>, b: Op<T>, c: &mut
     gemm_on(chosen().backend, m, n, k, a, b, c, accumulate)
 }
 
-/// [`gemm`] at a given [`Precision`]: `Bf16` runs f32 products on oneMKL's bf16 GEMM where
-/// [`precision_available`] says it loaded (f64 products, and every product where it did not,
-/// run as [`gemm`]).
+/// [`gemm`] at a given [`Precision`]: `Bf16` runs f32 matrix-matrix products on oneMKL's bf16
+/// GEMM where [`precision_available`] says it loaded (f64 products, matrix-vector shapes, and
+/// every product where it did not load, run as [`gemm`]).
 #[allow(clippy::too_many_arguments)]
 pub fn gemm_with<T: Scalar>(
     precision: Precision,
@@ -297,8 +297,11 @@ pub fn gemm_with<T: Scalar>(
     accumulate: bool,
 ) {
     let bf16 = chosen().mkl.as_ref().and_then(|m| m.gemm_bf16);
-    if let (Precision::Bf16, Some(f), Some(a32), Some(b32)) =
-        (precision, bf16, T::as_f32(a.data), T::as_f32(b.data))
+    // Matrix-vector shapes are bound by memory, not arithmetic: rounding their operands first
+    // would only add a pass, so they stay f32.
+    let vector = m == 1 || n == 1;
+    if let (Precision::Bf16, false, Some(f), Some(a32), Some(b32)) =
+        (precision, vector, bf16, T::as_f32(a.data), T::as_f32(b.data))
     {
         if check_shapes(m, n, k, &a, &b, c, accumulate) {
             let c32 = T::as_f32_mut(c).expect("C has the operands' type");
