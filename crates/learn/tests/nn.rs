@@ -208,12 +208,13 @@ fn loss_and_penalty_backward_matches_finite_differences() {
 
 /// Forward, backward and the gradient penalty of the paper's discriminator at a training
 /// batch, on a pool of `threads`: every output and gradient, as bits.
-fn discriminator_bits(threads: usize) -> Vec<u32> {
+fn discriminator_bits(threads: usize, precision: learn::blas::Precision) -> Vec<u32> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let mut net =
             Mlp::<f32>::new(&[102, 1024, 512, 1], Activation::LeakyRelu, Activation::Identity, &mut rng);
+        net.precision = precision;
         let batch = 600;
         let x: Vec<f32> = (0..batch * 102).map(|_| rng.gen_range(-2.0..2.0)).collect();
         let dy: Vec<f32> = (0..batch).map(|_| rng.gen_range(-1.0..1.0)).collect();
@@ -231,7 +232,13 @@ fn one_and_two_threads_give_the_same_bits() {
         eprintln!("oneMKL is not installed (scripts/setup_mkl.sh): the gemm crate's threading is its own");
         return;
     }
-    assert!(discriminator_bits(1) == discriminator_bits(2));
+    use learn::blas::Precision;
+    assert!(discriminator_bits(1, Precision::F32) == discriminator_bits(2, Precision::F32));
+    if learn::blas::precision_available(Precision::Bf16).is_ok() {
+        let bf16 = discriminator_bits(1, Precision::Bf16);
+        assert!(bf16 == discriminator_bits(2, Precision::Bf16), "bf16: 1 vs 2 threads");
+        assert!(bf16 != discriminator_bits(1, Precision::F32), "bf16 products are not f32's");
+    }
 }
 
 #[test]
