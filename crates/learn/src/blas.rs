@@ -62,27 +62,15 @@ impl Precision {
     }
 }
 
-/// `cblas_gemm_bf16bf16f32`: bf16 (as `u16`) operands, f32 `C`.
-type CblasGemmBf16 = unsafe extern "C" fn(
-    i32,
-    i32,
-    i32,
-    i32,
-    i32,
-    i32,
-    f32,
-    *const u16,
-    i32,
-    *const u16,
-    i32,
-    f32,
-    *mut f32,
-    i32,
-);
+/// A CBLAS GEMM of MKL's LP64 interface with operands of type `A` and `C` of type `C`.
+type Cblas<A, C> =
+    unsafe extern "C" fn(i32, i32, i32, i32, i32, i32, C, *const A, i32, *const A, i32, C, *mut C, i32);
 
-/// `cblas_?gemm` of MKL's LP64 interface.
-type CblasGemm<T> =
-    unsafe extern "C" fn(i32, i32, i32, i32, i32, i32, T, *const T, i32, *const T, i32, T, *mut T, i32);
+/// `cblas_gemm_bf16bf16f32`: bf16 (as `u16`) operands, f32 `C`.
+type CblasGemmBf16 = Cblas<u16, f32>;
+
+/// `cblas_?gemm`.
+type CblasGemm<T> = Cblas<T, T>;
 
 const CBLAS_ROW_MAJOR: i32 = 101;
 const CBLAS_NO_TRANS: i32 = 111;
@@ -393,14 +381,14 @@ impl<F: Fn(Range<usize>, Range<usize>, Range<usize>, usize, usize, bool) + Sync>
 
 /// MKL's sequential GEMM, split into independent blocks run on the rayon pool.
 #[allow(clippy::too_many_arguments)]
-fn mkl_split<T: Scalar>(
-    f: CblasGemm<T>,
+fn mkl_split<A: Sync, C: Scalar>(
+    f: Cblas<A, C>,
     m: usize,
     n: usize,
     k: usize,
-    a: Op<T>,
-    b: Op<T>,
-    c: &mut [T],
+    a: Op<A>,
+    b: Op<A>,
+    c: &mut [C],
     accumulate: bool,
 ) {
     let call =
@@ -411,9 +399,10 @@ fn mkl_split<T: Scalar>(
             }
             let a_off = a.at(rows.start, depth.start);
             let b_off = b.at(depth.start, cols.start);
-            // SAFETY: the asserts in `check_shapes` bound every access of op(A) and op(B); the
-            // blocks of C given to different threads are disjoint (rows, columns, or a separate
-            // buffer), and `c_ptr` points at the block's first element with leading dimension `ldc`.
+            // SAFETY: the asserts in `check_shapes` bound every access of op(A) and op(B) (the
+            // bf16 copies have the f32 operands' layout); the blocks of C given to different
+            // threads are disjoint (rows, columns, or a separate buffer), and `c_ptr` points at the
+            // block's first element with leading dimension `ldc`.
             unsafe {
                 f(
                     CBLAS_ROW_MAJOR,
@@ -422,13 +411,13 @@ fn mkl_split<T: Scalar>(
                     mm as i32,
                     nn as i32,
                     kk as i32,
-                    T::one(),
+                    C::one(),
                     a.data.as_ptr().add(a_off),
                     a.ld as i32,
                     b.data.as_ptr().add(b_off),
                     b.ld as i32,
-                    if acc { T::one() } else { T::zero() },
-                    c_ptr as *mut T,
+                    if acc { C::one() } else { C::zero() },
+                    c_ptr as *mut C,
                     ldc as i32,
                 )
             }
@@ -461,39 +450,9 @@ fn gemm_bf16(
     let mut run = |a16: &mut Vec<u16>, b16: &mut Vec<u16>| {
         to_bf16(&a.data[..=a.at(m - 1, k - 1)], a16);
         to_bf16(&b.data[..=b.at(k - 1, n - 1)], b16);
-        let (a16, b16) = (a16.as_slice(), b16.as_slice());
-        let call = |rows: Range<usize>,
-                    cols: Range<usize>,
-                    depth: Range<usize>,
-                    c_ptr: usize,
-                    ldc: usize,
-                    acc: bool| {
-            let (mm, nn, kk) = (rows.len(), cols.len(), depth.len());
-            if mm == 0 || nn == 0 {
-                return;
-            }
-            // SAFETY: the bf16 copies have the f32 operands' layout and the spans
-            // `check_shapes` bounded; C's blocks are disjoint as in `mkl_split`.
-            unsafe {
-                f(
-                    CBLAS_ROW_MAJOR,
-                    cblas_trans(a.trans),
-                    cblas_trans(b.trans),
-                    mm as i32,
-                    nn as i32,
-                    kk as i32,
-                    1.0,
-                    a16.as_ptr().add(a.at(rows.start, depth.start)),
-                    a.ld as i32,
-                    b16.as_ptr().add(b.at(depth.start, cols.start)),
-                    b.ld as i32,
-                    if acc { 1.0 } else { 0.0 },
-                    c_ptr as *mut f32,
-                    ldc as i32,
-                )
-            }
-        };
-        split_blocks(m, n, k, c, accumulate, call);
+        let a16 = Op { data: a16.as_slice(), ld: a.ld, trans: a.trans };
+        let b16 = Op { data: b16.as_slice(), ld: b.ld, trans: b.trans };
+        mkl_split(f, m, n, k, a16, b16, c, accumulate);
     };
     // A nested call on this thread (a rayon worker stealing another product while it waits)
     // gets buffers of its own.
