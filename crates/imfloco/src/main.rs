@@ -126,7 +126,8 @@ enum BenchWhat {
         #[arg(long)]
         peer: Option<PathBuf>,
         /// The products' number format on both sides: f32, or bf16 (imfloco's `precision =
-        /// "bf16"` option against the peer under `torch.autocast(dtype=torch.bfloat16)`).
+        /// "bf16"` option against the peer under `torch.autocast(dtype=torch.bfloat16)`); it
+        /// also replaces the config's `[ppo]` and `[amp]` precision in the iteration's split.
         #[arg(long, value_enum, default_value = "f32")]
         precision: PrecisionArg,
     },

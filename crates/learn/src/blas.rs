@@ -465,7 +465,8 @@ fn gemm_bf16(
     });
 }
 
-/// Rounds to bfloat16, to nearest even (NaN stays NaN), as `torch.Tensor.to(torch.bfloat16)`.
+/// Rounds to bfloat16, to nearest even, as `torch.Tensor.to(torch.bfloat16)` does (a NaN stays
+/// a NaN, with its sign and high payload bits, where torch writes its canonical NaN).
 /// `dst` is overwritten without being cleared first.
 pub fn to_bf16(src: &[f32], dst: &mut Vec<u16>) {
     const CHUNK: usize = 1 << 15;

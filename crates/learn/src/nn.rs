@@ -311,7 +311,7 @@ pub struct Mlp<T: Real> {
     inputs: Vec<Vec<T>>,
     delta: Vec<T>,
     delta_next: Vec<T>,
-    /// Buffers of [`gradient_penalty`], kept between calls.
+    /// Buffers of [`backward_with_gradient_penalty`], kept between calls.
     gp: Vec<Vec<T>>,
     /// The number format of every product of this network (f32 unless set).
     pub precision: Precision,
@@ -795,7 +795,8 @@ pub fn gradient_penalty<T: Real>(net: &mut Mlp<T>, weight: f64, rows: usize) -> 
 /// rows, and each layer's two weight gradients are one product: `∂W_l = u_lᵀ ((∂L/∂D) ⊙ a_l +
 /// ρ_l)`, with `ρ_l` the penalty's gradient with respect to `v_l = ∂D/∂a_l` (zero outside the
 /// penalised rows). Against a backward pass and a separate penalty this saves the penalty's
-/// own chain and its top-layer product: 3 products the size of each layer where there were 5.
+/// own chain and its top-layer product: for the paper's 102-1024-512-1 discriminator on 4096 +
+/// 4096 pairs, 15.5 G multiply-adds per step where there were 20.2 G.
 pub fn backward_with_gradient_penalty<T: Real>(
     net: &mut Mlp<T>,
     dl_dd: &[T],

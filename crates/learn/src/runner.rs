@@ -441,6 +441,12 @@ pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, ExperimentCo
     let (num_obs, num_actions) = (dim("policy.obs_normalizer.mean")?, dim("policy.log_std")?);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut policy = crate::ppo::ActorCritic::new(&cfg.ppo, num_obs, num_actions, &mut rng);
+    if let Err(e) = crate::blas::precision_available(cfg.ppo.precision) {
+        // A bf16-trained policy on a machine without oneMKL's bf16 GEMM: its actor runs in f32.
+        eprintln!("{}: ppo.{e}; the policy runs with f32 products here", path.display());
+        policy.actor.precision = crate::blas::Precision::F32;
+        policy.critic.precision = crate::blas::Precision::F32;
+    }
     if meta.get("format").map(String::as_str) == Some(POLICY_FORMAT) {
         policy.load_actor_tensors("policy.", &st).map_err(err)?;
     } else {

@@ -324,8 +324,8 @@ fn non_finite_weights_are_neither_written_nor_read() {
     assert!(err.contains("'x'") && err.contains("non-finite") && err.contains("index 1"), "{err}");
 }
 
-/// bf16 products (f32 accumulation) give the discriminator's loss-and-penalty gradients to
-/// within bf16's precision of the f32 ones, and do change them.
+/// bf16 products (f32 accumulation) give every one of the discriminator's loss-and-penalty
+/// gradient tensors to within bf16's precision of the f32 ones, and do change them.
 #[test]
 fn bf16_discriminator_gradients_stay_close_to_f32() {
     use learn::blas::{Precision, precision_available};
@@ -339,18 +339,27 @@ fn bf16_discriminator_gradients_stay_close_to_f32() {
     let batch = 512;
     let x: Vec<f32> = (0..batch * 102).map(|_| rng.gen_range(-2.0..2.0)).collect();
     let e: Vec<f32> = (0..batch).map(|_| rng.gen_range(-1.0..1.0) / batch as f32).collect();
+    // Every weight and bias tensor, one by one.
     let grads = |net: &mut Mlp<f32>, p: Precision| {
         net.precision = p;
         net.forward(&x, batch);
         net.zero_grad();
         let gp = backward_with_gradient_penalty(net, &e, 10.0, batch / 2);
-        (gp, net.grad_weights.concat())
+        (gp, net.grad_weights.iter().chain(&net.grad_biases).cloned().collect::<Vec<_>>())
     };
     let (gp32, g32) = grads(&mut net, Precision::F32);
     let (gp16, g16) = grads(&mut net, Precision::Bf16);
     let norm = |v: &[f32]| v.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
-    let diff: Vec<f32> = g32.iter().zip(&g16).map(|(a, b)| a - b).collect();
-    let rel = norm(&diff) / norm(&g32);
-    assert!(rel > 1e-5 && rel < 2e-2, "relative gradient difference {rel}");
+    let mut total = 0.0;
+    for (t, (a, b)) in g32.iter().zip(&g16).enumerate() {
+        let diff: Vec<f32> = a.iter().zip(b).map(|(a, b)| a - b).collect();
+        let rel = norm(&diff) / norm(a);
+        eprintln!("gradient tensor {t}: relative difference {rel:.2e}");
+        // bf16 keeps 8 significant bits (2⁻⁹ relative per operand); sums over rows of mixed
+        // sign magnify that to 1–4 % here. A wrong index or transposition gives O(1).
+        assert!(rel < 0.1, "gradient tensor {t} (weights of each layer, then biases): {rel}");
+        total += norm(&diff);
+    }
+    assert!(total > 0.0, "bf16 changed no gradient");
     assert!((gp16 - gp32).abs() < 1e-2 * gp32, "penalty {gp16} vs {gp32}");
 }
