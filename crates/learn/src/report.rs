@@ -111,8 +111,9 @@ pub fn table(speeds: &[f64], policies: &[PolicyResults]) -> String {
 }
 
 /// Change of the IMF policy against its baseline in percent, per cell: the mean over seeds
-/// of (IMF − baseline) / baseline, paired by seed, with its 95 % bootstrap interval over seeds
-/// and the probability of improvement P(IMF < baseline) (`crate::stats`).
+/// of (IMF − baseline) / baseline, paired by seed, with its 95 % bootstrap interval over seeds,
+/// its 95 % Student-t interval (the one to trust at 3–5 seeds) and the probability of
+/// improvement P(IMF < baseline) (`crate::stats`).
 /// Seeds whose cell is flagged in either policy (`SpeedResult::flag`) are left out of that
 /// cell's comparison unless `include_flagged`; the cell then says how many seeds it kept.
 pub fn change(
@@ -151,7 +152,7 @@ pub fn change(
         .collect();
     let _ = writeln!(
         s,
-        "| change, {} seed(s) [95 % CI], P(improvement) | {} |",
+        "| change, {} seed(s) [95 % bootstrap CI] t [95 % Student-t CI], P(improvement) | {} |",
         baseline.seeds.len().min(with_imf.seeds.len()),
         cells.join(" | ")
     );

@@ -5,7 +5,11 @@
 //! the edge of the statistical precipice"), for metrics where lower is better (CoT, RMSE).
 //!
 //! The bootstrap draws from a fixed-seed generator, so the interval of the same numbers does
-//! not move between runs.
+//! not move between runs. With as few seeds as RL studies have (3–5), the percentile bootstrap
+//! is too narrow (at n = 5 it covers a normal mean about 85 % of the time, not 95 %: it is the
+//! interval of the plug-in estimate, σ/√n with n − 1 → n and z for t), so every paired change
+//! also carries Student's t interval, `mean ± t(0.975, n − 1) · s / √n` (exact for normal
+//! per-seed changes at any n).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -51,6 +55,106 @@ pub fn bootstrap_mean_ci(v: &[f64], level: f64) -> Option<(f64, f64)> {
     Some((quantile(&means, tail), quantile(&means, 1.0 - tail)))
 }
 
+/// Student's t interval of the mean of `v` at level `level`: `mean ± t((1 + level)/2, n − 1) · s/√n`.
+/// `None` below two values.
+pub fn t_mean_ci(v: &[f64], level: f64) -> Option<(f64, f64)> {
+    if v.len() < 2 || v.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
+    let n = v.len() as f64;
+    let half = student_t_quantile(0.5 + level / 2.0, n - 1.0) * std(v) / n.sqrt();
+    Some((mean(v) - half, mean(v) + half))
+}
+
+/// The `p`-quantile of Student's t distribution with `dof` degrees of freedom (0.5 ≤ p < 1),
+/// by bisection on its distribution function (`student_t_cdf`) to 1e-12.
+pub fn student_t_quantile(p: f64, dof: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    while student_t_cdf(hi, dof) < p {
+        hi *= 2.0;
+    }
+    while hi - lo > 1e-12 * hi.max(1.0) {
+        let mid = 0.5 * (lo + hi);
+        if student_t_cdf(mid, dof) < p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Student's t distribution function: `F(t) = 1 − ½ I_x(ν/2, ½)` with `x = ν / (ν + t²)` for
+/// t ≥ 0, and `F(−t) = 1 − F(t)` (Abramowitz & Stegun 26.7.1 with 26.5.27).
+pub fn student_t_cdf(t: f64, dof: f64) -> f64 {
+    let tail = 0.5 * regularized_incomplete_beta(dof / (dof + t * t), dof / 2.0, 0.5);
+    if t >= 0.0 { 1.0 - tail } else { tail }
+}
+
+/// The regularized incomplete beta function `I_x(a, b)`, by its continued fraction (modified
+/// Lentz; Numerical Recipes, 3rd ed., §6.4), on the side where it converges fast.
+fn regularized_incomplete_beta(x: f64, a: f64, b: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    if x >= 1.0 {
+        return 1.0;
+    }
+    let front = (ln_gamma(a + b) - ln_gamma(a) - ln_gamma(b) + a * x.ln() + b * (1.0 - x).ln()).exp();
+    if x < (a + 1.0) / (a + b + 2.0) {
+        front * beta_continued_fraction(x, a, b) / a
+    } else {
+        1.0 - front * beta_continued_fraction(1.0 - x, b, a) / b
+    }
+}
+
+fn beta_continued_fraction(x: f64, a: f64, b: f64) -> f64 {
+    const TINY: f64 = 1e-300;
+    let clamp = |v: f64| if v.abs() < TINY { TINY } else { v };
+    let mut c = 1.0;
+    let mut d = 1.0 / clamp(1.0 - (a + b) * x / (a + 1.0));
+    let mut h = d;
+    for m in 1..=300 {
+        let m = m as f64;
+        let even = m * (b - m) * x / ((a + 2.0 * m - 1.0) * (a + 2.0 * m));
+        d = 1.0 / clamp(1.0 + even * d);
+        c = clamp(1.0 + even / c);
+        h *= d * c;
+        let odd = -(a + m) * (a + b + m) * x / ((a + 2.0 * m) * (a + 2.0 * m + 1.0));
+        d = 1.0 / clamp(1.0 + odd * d);
+        c = clamp(1.0 + odd / c);
+        let delta = d * c;
+        h *= delta;
+        if (delta - 1.0).abs() < 1e-15 {
+            break;
+        }
+    }
+    h
+}
+
+/// ln Γ(x) for x > 0 (Lanczos, g = 7, 9 coefficients; relative error below 1e-15).
+fn ln_gamma(x: f64) -> f64 {
+    const G: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    if x < 0.5 {
+        // Reflection: Γ(x) Γ(1 − x) = π / sin(πx).
+        return (std::f64::consts::PI / (std::f64::consts::PI * x).sin()).ln() - ln_gamma(1.0 - x);
+    }
+    let x = x - 1.0;
+    let t = x + 7.5;
+    let s = G[1..].iter().enumerate().fold(G[0], |s, (i, g)| s + g / (x + i as f64 + 1.0));
+    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + s.ln()
+}
+
 /// rliable's probability of improvement of `x` over `y` where lower is better:
 /// `P(X < Y) = (1 / nm) Σᵢ Σⱼ [xᵢ < yⱼ] + ½ [xᵢ = yⱼ]`.
 pub fn probability_of_improvement(x: &[f64], y: &[f64]) -> f64 {
@@ -85,6 +189,8 @@ pub struct PairedChange {
     pub std_percent: f64,
     /// 95 % percentile-bootstrap interval of the mean (None below two seeds).
     pub ci95: Option<(f64, f64)>,
+    /// 95 % Student's t interval of the mean (None below two seeds): the honest width at 3–5 seeds.
+    pub t_ci95: Option<(f64, f64)>,
     /// P(treatment < baseline) over all seed pairs (lower is better).
     pub p_improvement: f64,
 }
@@ -98,21 +204,24 @@ pub fn paired_change(baseline: &[f64], treatment: &[f64]) -> PairedChange {
         mean_percent: mean(&d),
         std_percent: std(&d),
         ci95: bootstrap_mean_ci(&d, 0.95),
+        t_ci95: t_mean_ci(&d, 0.95),
         p_improvement: probability_of_improvement(&treatment[..n], &baseline[..n]),
     }
 }
 
 impl PairedChange {
-    /// `−6.2 % [−9.1, −3.0], P = 0.84` (the interval and P only where there are several seeds).
+    /// `−6.2 % [−9.1, −3.0] t [−11.0, −1.4], P = 0.84`: the mean, the bootstrap interval, the t
+    /// interval and P (the intervals and P only where there are several seeds).
     pub fn cell(&self) -> String {
         if !self.mean_percent.is_finite() {
             return "–".into();
         }
-        match self.ci95 {
-            Some((lo, hi)) => {
-                format!("{:+.1} % [{lo:+.1}, {hi:+.1}], P = {:.2}", self.mean_percent, self.p_improvement)
-            }
-            None => format!("{:+.1} % (1 seed)", self.mean_percent),
+        match (self.ci95, self.t_ci95) {
+            (Some((lo, hi)), Some((tlo, thi))) => format!(
+                "{:+.1} % [{lo:+.1}, {hi:+.1}] t [{tlo:+.1}, {thi:+.1}], P = {:.2}",
+                self.mean_percent, self.p_improvement
+            ),
+            _ => format!("{:+.1} % (1 seed)", self.mean_percent),
         }
     }
 }

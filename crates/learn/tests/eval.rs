@@ -91,9 +91,10 @@ fn report_tables_from_a_synthetic_result() {
     let c = change(&speeds, &base, &imf, false);
     // Paired by seed: (0.9 − 1.0)/1.0 = −10 % and (0.9 − 1.2)/1.2 = −25 % → −17.5 %; the
     // bootstrap's means of two seeds are −25, −17.5, −10 (¼, ½, ¼), so the 95 % interval is
-    // [−25, −10]; the IMF policy is better in every seed pair, P = 1.
+    // [−25, −10]; Student's t interval with one degree of freedom is −17.5 ± 12.706 · 7.5 =
+    // [−112.8, +77.8]; the IMF policy is better in every seed pair, P = 1.
     assert!(
-        c.contains("| change, 2 seed(s) [95 % CI], P(improvement) | -17.5 % [-25.0, -10.0], P = 1.00 | -25.0 % [-25.0, -25.0], P = 1.00 |"),
+        c.contains("| change, 2 seed(s) [95 % bootstrap CI] t [95 % Student-t CI], P(improvement) | -17.5 % [-25.0, -10.0] t [-112.8, +77.8], P = 1.00 | -25.0 % [-25.0, -25.0] t [-25.0, -25.0], P = 1.00 |"),
         "{c}"
     );
     let p = power_table(&speeds, &[imf], &["FL_knee".into(), "FR_knee".into()]);

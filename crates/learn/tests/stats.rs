@@ -1,6 +1,9 @@
 //! The comparison statistics on synthetic data with known answers.
 
-use learn::stats::{bootstrap_mean_ci, mean, paired_change, probability_of_improvement, std};
+use learn::stats::{
+    bootstrap_mean_ci, mean, paired_change, probability_of_improvement, std, student_t_cdf,
+    student_t_quantile, t_mean_ci,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -74,4 +77,60 @@ fn paired_change_is_the_mean_of_per_seed_percentages() {
     assert!(lo >= -50.0 && hi <= 0.0 && lo < hi);
     assert_eq!(c.p_improvement, 0.5 * (1.0 + 1.0 + 0.0 + 0.5) / 2.0);
     assert!(paired_change(&[2.0], &[1.0]).cell().contains("1 seed"));
+}
+
+#[test]
+fn student_t_quantiles_match_the_printed_table() {
+    // t(0.975, ν) from the printed tables (Abramowitz & Stegun, Table 26.10), and the closed
+    // forms t(p, 1) = tan(π (p − ½)) (Cauchy) and t(p, 2) = α √(2 / (1 − α²)), α = 2p − 1.
+    let table = [
+        (1.0, (0.475 * std::f64::consts::PI).tan()),
+        (2.0, 0.95 * (2.0f64 / (1.0 - 0.95 * 0.95)).sqrt()),
+        (3.0, 3.182_446),
+        (4.0, 2.776_445),
+        (9.0, 2.262_157),
+        (29.0, 2.045_230),
+    ];
+    for (dof, want) in table {
+        let got = student_t_quantile(0.975, dof);
+        assert!((got - want).abs() < 2e-6 * want, "t(0.975, {dof}) = {got}, want {want}");
+    }
+    // ν → ∞ is the normal quantile 1.959964.
+    assert!((student_t_quantile(0.975, 1e7) - 1.959_964).abs() < 1e-5);
+    // The distribution function: symmetric, ½ at 0, and Cauchy's arctan law at ν = 1.
+    assert_eq!(student_t_cdf(0.0, 4.0), 0.5);
+    assert!((student_t_cdf(-1.3, 6.0) + student_t_cdf(1.3, 6.0) - 1.0).abs() < 1e-14);
+    for t in [0.2f64, 1.0, 3.0, 40.0] {
+        let cauchy = 0.5 + t.atan() / std::f64::consts::PI;
+        assert!((student_t_cdf(t, 1.0) - cauchy).abs() < 1e-13, "F({t}; 1)");
+    }
+}
+
+#[test]
+fn t_interval_is_mean_plus_minus_t_times_standard_error() {
+    let v = [-3.0, -1.0, 0.5, -6.0, -2.5];
+    let (lo, hi) = t_mean_ci(&v, 0.95).unwrap();
+    let half = 2.776_445 * std(&v) / 5.0f64.sqrt();
+    assert!((lo - (mean(&v) - half)).abs() < 1e-5 && (hi - (mean(&v) + half)).abs() < 1e-5);
+    assert!(t_mean_ci(&[1.0], 0.95).is_none());
+    assert_eq!(t_mean_ci(&[2.0; 3], 0.95), Some((2.0, 2.0)));
+}
+
+#[test]
+fn at_five_seeds_the_t_interval_covers_95_percent_and_the_bootstrap_does_not() {
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let (mu, trials) = (3.0, 1000);
+    let (mut t_cover, mut boot_cover) = (0, 0);
+    for _ in 0..trials {
+        let v: Vec<f64> = (0..5).map(|_| normal(&mut rng, mu, 4.0)).collect();
+        let (lo, hi) = t_mean_ci(&v, 0.95).unwrap();
+        t_cover += usize::from(lo <= mu && mu <= hi);
+        let (lo, hi) = bootstrap_mean_ci(&v, 0.95).unwrap();
+        boot_cover += usize::from(lo <= mu && mu <= hi);
+    }
+    let (t_rate, boot_rate) = (t_cover as f64 / trials as f64, boot_cover as f64 / trials as f64);
+    // Binomial sd of a 95 % rate over 1000 trials: 0.7 %; the bootstrap's is about 85 %
+    // (the plug-in σ with n in place of n − 1, and z in place of t).
+    assert!((0.93..=0.97).contains(&t_rate), "t coverage {t_rate}");
+    assert!(boot_rate < 0.90, "bootstrap coverage {boot_rate}");
 }
