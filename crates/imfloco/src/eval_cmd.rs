@@ -108,6 +108,10 @@ pub struct ReproduceArgs {
     /// recorded evaluation.
     #[arg(long, requires = "report")]
     pub verify: bool,
+    /// With --verify: only the runs of seeds 1..=N (the main job uses 1, so its time grows with
+    /// the structures, not the seeds); every run without it.
+    #[arg(long, requires = "verify", value_name = "N")]
+    pub verify_seeds: Option<u64>,
     /// With --report: first evaluate again every finished run whose checkpoints are here
     /// (its record gains what the evaluation measures now; the figures it had stay the same).
     #[arg(long, requires = "report")]
@@ -169,19 +173,20 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
         }
         let mut out = study::write_report(results, plan, args.include_flagged)?.markdown;
         if args.verify {
-            out += &verify(results)?;
+            out += &verify(results, args.verify_seeds)?;
         }
         return Ok(out);
     }
     Ok(study::reproduce(&jobs, &args.out, args.include_flagged, true)?.markdown)
 }
 
-/// Every finished run's shipped policy evaluated again, against its recorded evaluation.
-fn verify(results: &Path) -> Result<String> {
+/// Every finished run's shipped policy (of seeds 1..=`max_seed`, if given) evaluated again,
+/// against its recorded evaluation.
+fn verify(results: &Path, max_seed: Option<u64>) -> Result<String> {
     let mut out = String::from(
         "\n## Re-evaluated now\n\nEach run's shipped `policy.safetensors` evaluated again with its recorded protocol, against the evaluation recorded for its final checkpoint:\n\n| run | CoT recorded | CoT now | largest relative difference |\n|---|---|---|---|\n",
     );
-    for run in study::finished_runs(results)? {
+    for run in study::finished_runs(results)?.into_iter().filter(|r| max_seed.is_none_or(|m| r.seed <= m)) {
         let v = study::verify_run(&run)?;
         let show = |c: &[f64]| c.iter().map(|x| format!("{x:.4}")).collect::<Vec<_>>().join(" / ");
         out += &format!(

@@ -454,6 +454,21 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
     let row = text.lines().find(|l| l.contains("flat/tiny/seed_1 |")).expect("a verification row");
     assert!(row.ends_with("| 0.0e0 |"), "{row}");
     assert!(results.join("report.md").is_file() && results.join("runs.md").is_file());
+    // With the second job run too, --verify-seeds 1 re-evaluates seed 1 only.
+    let command = jobs[1]["command"].as_str().unwrap().replacen("imfloco", env!("CARGO_BIN_EXE_imfloco"), 1);
+    let run =
+        Command::new("sh").arg("-c").arg(format!("{command} --quiet")).current_dir(ROOT).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let verified = |extra: &[&str]| {
+        let mut a = vec!["reproduce", "--report", "--results", results.to_str().unwrap(), "--verify"];
+        a.extend_from_slice(extra);
+        let out = imfloco(&a);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        ["seed_1 |", "seed_2 |"].map(|s| text.lines().any(|l| l.contains(&format!("flat/tiny/{s}"))))
+    };
+    assert_eq!(verified(&[]), [true, true]);
+    assert_eq!(verified(&["--verify-seeds", "1"]), [true, false]);
     // The weights-only policy exports to ONNX like a checkpoint.
     let onnx = dir.join("policy.onnx");
     let export = imfloco(&[
