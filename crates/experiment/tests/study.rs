@@ -66,9 +66,9 @@ fn the_change_pairs_runs_by_seed_not_by_position() {
     let report = study::report(&dir, None, false).unwrap();
     let row = change_row(&report.markdown);
     assert!(row.contains("2 seed(s)"), "{row}");
-    // Every pair is −10 %; of the four (IMF, baseline) pairs over seeds 2 and 3, three have the
-    // IMF policy lower: P = 0.75.
-    assert!(row.contains("-10.0 % [-10.0, -10.0], P = 0.75"), "{row}");
+    // Every pair is −10 % (both intervals collapse to it); of the four (IMF, baseline) pairs over
+    // seeds 2 and 3, three have the IMF policy lower: P = 0.75.
+    assert!(row.contains("-10.0 % [-10.0, -10.0] t [-10.0, -10.0], P = 0.75"), "{row}");
     assert!(report.markdown.contains("Hand-crafted w/o IMF 1, 2, 3; Hand-crafted w/ IMF 2, 3"));
     assert!(report.missing.is_empty());
 }
