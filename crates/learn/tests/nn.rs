@@ -350,7 +350,7 @@ fn bf16_discriminator_gradients_stay_close_to_f32() {
     let (gp32, g32) = grads(&mut net, Precision::F32);
     let (gp16, g16) = grads(&mut net, Precision::Bf16);
     let norm = |v: &[f32]| v.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
-    let mut total = 0.0;
+    let (mut diff_sq, mut ref_sq) = (0.0, 0.0);
     for (t, (a, b)) in g32.iter().zip(&g16).enumerate() {
         let diff: Vec<f32> = a.iter().zip(b).map(|(a, b)| a - b).collect();
         let rel = norm(&diff) / norm(a);
@@ -358,8 +358,11 @@ fn bf16_discriminator_gradients_stay_close_to_f32() {
         // bf16 keeps 8 significant bits (2⁻⁹ relative per operand); sums over rows of mixed
         // sign magnify that to 1–4 % here. A wrong index or transposition gives O(1).
         assert!(rel < 0.1, "gradient tensor {t} (weights of each layer, then biases): {rel}");
-        total += norm(&diff);
+        diff_sq += norm(&diff).powi(2);
+        ref_sq += norm(a).powi(2);
     }
-    assert!(total > 0.0, "bf16 changed no gradient");
+    // Over all tensors together, as strict as before: bf16 did change the gradients.
+    let rel = (diff_sq / ref_sq).sqrt();
+    assert!(rel > 1e-5 && rel < 2e-2, "relative gradient difference {rel}");
     assert!((gp16 - gp32).abs() < 1e-2 * gp32, "penalty {gp16} vs {gp32}");
 }
