@@ -130,7 +130,8 @@ fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) -> Result<()>
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     write_atomic(&out.join("eval.json"), &serde_json::to_string_pretty(record)?)?;
     let name = record.checkpoint.display().to_string();
-    let policies = [PolicyResults { name: name.clone(), seeds: vec![record.results.clone()] }];
+    let policies =
+        [PolicyResults { name: name.clone(), seeds: vec![record.results.clone()], seed_ids: vec![] }];
     let averaged = if record.averaged_checkpoints.is_empty() {
         String::new()
     } else {

@@ -402,7 +402,11 @@ pub fn resumes(run_dir: &Path) -> Vec<u64> {
 }
 
 fn results_of(name: String, runs: &[&FinishedRun]) -> PolicyResults {
-    PolicyResults { name, seeds: runs.iter().map(|r| r.record.results.clone()).collect() }
+    PolicyResults {
+        name,
+        seeds: runs.iter().map(|r| r.record.results.clone()).collect(),
+        seed_ids: runs.iter().map(|r| r.seed).collect(),
+    }
 }
 
 /// One terrain's part of the report.

@@ -9,6 +9,10 @@ use std::fmt::Write as _;
 pub struct PolicyResults {
     pub name: String,
     pub seeds: Vec<Vec<SpeedResult>>,
+    /// The training seed of each entry of `seeds` (a study's seeds need not be 1..=n: a seed
+    /// cut off or still running leaves a gap); empty for one evaluation outside a study, whose
+    /// flags then name no seed.
+    pub seed_ids: Vec<u64>,
 }
 
 use crate::stats::{mean, paired_change, std};
@@ -44,15 +48,14 @@ impl PolicyResults {
             .collect()
     }
 
-    /// Every flag, as "seed k, v m/s: why".
+    /// Every flag, as "seed k, v m/s: why" (k from `seed_ids`; "v m/s: why" without them).
     pub fn flags(&self) -> Vec<String> {
         self.seeds
             .iter()
             .enumerate()
             .flat_map(|(i, speeds)| {
-                speeds
-                    .iter()
-                    .filter_map(move |r| r.flag().map(|f| format!("seed {}, {} m/s: {f}", i + 1, r.speed)))
+                let seed = self.seed_ids.get(i).map(|k| format!("seed {k}, ")).unwrap_or_default();
+                speeds.iter().filter_map(move |r| r.flag().map(|f| format!("{seed}{} m/s: {f}", r.speed)))
             })
             .collect()
     }

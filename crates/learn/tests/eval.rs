@@ -73,6 +73,7 @@ fn report_tables_from_a_synthetic_result() {
             vec![result(1.0, 1.0, 0.4), result(2.0, 0.8, 0.6)],
             vec![result(1.0, 1.2, 0.4), result(2.0, 0.8, 0.6)],
         ],
+        seed_ids: vec![1, 2],
     };
     let imf = PolicyResults {
         name: "Hand-crafted w/ IMF".into(),
@@ -80,6 +81,7 @@ fn report_tables_from_a_synthetic_result() {
             vec![result(1.0, 0.9, 0.3), result(2.0, 0.6, 0.5)],
             vec![result(1.0, 0.9, 0.3), result(2.0, 0.6, 0.5)],
         ],
+        seed_ids: vec![1, 2],
     };
     let t = table(&speeds, &[base.clone(), imf.clone()]);
     assert!(
@@ -129,16 +131,23 @@ fn flagged_cells_are_marked_and_left_out_of_the_change() {
     let base = PolicyResults {
         name: "base".into(),
         seeds: vec![vec![result(1.0, 1.0, 0.4)], vec![result(1.0, 1.2, 0.4)], vec![result(1.0, 1.0, 0.4)]],
+        seed_ids: vec![1, 3, 4],
     };
     let mut slow = result(1.0, 0.2, 0.4);
     slow.mean_speed = 0.5; // a standing policy's CoT looks good and means nothing
     let imf = PolicyResults {
         name: "imf".into(),
-        seeds: vec![vec![result(1.0, 0.9, 0.3)], vec![slow], vec![result(1.0, 0.8, 0.3)]],
+        seeds: vec![vec![result(1.0, 0.9, 0.3)], vec![slow.clone()], vec![result(1.0, 0.8, 0.3)]],
+        seed_ids: vec![1, 3, 4],
     };
+    // The flag names the run's seed (3), not its place among the seeds (2).
     let t = table(&speeds, &[base.clone(), imf.clone()]);
-    assert!(t.contains("⚠ imf, seed 2, 1 m/s: measured 0.50 m/s at 1 m/s commanded"), "{t}");
-    // Seeds 1 and 3: −10 % and −20 %.
+    assert!(t.contains("⚠ imf, seed 3, 1 m/s: measured 0.50 m/s at 1 m/s commanded"), "{t}");
+    // One evaluation outside a study names no seed.
+    let one = PolicyResults { name: "ckpt".into(), seeds: vec![vec![slow]], seed_ids: vec![] };
+    let t1 = table(&speeds, &[one]);
+    assert!(t1.contains("⚠ ckpt, 1 m/s: measured 0.50 m/s") && !t1.contains("seed"), "{t1}");
+    // Seeds 1 and 4: −10 % and −20 %.
     let c = change(&speeds, &base, &imf, false);
     assert!(c.contains("-15.0 %") && c.contains("2 of 3 seeds"), "{c}");
     let all = change(&speeds, &base, &imf, true);
