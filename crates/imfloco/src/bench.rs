@@ -4,7 +4,7 @@
 use anyhow::{Context, Result};
 use learn::blas::Precision;
 use sim::{Dynamics, Robot, RobotOptions};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Median over `samples` of the mean µs per call of `f`, each sample `iters` calls.
@@ -319,7 +319,7 @@ fn rate_line(what: &str, ours: f64, peer: Option<f64>) {
 /// Samples per second of the learner at the paper's sizes against a PyTorch peer run right
 /// after it on the same machine (`peer`: a Python with torch), and one training iteration of
 /// `config` split into simulation, inference and update.
-pub fn learn(config: &Path, worlds: usize, peer: Option<&Path>, precision: Precision) -> Result<()> {
+pub fn learn(configs: &[PathBuf], worlds: usize, peer: Option<&Path>, precision: Precision) -> Result<()> {
     learn::blas::precision_available(precision).map_err(anyhow::Error::msg)?;
     let threads = rayon::current_num_threads();
     // Rounds alternate imfloco and the peer so that both see the same machine (these machines
@@ -376,12 +376,26 @@ pub fn learn(config: &Path, worlds: usize, peer: Option<&Path>, precision: Preci
         ours.inference,
         theirs.as_ref().map(|p| p.inference),
     );
-    iteration_split(config, worlds, precision)
+    let mut totals = Vec::new();
+    for c in configs {
+        totals.push(iteration_split(c, worlds, precision)?);
+    }
+    if let (Some((last, t_last)), true) = (configs.last().zip(totals.last()), configs.len() > 1) {
+        for (c, t) in configs.iter().zip(&totals).take(configs.len() - 1) {
+            println!(
+                "  iteration of {} / iteration of {} (same run, {worlds} worlds): {:.2}×",
+                c.display(),
+                last.display(),
+                t / t_last
+            );
+        }
+    }
+    Ok(())
 }
 
 /// One training iteration of `config` at `worlds` worlds (every network's products at
-/// `precision`): the mean of 3 after a warm-up.
-fn iteration_split(config: &Path, worlds: usize, precision: Precision) -> Result<()> {
+/// `precision`): the mean of 3 after a warm-up; returns the mean iteration's seconds.
+fn iteration_split(config: &Path, worlds: usize, precision: Precision) -> Result<f64> {
     let mut cfg = learn::runner::ExperimentConfig::from_file(config).map_err(anyhow::Error::msg)?;
     cfg.task.env.num_worlds = worlds;
     cfg.ppo.precision = precision;
@@ -404,5 +418,5 @@ fn iteration_split(config: &Path, worlds: usize, precision: Precision) -> Result
         100.0 * inf / total,
         100.0 * upd / total
     );
-    Ok(())
+    Ok(total)
 }

@@ -118,8 +118,11 @@ enum BenchWhat {
     },
     /// Samples per second of the learner at the paper's sizes, and an iteration's time split.
     Learn {
-        #[arg(long, default_value = "configs/amp_imf_flat.toml")]
-        config: PathBuf,
+        /// Configs whose training iteration is timed (split into simulation, inference and
+        /// update), comma-separated; with more than one, each iteration's time is also given as
+        /// a ratio to the last one's (by default AMP + IMF against the hand-crafted reward).
+        #[arg(long, value_delimiter = ',', default_values = ["configs/amp_imf_flat.toml", "configs/hand_crafted_flat.toml"])]
+        config: Vec<PathBuf>,
         #[arg(long, default_value_t = 256)]
         worlds: usize,
         /// A Python with torch: runs the PyTorch peer (scripts/bench_torch.py) in the same run.

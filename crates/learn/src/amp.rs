@@ -28,6 +28,97 @@ pub struct AmpConfig {
     /// `crate::blas::Precision`); left out of the written config while it is the default.
     #[serde(skip_serializing_if = "Precision::is_f32")]
     pub precision: Precision,
+    /// Policy pairs (and as many expert pairs) per discriminator step. Left out: the whole PPO
+    /// minibatch, as AMP_for_hardware (`rsl_rl/algorithms/amp_ppo.py`: one step per PPO
+    /// minibatch on the minibatch's size). IsaacLab's and IsaacGymEnvs' AMP configs call it
+    /// `discriminator_batch_size` / `amp_minibatch_size` (4096 of a 32,768 minibatch).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disc_batch_size: Option<usize>,
+    /// How many of the PPO epochs take discriminator steps (one after each of their
+    /// minibatches; the first `disc_epochs` epochs). Left out: every epoch (AMP_for_hardware).
+    /// MimicKit (Peng) trains its discriminator 2 epochs an iteration.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disc_epochs: Option<usize>,
+    /// How the style reward of eq. 14 enters the reward: `"dt"` scales `style_weight` by the
+    /// control period like every environment term (`rewards.scale_by_dt`, IsaacLab's reward
+    /// manager); `"per_step"` does not, as AMP_for_hardware (`amp_discriminator.py`,
+    /// `amp_reward_coef` 2.0 per step) and amp-rsl-rl (`Discriminator.predict_reward`) do.
+    #[serde(skip_serializing_if = "StyleScale::is_dt")]
+    pub style_scale: StyleScale,
+    /// Left out: r = r_env + w_style r_style (eq. 16). Set to λ: r = (1 − λ) w_style r_style +
+    /// λ r_env, AMP_for_hardware's `task_reward_lerp` (0.3 for the A1) and amp-rsl-rl's
+    /// `(1 − style_weight) task + style_weight style`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub task_reward_lerp: Option<f64>,
+}
+
+/// Whether the style reward is scaled by the control period (see `AmpConfig::style_scale`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StyleScale {
+    /// × dt when `rewards.scale_by_dt` (the environment's terms are): eq. 16 on one scale.
+    #[default]
+    Dt,
+    /// Per control step, whatever the environment's terms do (AMP_for_hardware, amp-rsl-rl).
+    PerStep,
+}
+
+impl StyleScale {
+    pub fn is_dt(&self) -> bool {
+        *self == StyleScale::Dt
+    }
+}
+
+impl AmpConfig {
+    /// Checks the discriminator's share and the reward mix against PPO's epochs.
+    pub fn validate(&self, learning_epochs: usize) -> Result<(), String> {
+        if self.disc_batch_size == Some(0) {
+            return Err("amp.disc_batch_size = 0: a discriminator step needs at least 1 pair".into());
+        }
+        match self.disc_epochs {
+            Some(0) => return Err("amp.disc_epochs = 0: the discriminator would never learn".into()),
+            Some(e) if e > learning_epochs => {
+                return Err(format!("amp.disc_epochs = {e} exceeds ppo.learning_epochs = {learning_epochs}"));
+            }
+            _ => {}
+        }
+        if let Some(l) = self.task_reward_lerp
+            && !(0.0..=1.0).contains(&l)
+        {
+            return Err(format!("amp.task_reward_lerp = {l}: expected a number in [0, 1]"));
+        }
+        for (name, v) in [("learning_rate", self.learning_rate), ("style_weight", self.style_weight)] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(format!("amp.{name} = {v}: expected a finite number >= 0"));
+            }
+        }
+        if !self.grad_penalty.is_finite() || self.grad_penalty < 0.0 {
+            return Err(format!("amp.grad_penalty = {}: expected a finite number >= 0", self.grad_penalty));
+        }
+        if self.replay_capacity == 0 {
+            return Err("amp.replay_capacity = 0: the replay buffer needs room for 1 pair".into());
+        }
+        Ok(())
+    }
+
+    /// Whether PPO's minibatch `k` (counted over every epoch, `mini_batches` per epoch) is
+    /// followed by a discriminator step.
+    pub fn steps_after(&self, k: usize, mini_batches: usize) -> bool {
+        self.disc_epochs.is_none_or(|e| k / mini_batches.max(1) < e)
+    }
+
+    /// The factor of eq. 14's style reward in the reward: `style_weight`, × dt when
+    /// `style_scale` is `"dt"` and the environment's terms are scaled by dt.
+    pub fn style_factor(&self, env_scaled_by_dt: bool, dt: f64) -> f64 {
+        let dt_factor = if self.style_scale == StyleScale::Dt && env_scaled_by_dt { dt } else { 1.0 };
+        let mix = self.task_reward_lerp.map_or(1.0, |l| 1.0 - l);
+        self.style_weight * dt_factor * mix
+    }
+
+    /// The factor of the environment's reward: 1, or λ with `task_reward_lerp`.
+    pub fn env_factor(&self) -> f64 {
+        self.task_reward_lerp.unwrap_or(1.0)
+    }
 }
 
 impl Default for AmpConfig {
@@ -44,6 +135,10 @@ impl Default for AmpConfig {
                 "models/husky/motions/pace_1.5.json".into(),
             ],
             precision: Precision::F32,
+            disc_batch_size: None,
+            disc_epochs: None,
+            style_scale: StyleScale::Dt,
+            task_reward_lerp: None,
         }
     }
 }

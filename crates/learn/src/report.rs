@@ -15,7 +15,7 @@ pub struct PolicyResults {
     pub seed_ids: Vec<u64>,
 }
 
-use crate::stats::{mean, paired_change, std};
+use crate::stats::{PairedChange, mean, paired_change, std};
 
 /// A cell's value for each seed: CoT at speed `k`, or an RMSE averaged over speeds.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,8 +115,12 @@ pub fn table(speeds: &[f64], policies: &[PolicyResults]) -> String {
 
 /// Change of the IMF policy against its baseline in percent, per cell: the mean over seeds
 /// of (IMF − baseline) / baseline, paired by seed, with its 95 % bootstrap interval over seeds,
-/// its 95 % Student-t interval (the one to trust at 3–5 seeds) and the probability of
-/// improvement P(IMF < baseline) (`crate::stats`).
+/// its 95 % Student-t interval (the one to trust at 3–5 seeds), the probability of
+/// improvement P(IMF < baseline) and the paired t-test's p-value (`crate::stats`). The CoT
+/// cells' p-values are also given Holm-adjusted over the pair's CoT cells (one family per
+/// pair); the RMSE cells' are uncorrected. A line under the table gives the smallest CoT change
+/// the pair's seeds detect at 80 % power (two-sided α = 0.05) at their spread, and the seeds a
+/// 3 % change would need.
 /// Seeds whose cell is flagged in either policy (`SpeedResult::flag`) are left out of that
 /// cell's comparison unless `include_flagged`; the cell then says how many seeds it kept.
 pub fn change(
@@ -136,29 +140,65 @@ pub fn change(
     );
     let _ = writeln!(s, "|---|{}", "---|".repeat(cols.len()));
     let n = baseline.seeds.len().min(with_imf.seeds.len());
-    let cells: Vec<String> = cols
+    // Per column: the change over the kept seeds, and how many were kept.
+    let changes: Vec<Option<(PairedChange, usize)>> = cols
         .iter()
         .map(|(_, c)| {
             let (bf, wf) = (baseline.flagged(*c), with_imf.flagged(*c));
             let keep: Vec<usize> = (0..n).filter(|&i| include_flagged || !(bf[i] || wf[i])).collect();
             let pick = |v: Vec<f64>| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
-            if keep.is_empty() {
-                return "– (every seed flagged)".into();
-            }
-            let cell = paired_change(&pick(baseline.values(*c)), &pick(with_imf.values(*c))).cell();
-            if keep.len() < n {
-                format!("{cell} ({} of {n} seeds; others flagged)", keep.len())
-            } else {
-                cell
+            (!keep.is_empty())
+                .then(|| (paired_change(&pick(baseline.values(*c)), &pick(with_imf.values(*c))), keep.len()))
+        })
+        .collect();
+    let is_cot = |c: &Column| matches!(c, Column::Cot(_));
+    let cot_p: Vec<f64> = cols
+        .iter()
+        .zip(&changes)
+        .filter(|((_, c), _)| is_cot(c))
+        .map(|(_, ch)| ch.as_ref().map_or(f64::NAN, |(ch, _)| ch.p_value))
+        .collect();
+    let mut holm = crate::stats::holm(&cot_p).into_iter();
+    let cells: Vec<String> = cols
+        .iter()
+        .zip(&changes)
+        .map(|((_, c), ch)| {
+            let adjusted = if is_cot(c) { holm.next() } else { None };
+            match ch {
+                None => "– (every seed flagged)".into(),
+                Some((ch, kept)) => {
+                    let cell = ch.cell(adjusted);
+                    if *kept < n { format!("{cell} ({kept} of {n} seeds; others flagged)") } else { cell }
+                }
             }
         })
         .collect();
     let _ = writeln!(
         s,
-        "| change, {} seed(s) [95 % bootstrap CI] t [95 % Student-t CI], P(improvement) | {} |",
-        baseline.seeds.len().min(with_imf.seeds.len()),
+        "| change, {n} seed(s) [95 % bootstrap CI] t [95 % Student-t CI], P(improvement), paired t-test p (Holm over the CoT cells) | {} |",
         cells.join(" | ")
     );
+    let power: Vec<String> = cols
+        .iter()
+        .zip(&changes)
+        .filter(|((_, c), _)| is_cot(c))
+        .filter_map(|((name, _), ch)| {
+            let (ch, kept) = ch.as_ref()?;
+            let mde = crate::stats::min_detectable_effect(ch.std_percent, *kept, 0.05, 0.8);
+            mde.is_finite().then(|| {
+                let need = crate::stats::seeds_needed(ch.std_percent, 3.0, 0.05, 0.8, 10_000)
+                    .map_or("over 10,000".into(), |k| k.to_string());
+                format!("{name}: ±{mde:.1} % (sd {:.1} %; a 3 % change needs {need} seeds)", ch.std_percent)
+            })
+        })
+        .collect();
+    if !power.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nSmallest CoT change these seeds detect with 80 % power (two-sided paired t-test, α = 0.05, at the seeds' spread): {}.",
+            power.join("; ")
+        );
+    }
     s
 }
 

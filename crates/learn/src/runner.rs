@@ -76,6 +76,7 @@ impl ExperimentConfig {
             return Err("amp.motions: AMP needs at least one reference motion".into());
         }
         crate::nn::check_hidden("amp.disc_hidden", &self.amp.disc_hidden)?;
+        self.amp.validate(self.ppo.learning_epochs)?;
         if self.train.iterations == 0 {
             return Err("train.iterations must be >= 1".into());
         }
@@ -202,8 +203,9 @@ impl<E: TrainEnv> Trainer<E> {
         let envs = self.env.num_envs();
         let dim = self.env.amp_dim();
         let dt = self.cfg.task.sim.control_dt();
-        let style_scale =
-            self.cfg.amp.style_weight * if self.cfg.task.rewards.scale_by_dt { dt } else { 1.0 };
+        // Eq. 16, or AMP_for_hardware's lerp of style and task (`AmpConfig::task_reward_lerp`).
+        let style_scale = self.cfg.amp.style_factor(self.cfg.task.rewards.scale_by_dt, dt);
+        let env_scale = self.cfg.amp.env_factor() as f32;
         let (mut t_sim, mut t_inf) = (0.0, 0.0);
         let (mut reward_sum, mut style_sum) = (0.0, 0.0);
         let mut episodes = 0usize;
@@ -234,6 +236,7 @@ impl<E: TrainEnv> Trainer<E> {
                     .collect();
                 let style = d.style_reward(&pairs);
                 for ((r, s), ok) in rewards.iter_mut().zip(&style).zip(&valid) {
+                    *r *= env_scale;
                     if *ok {
                         let s = f64::from(*s) * style_scale;
                         *r += s as f32;
@@ -266,11 +269,15 @@ impl<E: TrainEnv> Trainer<E> {
         let last = self.env.observations().to_vec();
         self.ppo.compute_returns(&last);
         let mut disc_stats: Option<DiscStats> = None;
-        let batch = envs * self.cfg.ppo.steps_per_env / self.cfg.ppo.mini_batches;
+        let minibatch = envs * self.cfg.ppo.steps_per_env / self.cfg.ppo.mini_batches;
+        let batch = self.cfg.amp.disc_batch_size.unwrap_or(minibatch);
+        let (amp_cfg, mini_batches) = (&self.cfg.amp, self.cfg.ppo.mini_batches);
         let mut count = 0.0;
         let disc = &mut self.disc;
-        let stats = self.ppo.update(&mut self.rng, |_, rng| {
-            if let Some((d, replay, lib)) = disc.as_mut() {
+        let stats = self.ppo.update(&mut self.rng, |k, rng| {
+            if let Some((d, replay, lib)) = disc.as_mut()
+                && amp_cfg.steps_after(k, mini_batches)
+            {
                 let mut expert = Vec::new();
                 lib.sample_pairs(batch, dt, rng, &mut expert);
                 let mut policy = Vec::new();

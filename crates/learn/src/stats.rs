@@ -193,6 +193,8 @@ pub struct PairedChange {
     pub t_ci95: Option<(f64, f64)>,
     /// P(treatment < baseline) over all seed pairs (lower is better).
     pub p_improvement: f64,
+    /// Two-sided paired t-test p-value of a mean change of 0 (uncorrected; NaN below 2 seeds).
+    pub p_value: f64,
 }
 
 /// The paired percentage change of `treatment` against `baseline` (same seeds, same order).
@@ -206,22 +208,148 @@ pub fn paired_change(baseline: &[f64], treatment: &[f64]) -> PairedChange {
         ci95: bootstrap_mean_ci(&d, 0.95),
         t_ci95: t_mean_ci(&d, 0.95),
         p_improvement: probability_of_improvement(&treatment[..n], &baseline[..n]),
+        p_value: paired_t_p_value(&d),
     }
 }
 
 impl PairedChange {
-    /// `−6.2 % [−9.1, −3.0] t [−11.0, −1.4], P = 0.84`: the mean, the bootstrap interval, the t
-    /// interval and P (the intervals and P only where there are several seeds).
-    pub fn cell(&self) -> String {
+    /// `−6.2 % [−9.1, −3.0] t [−11.0, −1.4], P = 0.84, p = 0.03 (Holm 0.09)`: the mean, the
+    /// bootstrap interval, the t interval, P, and the paired t-test's p-value, uncorrected, with
+    /// its Holm-adjusted value where one is given (the intervals and tests only where there are
+    /// several seeds).
+    pub fn cell(&self, holm_p: Option<f64>) -> String {
         if !self.mean_percent.is_finite() {
             return "–".into();
         }
+        let p = |v: f64| if v.is_finite() { format!("{v:.3}") } else { "–".into() };
         match (self.ci95, self.t_ci95) {
             (Some((lo, hi)), Some((tlo, thi))) => format!(
-                "{:+.1} % [{lo:+.1}, {hi:+.1}] t [{tlo:+.1}, {thi:+.1}], P = {:.2}",
-                self.mean_percent, self.p_improvement
+                "{:+.1} % [{lo:+.1}, {hi:+.1}] t [{tlo:+.1}, {thi:+.1}], P = {:.2}, p = {}{}",
+                self.mean_percent,
+                self.p_improvement,
+                p(self.p_value),
+                holm_p.filter(|h| h.is_finite()).map(|h| format!(" (Holm {})", p(h))).unwrap_or_default()
             ),
             _ => format!("{:+.1} % (1 seed)", self.mean_percent),
         }
     }
+}
+
+/// Φ(x), the standard normal distribution function, through erfc by Numerical Recipes'
+/// Chebyshev fit (2nd ed., §6.2, `erfcc`; relative error below 1.2e-7).
+pub fn normal_cdf(x: f64) -> f64 {
+    let z = (x / std::f64::consts::SQRT_2).abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = [
+        -1.26551223,
+        1.00002368,
+        0.37409196,
+        0.09678418,
+        -0.18628806,
+        0.27886807,
+        -1.13520398,
+        1.48851587,
+        -0.82215223,
+        0.17087277,
+    ]
+    .iter()
+    .rev()
+    .fold(0.0, |acc, c| acc * t + c);
+    let erfc = t * (-z * z + poly).exp();
+    if x >= 0.0 { 1.0 - 0.5 * erfc } else { 0.5 * erfc }
+}
+
+/// The two-sided p-value of the paired t-test of `d` (the per-seed differences) against a mean
+/// of 0: `2 (1 − F_{n−1}(|t|))`, `t = mean / (s / √n)`. NaN below two values or with s = 0.
+pub fn paired_t_p_value(d: &[f64]) -> f64 {
+    let (n, s) = (d.len() as f64, std(d));
+    if d.len() < 2 || !s.is_finite() || s == 0.0 {
+        return f64::NAN;
+    }
+    let t = mean(d) / (s / n.sqrt());
+    2.0 * (1.0 - student_t_cdf(t.abs(), n - 1.0))
+}
+
+/// Holm's step-down adjustment of the p-values of a family of tests (Holm 1979): sorted
+/// ascending, the k-th (from 0) is multiplied by `m − k`, made non-decreasing, capped at 1;
+/// returned in the input's order. A NaN stays NaN and does not count in `m`.
+pub fn holm(p: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..p.len()).filter(|&i| p[i].is_finite()).collect();
+    order.sort_by(|&a, &b| p[a].total_cmp(&p[b]));
+    let m = order.len();
+    let mut out = vec![f64::NAN; p.len()];
+    let mut running = 0.0f64;
+    for (k, &i) in order.iter().enumerate() {
+        running = running.max(((m - k) as f64 * p[i]).min(1.0));
+        out[i] = running;
+    }
+    out
+}
+
+/// The power of the two-sided one-sample (paired) t-test at level `alpha` with `n` values when
+/// the true mean is `effect` standard deviations: `P(|T'| > t_{1−α/2, n−1})` for the noncentral
+/// `T' = (Z + effect √n) / √(V / ν)`, V ~ χ²_ν, ν = n − 1, integrated over V (with V = w², by
+/// Simpson's rule on 4,000 intervals). R's `power.t.test(type = "one.sample")` computes the same.
+pub fn t_test_power(effect: f64, n: usize, alpha: f64) -> f64 {
+    if n < 2 {
+        return f64::NAN;
+    }
+    let nu = (n - 1) as f64;
+    let c = student_t_quantile(1.0 - alpha / 2.0, nu);
+    let lambda = effect.abs() * (n as f64).sqrt();
+    // Density of w = √V: 2w f_χ²(w²).
+    let ln_norm = -(nu / 2.0) * std::f64::consts::LN_2 - ln_gamma(nu / 2.0);
+    let g = |w: f64| {
+        if w <= 0.0 {
+            return 0.0;
+        }
+        let dens = 2.0 * w * ((nu / 2.0 - 1.0) * (w * w).ln() - w * w / 2.0 + ln_norm).exp();
+        let s = w / nu.sqrt();
+        dens * (1.0 - normal_cdf(c * s - lambda) + normal_cdf(-c * s - lambda))
+    };
+    let top = (nu + 12.0 * (2.0 * nu).sqrt() + 40.0).sqrt();
+    let steps = 4000;
+    let h = top / steps as f64;
+    let sum: f64 = (0..=steps)
+        .map(|k| {
+            let weight = if k == 0 || k == steps {
+                1.0
+            } else if k % 2 == 1 {
+                4.0
+            } else {
+                2.0
+            };
+            weight * g(k as f64 * h)
+        })
+        .sum();
+    sum * h / 3.0
+}
+
+/// The smallest true mean (in the units of `sd`, e.g. percent) that `n` paired seeds detect
+/// with probability `power` in a two-sided t-test at level `alpha` (bisection on
+/// `t_test_power`). NaN below two seeds or without a finite sd.
+pub fn min_detectable_effect(sd: f64, n: usize, alpha: f64, power: f64) -> f64 {
+    if n < 2 || !sd.is_finite() {
+        return f64::NAN;
+    }
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    while t_test_power(hi, n, alpha) < power {
+        hi *= 2.0;
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if t_test_power(mid, n, alpha) < power {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    hi * sd
+}
+
+/// The fewest paired seeds (≥ 2) whose two-sided t-test at level `alpha` detects a true mean
+/// `effect` with probability `power` when the seeds' differences have standard deviation `sd`;
+/// `None` beyond `max_seeds`.
+pub fn seeds_needed(sd: f64, effect: f64, alpha: f64, power: f64, max_seeds: usize) -> Option<usize> {
+    (2..=max_seeds).find(|&n| t_test_power(effect / sd, n, alpha) >= power)
 }

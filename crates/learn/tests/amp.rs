@@ -48,3 +48,52 @@ fn replay_buffer_keeps_the_newest_rows() {
     assert!(out.chunks(2).all(|r| r[0] == r[1] && (2.0..=4.0).contains(&r[0])), "row 1 was overwritten");
     assert!(out.chunks(2).any(|r| r[0] == 2.0) && out.chunks(2).any(|r| r[0] == 4.0));
 }
+
+#[test]
+fn discriminator_share_follows_disc_epochs() {
+    // Every epoch by default (AMP_for_hardware): a step after each of 5 × 2 minibatches.
+    let all = AmpConfig::default();
+    assert_eq!((0..10).filter(|&k| all.steps_after(k, 2)).count(), 10);
+    // The first epoch only: minibatches 0 and 1 of 2 per epoch, none after.
+    let one = AmpConfig { disc_epochs: Some(1), ..Default::default() };
+    let taken: Vec<usize> = (0..10).filter(|&k| one.steps_after(k, 2)).collect();
+    assert_eq!(taken, vec![0, 1]);
+    let three = AmpConfig { disc_epochs: Some(3), ..Default::default() };
+    assert_eq!((0..20).filter(|&k| three.steps_after(k, 4)).count(), 12);
+}
+
+#[test]
+fn style_and_environment_factors_follow_the_reference_mixes() {
+    let dt = 0.02;
+    // Eq. 16 on one scale: w_style × dt when the environment's terms are scaled by dt.
+    let eq16 = AmpConfig::default();
+    assert!((eq16.style_factor(true, dt) - 2.0 * dt).abs() < 1e-15);
+    assert_eq!(eq16.style_factor(false, dt), 2.0);
+    assert_eq!(eq16.env_factor(), 1.0);
+    // AMP_for_hardware: 2.0 per step whatever the environment does.
+    let per_step = AmpConfig { style_scale: learn::amp::StyleScale::PerStep, ..Default::default() };
+    assert_eq!(per_step.style_factor(true, dt), 2.0);
+    // Its lerp with λ = 0.3: (1 − 0.3) · 2.0 · style + 0.3 · task.
+    let lerp = AmpConfig { task_reward_lerp: Some(0.3), ..per_step };
+    assert!((lerp.style_factor(true, dt) - 1.4).abs() < 1e-12);
+    assert!((lerp.env_factor() - 0.3).abs() < 1e-15);
+}
+
+#[test]
+fn discriminator_share_is_validated() {
+    let bad = [
+        (AmpConfig { disc_batch_size: Some(0), ..Default::default() }, "amp.disc_batch_size"),
+        (AmpConfig { disc_epochs: Some(0), ..Default::default() }, "amp.disc_epochs = 0"),
+        (AmpConfig { disc_epochs: Some(6), ..Default::default() }, "exceeds ppo.learning_epochs = 5"),
+        (AmpConfig { task_reward_lerp: Some(1.5), ..Default::default() }, "amp.task_reward_lerp"),
+        (AmpConfig { task_reward_lerp: Some(f64::NAN), ..Default::default() }, "amp.task_reward_lerp"),
+        (AmpConfig { style_weight: f64::NAN, ..Default::default() }, "amp.style_weight"),
+        (AmpConfig { replay_capacity: 0, ..Default::default() }, "amp.replay_capacity"),
+    ];
+    for (cfg, needle) in bad {
+        let e = cfg.validate(5).unwrap_err();
+        assert!(e.contains(needle), "{e}");
+    }
+    let good = AmpConfig { disc_batch_size: Some(1024), disc_epochs: Some(5), ..Default::default() };
+    assert!(good.validate(5).is_ok());
+}

@@ -94,9 +94,16 @@ fn report_tables_from_a_synthetic_result() {
     // Paired by seed: (0.9 − 1.0)/1.0 = −10 % and (0.9 − 1.2)/1.2 = −25 % → −17.5 %; the
     // bootstrap's means of two seeds are −25, −17.5, −10 (¼, ½, ¼), so the 95 % interval is
     // [−25, −10]; Student's t interval with one degree of freedom is −17.5 ± 12.706 · 7.5 =
-    // [−112.8, +77.8]; the IMF policy is better in every seed pair, P = 1.
+    // [−112.8, +77.8]; the IMF policy is better in every seed pair, P = 1. The paired t-test:
+    // t = −17.5 / 7.5 with one degree of freedom, p = 1 − 2 atan(7/3) / π = 0.258; the other
+    // CoT cell has no spread and no test, so Holm's family is this one cell.
     assert!(
-        c.contains("| change, 2 seed(s) [95 % bootstrap CI] t [95 % Student-t CI], P(improvement) | -17.5 % [-25.0, -10.0] t [-112.8, +77.8], P = 1.00 | -25.0 % [-25.0, -25.0] t [-25.0, -25.0], P = 1.00 |"),
+        c.contains("| change, 2 seed(s) [95 % bootstrap CI] t [95 % Student-t CI], P(improvement), paired t-test p (Holm over the CoT cells) | -17.5 % [-25.0, -10.0] t [-112.8, +77.8], P = 1.00, p = 0.258 (Holm 0.258) | -25.0 % [-25.0, -25.0] t [-25.0, -25.0], P = 1.00, p = – |"),
+        "{c}"
+    );
+    // 2 seeds at sd 10.6 %: the 80 %-power line is there for the spread cell.
+    assert!(
+        c.contains("Smallest CoT change these seeds detect with 80 % power") && c.contains("CoT 1 m/s: ±"),
         "{c}"
     );
     let p = power_table(&speeds, &[imf], &["FL_knee".into(), "FR_knee".into()]);

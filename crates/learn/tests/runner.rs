@@ -85,6 +85,47 @@ fn amp_training_runs_end_to_end_with_the_reference_motions() {
 }
 
 #[test]
+fn the_style_scale_and_the_reward_mix_act_as_configured() {
+    use learn::amp::StyleScale;
+    let run = |scale: StyleScale, lerp: Option<f64>| {
+        let mut cfg = tiny("amp_imf_flat");
+        cfg.amp.style_scale = scale;
+        cfg.amp.task_reward_lerp = lerp;
+        Trainer::new(cfg).unwrap().iteration()
+    };
+    let dt = tiny("amp_imf_flat").task.sim.control_dt();
+    // The first rollout's states do not depend on the reward: the style reward differs by dt only.
+    let (scaled, per_step) = (run(StyleScale::Dt, None), run(StyleScale::PerStep, None));
+    let ratio = per_step.mean_style_reward / scaled.mean_style_reward;
+    assert!((ratio * dt - 1.0).abs() < 1e-9, "per-step / dt-scaled style reward {ratio}, 1/dt {}", 1.0 / dt);
+    // Eq. 16: reward = environment terms + style; AMP_for_hardware's lerp: λ env + (1 − λ) style.
+    let env = |log: &learn::runner::IterationLog| log.step_terms.values().sum::<f64>();
+    let sum = per_step.mean_reward - env(&per_step) - per_step.mean_style_reward;
+    assert!(sum.abs() < 1e-5 * per_step.mean_reward.abs(), "eq. 16 residual {sum}");
+    let lerp = run(StyleScale::PerStep, Some(0.3));
+    assert!((lerp.mean_style_reward / per_step.mean_style_reward - 0.7).abs() < 1e-9);
+    let mixed = lerp.mean_reward - 0.3 * env(&lerp) - lerp.mean_style_reward;
+    assert!(mixed.abs() < 1e-5 * lerp.mean_reward.abs(), "lerp residual {mixed}");
+}
+
+#[test]
+fn the_discriminators_share_is_the_configured_one() {
+    let disc_after = |batch: Option<usize>, epochs: Option<usize>| {
+        let mut cfg = tiny("amp_flat");
+        cfg.amp.disc_batch_size = batch;
+        cfg.amp.disc_epochs = epochs;
+        let mut t = Trainer::new(cfg).unwrap();
+        t.iteration();
+        t.disc.unwrap().0.net.weights
+    };
+    // tiny(): 8 worlds × 4 steps in 2 minibatches of 16, 2 epochs.
+    let whole = disc_after(None, None);
+    assert_eq!(disc_after(Some(16), Some(2)), whole, "the whole minibatch, every epoch, spelled out");
+    assert_ne!(disc_after(None, Some(1)), whole, "one epoch of discriminator steps is fewer steps");
+    assert_ne!(disc_after(Some(4), None), whole, "4 pairs a step are other pairs");
+}
+
+#[test]
 fn onnx_export_matches_the_policy() {
     let mut t = Trainer::new(tiny("hand_crafted_flat")).unwrap();
     t.iteration();

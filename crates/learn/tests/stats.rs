@@ -76,7 +76,7 @@ fn paired_change_is_the_mean_of_per_seed_percentages() {
     let (lo, hi) = c.ci95.unwrap();
     assert!(lo >= -50.0 && hi <= 0.0 && lo < hi);
     assert_eq!(c.p_improvement, 0.5 * (1.0 + 1.0 + 0.0 + 0.5) / 2.0);
-    assert!(paired_change(&[2.0], &[1.0]).cell().contains("1 seed"));
+    assert!(paired_change(&[2.0], &[1.0]).cell(None).contains("1 seed"));
 }
 
 #[test]
@@ -135,4 +135,54 @@ fn at_five_seeds_the_t_interval_covers_95_percent_and_the_bootstrap_does_not() {
     // (the plug-in σ with n in place of n − 1, and z in place of t).
     assert!((0.93..=0.97).contains(&t_rate), "t coverage {t_rate}");
     assert!(boot_rate < 0.90, "bootstrap coverage {boot_rate}");
+}
+
+#[test]
+fn the_paired_t_test_matches_r() {
+    // R: t.test(1:5)$p.value = 0.01324 (t = 4.2426, df = 4).
+    let p = learn::stats::paired_t_p_value(&[1.0, 2.0, 3.0, 4.0, 5.0]);
+    assert!((p - 0.013_24).abs() < 5e-5, "{p}");
+    // Symmetric in sign; no spread, no test.
+    assert_eq!(p, learn::stats::paired_t_p_value(&[-1.0, -2.0, -3.0, -4.0, -5.0]));
+    assert!(learn::stats::paired_t_p_value(&[2.0, 2.0, 2.0]).is_nan());
+    assert!(learn::stats::paired_t_p_value(&[2.0]).is_nan());
+}
+
+#[test]
+fn holm_steps_down_and_stays_monotone() {
+    // Sorted 0.01, 0.03, 0.04 → × 3, 2, 1 = 0.03, 0.06, 0.04 → non-decreasing 0.03, 0.06, 0.06.
+    let adj = learn::stats::holm(&[0.01, 0.04, 0.03]);
+    for (a, b) in adj.iter().zip([0.03, 0.06, 0.06]) {
+        assert!((a - b).abs() < 1e-15, "{adj:?}");
+    }
+    assert_eq!(learn::stats::holm(&[0.6, 0.5]), vec![1.0, 1.0]);
+    let with_nan = learn::stats::holm(&[0.02, f64::NAN]);
+    assert_eq!(with_nan[0], 0.02);
+    assert!(with_nan[1].is_nan());
+}
+
+#[test]
+fn t_test_power_matches_r_and_its_limits() {
+    use learn::stats::{normal_cdf, t_test_power};
+    // R: power.t.test(n = 10, delta = 1, sd = 1, type = "one.sample")$power = 0.8030962.
+    assert!((t_test_power(1.0, 10, 0.05) - 0.803_096_2).abs() < 2e-4, "{}", t_test_power(1.0, 10, 0.05));
+    // No effect: the test's level.
+    assert!((t_test_power(0.0, 5, 0.05) - 0.05).abs() < 1e-4, "{}", t_test_power(0.0, 5, 0.05));
+    // Many seeds: the normal approximation Φ(d√n − z) + Φ(−d√n − z).
+    let (d, n, z) = (0.2, 400usize, 1.959_964);
+    let normal = normal_cdf(d * (n as f64).sqrt() - z) + normal_cdf(-d * (n as f64).sqrt() - z);
+    assert!((t_test_power(d, n, 0.05) - normal).abs() < 2e-3);
+    assert!((normal_cdf(1.959_964) - 0.975).abs() < 1e-6);
+}
+
+#[test]
+fn detectable_effect_and_seeds_needed_invert_the_power() {
+    use learn::stats::{min_detectable_effect, seeds_needed, t_test_power};
+    let mde = min_detectable_effect(5.0, 5, 0.05, 0.8);
+    assert!((t_test_power(mde / 5.0, 5, 0.05) - 0.8).abs() < 1e-6, "{mde}");
+    // Five seeds detect about 1.6 sd (the t quantiles' sum 2.78 + 0.94 over √5 ≈ 1.66 sd).
+    assert!((1.5..1.7).contains(&(mde / 5.0)), "{}", mde / 5.0);
+    let n = seeds_needed(5.0, 3.0, 0.05, 0.8, 1000).unwrap();
+    assert!(t_test_power(0.6, n, 0.05) >= 0.8 && t_test_power(0.6, n - 1, 0.05) < 0.8);
+    assert_eq!(seeds_needed(5.0, 0.01, 0.05, 0.8, 50), None);
 }
