@@ -50,6 +50,19 @@ pub struct AmpConfig {
     /// `(1 − style_weight) task + style_weight style`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub task_reward_lerp: Option<f64>,
+    /// L2 weight decay of the discriminator's hidden layers and of its output layer, added to
+    /// the gradient as `torch.optim.Adam(weight_decay=…)` does, weights and biases alike.
+    /// AMP_for_hardware (`amp_ppo.py`): 10e-4 on the trunk, 10e-2 on `amp_linear`; it keeps D's
+    /// outputs from running off to ±1 (legged_lab: `amp_trunk_weight_decay`,
+    /// `amp_linear_weight_decay`). Left out of the written config while 0 (none).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub trunk_weight_decay: f64,
+    #[serde(skip_serializing_if = "is_zero")]
+    pub head_weight_decay: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// Whether the style reward is scaled by the control period (see `AmpConfig::style_scale`).
@@ -87,7 +100,12 @@ impl AmpConfig {
         {
             return Err(format!("amp.task_reward_lerp = {l}: expected a number in [0, 1]"));
         }
-        for (name, v) in [("learning_rate", self.learning_rate), ("style_weight", self.style_weight)] {
+        for (name, v) in [
+            ("learning_rate", self.learning_rate),
+            ("style_weight", self.style_weight),
+            ("trunk_weight_decay", self.trunk_weight_decay),
+            ("head_weight_decay", self.head_weight_decay),
+        ] {
             if !v.is_finite() || v < 0.0 {
                 return Err(format!("amp.{name} = {v}: expected a finite number >= 0"));
             }
@@ -139,6 +157,8 @@ impl Default for AmpConfig {
             disc_epochs: None,
             style_scale: StyleScale::Dt,
             task_reward_lerp: None,
+            trunk_weight_decay: 0.0,
+            head_weight_decay: 0.0,
         }
     }
 }
@@ -263,12 +283,33 @@ impl Discriminator {
             .chain(dp.iter().map(|d| 2.0 * (d + 1.0) / np as f32))
             .collect();
         let gp = backward_with_gradient_penalty(&mut self.net, &grad, self.cfg.grad_penalty, ne);
+        self.add_weight_decay();
         self.adam.step(self.net.params_and_grads());
         let mean = |v: &[f32]| v.iter().map(|x| f64::from(*x)).sum::<f64>() / v.len().max(1) as f64;
         let loss = de.iter().map(|d| f64::from((d - 1.0).powi(2))).sum::<f64>() / ne as f64
             + dp.iter().map(|d| f64::from((d + 1.0).powi(2))).sum::<f64>() / np as f64
             + gp;
         DiscStats { loss, grad_penalty: gp, d_expert: mean(de), d_policy: mean(dp) }
+    }
+
+    /// `grad += λ θ` per layer: `trunk_weight_decay` for the hidden layers, `head_weight_decay`
+    /// for the output layer (torch Adam's coupled L2 decay, as AMP_for_hardware uses it).
+    fn add_weight_decay(&mut self) {
+        let net = &mut self.net;
+        let last = net.weights.len().saturating_sub(1);
+        for l in 0..net.weights.len() {
+            let lambda =
+                if l == last { self.cfg.head_weight_decay } else { self.cfg.trunk_weight_decay } as f32;
+            if lambda == 0.0 {
+                continue;
+            }
+            for (g, w) in net.grad_weights[l].iter_mut().zip(&net.weights[l]) {
+                *g += lambda * w;
+            }
+            for (g, b) in net.grad_biases[l].iter_mut().zip(&net.biases[l]) {
+                *g += lambda * b;
+            }
+        }
     }
 
     /// The network and the state normaliser as tensors.

@@ -97,3 +97,36 @@ fn discriminator_share_is_validated() {
     let good = AmpConfig { disc_batch_size: Some(1024), disc_epochs: Some(5), ..Default::default() };
     assert!(good.validate(5).is_ok());
 }
+
+#[test]
+fn weight_decay_keeps_the_discriminator_from_saturating() {
+    // The two-Gaussian problem of `discriminator_separates_two_gaussians`, with and without
+    // AMP_for_hardware's decay scaled up: the decayed output layer separates less far.
+    let train = |trunk: f64, head: f64| {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let cfg = AmpConfig {
+            disc_hidden: vec![64, 32],
+            learning_rate: 1e-3,
+            trunk_weight_decay: trunk,
+            head_weight_decay: head,
+            ..Default::default()
+        };
+        let mut disc = Discriminator::new(cfg, 4, &mut rng);
+        let draw = |mean: f64, rng: &mut ChaCha8Rng| -> Vec<f32> {
+            (0..128 * 8).map(|_| (mean + 0.5 * standard_normal(rng)) as f32).collect()
+        };
+        let mut last = Default::default();
+        for _ in 0..300 {
+            let (e, p) = (draw(1.0, &mut rng), draw(-1.0, &mut rng));
+            last = disc.update(&e, &p);
+        }
+        let head_norm: f32 = disc.net.weights.last().unwrap().iter().map(|w| w * w).sum();
+        (last, head_norm)
+    };
+    let (free, free_norm) = train(0.0, 0.0);
+    let (decayed, decayed_norm) = train(1e-2, 1.0);
+    assert!(decayed_norm < 0.5 * free_norm, "output-layer ‖W‖² {decayed_norm} vs {free_norm}");
+    assert!(decayed.d_expert - decayed.d_policy < free.d_expert - free.d_policy, "{decayed:?} vs {free:?}");
+    let bad = AmpConfig { head_weight_decay: -1.0, ..Default::default() };
+    assert!(bad.validate(5).unwrap_err().contains("amp.head_weight_decay"));
+}
