@@ -59,6 +59,13 @@ pub struct AmpConfig {
     pub trunk_weight_decay: f64,
     #[serde(skip_serializing_if = "is_zero")]
     pub head_weight_decay: f64,
+    /// Leave the passive joints' angles and velocities out of D's state. A kinematic reference
+    /// cannot carry them: retargeting (motion_imitation's IK, ours) holds them at 0, so D
+    /// would tell policy from reference by them alone. The paper's 51-number state has them;
+    /// its robot's references (AMP_for_hardware's A1) have no passive joints. Left out of the
+    /// written config while false.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub exclude_passive_joints: bool,
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -159,6 +166,7 @@ impl Default for AmpConfig {
             task_reward_lerp: None,
             trunk_weight_decay: 0.0,
             head_weight_decay: 0.0,
+            exclude_passive_joints: false,
         }
     }
 }
@@ -223,28 +231,41 @@ pub struct Discriminator {
     pub normalizer: Normalizer,
     pub cfg: AmpConfig,
     state_dim: usize,
+    /// The entries of a state that D sees (all unless some are left out), in order.
+    kept: Vec<usize>,
 }
 
 impl Discriminator {
+    /// A discriminator on pairs of `state_dim`-long states, all of whose entries it sees.
     pub fn new(cfg: AmpConfig, state_dim: usize, rng: &mut ChaCha8Rng) -> Self {
+        Self::with_kept(cfg, state_dim, (0..state_dim).collect(), rng)
+    }
+
+    /// A discriminator that sees only the entries `kept` of each state (e.g. without the
+    /// passive joints, which a kinematic reference cannot carry): the pairs it is given stay
+    /// `2 × state_dim` long, and it picks the entries itself.
+    pub fn with_kept(cfg: AmpConfig, state_dim: usize, kept: Vec<usize>, rng: &mut ChaCha8Rng) -> Self {
+        let k = kept.len();
         let sizes: Vec<usize> =
-            std::iter::once(2 * state_dim).chain(cfg.disc_hidden.iter().copied()).chain([1]).collect();
+            std::iter::once(2 * k).chain(cfg.disc_hidden.iter().copied()).chain([1]).collect();
         let mut net = Mlp::new(&sizes, Activation::LeakyRelu, Activation::Identity, rng);
         net.precision = cfg.precision;
-        Self {
-            net,
-            adam: Adam::new(cfg.learning_rate),
-            normalizer: Normalizer::new(state_dim),
-            cfg,
-            state_dim,
-        }
+        Self { net, adam: Adam::new(cfg.learning_rate), normalizer: Normalizer::new(k), cfg, state_dim, kept }
     }
 
     pub fn state_dim(&self) -> usize {
         self.state_dim
     }
 
-    /// Normalised pairs: each half through the state normaliser.
+    /// The kept entries of both halves of every pair.
+    fn select(&self, pairs: &[f32]) -> Vec<f32> {
+        if self.kept.len() == self.state_dim {
+            return pairs.to_vec();
+        }
+        pairs.chunks_exact(self.state_dim).flat_map(|s| self.kept.iter().map(move |&i| s[i])).collect()
+    }
+
+    /// Normalised pairs (already selected): each half through the state normaliser.
     fn normalize_pairs(&self, pairs: &[f32]) -> Vec<f32> {
         let halves = self.normalizer.normalize(pairs);
         debug_assert_eq!(halves.len(), pairs.len());
@@ -254,7 +275,7 @@ impl Discriminator {
     /// D(s, s') for `pairs` (rows of 2 × state_dim).
     pub fn evaluate(&mut self, pairs: &[f32]) -> Vec<f32> {
         let n = pairs.len() / (2 * self.state_dim);
-        let x = self.normalize_pairs(pairs);
+        let x = self.normalize_pairs(&self.select(pairs));
         self.net.forward(&x, n).to_vec()
     }
 
@@ -268,6 +289,7 @@ impl Discriminator {
     pub fn update(&mut self, expert: &[f32], policy: &[f32]) -> DiscStats {
         let d2 = 2 * self.state_dim;
         let (ne, np) = (expert.len() / d2, policy.len() / d2);
+        let (expert, policy) = (&self.select(expert), &self.select(policy));
         self.normalizer.update(expert);
         self.normalizer.update(policy);
         self.net.zero_grad();

@@ -42,6 +42,8 @@ pub trait TrainEnv: VecEnv {
     /// The robot's joint and foot names (the reference motion's columns must match them).
     fn joint_names(&self) -> Vec<String>;
     fn foot_names(&self) -> Vec<String>;
+    /// Indices (into `joint_names`) of the joints no actuator drives.
+    fn passive_joints(&self) -> Vec<usize>;
 }
 
 impl TrainEnv for LocomotionEnv {
@@ -92,5 +94,9 @@ impl TrainEnv for LocomotionEnv {
 
     fn foot_names(&self) -> Vec<String> {
         self.worlds.robot.feet.iter().map(|f| f.name.clone()).collect()
+    }
+
+    fn passive_joints(&self) -> Vec<usize> {
+        self.worlds.robot.joints.iter().enumerate().filter(|(_, j)| !j.actuated).map(|(i, _)| i).collect()
     }
 }

@@ -178,7 +178,12 @@ impl<E: TrainEnv> Trainer<E> {
         let ppo = Ppo::new(cfg.ppo.clone(), env.num_obs(), env.num_actions(), &mut rng);
         let disc = if cfg.amp.enabled {
             let lib = MotionLibrary::load(&cfg.amp.motions, &env.joint_names(), &env.foot_names())?;
-            let d = Discriminator::new(cfg.amp.clone(), env.amp_dim(), &mut rng);
+            let d = Discriminator::with_kept(
+                cfg.amp.clone(),
+                env.amp_dim(),
+                disc_entries(&cfg.amp, &env),
+                &mut rng,
+            );
             let replay = ReplayBuffer::new(2 * env.amp_dim(), cfg.amp.replay_capacity);
             Some((d, replay, lib))
         } else {
@@ -386,6 +391,14 @@ impl<E: TrainEnv> Trainer<E> {
         t.rng = rng_from_state(&get("rng")?).map_err(err)?;
         Ok(())
     }
+}
+
+/// The entries of the discriminator state (`motion::write_amp_state`: θ, θ̇, feet, v_b, ω_b,
+/// z_b) that D sees: all, or all but the passive joints' θ and θ̇ (`amp.exclude_passive_joints`).
+fn disc_entries(amp: &AmpConfig, env: &impl TrainEnv) -> Vec<usize> {
+    let (dim, joints) = (env.amp_dim(), env.joint_names().len());
+    let passive = if amp.exclude_passive_joints { env.passive_joints() } else { Vec::new() };
+    (0..dim).filter(|&i| !(i < 2 * joints && passive.contains(&(i % joints)))).collect()
 }
 
 fn rng_state(rng: &ChaCha8Rng) -> String {

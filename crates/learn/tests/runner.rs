@@ -192,3 +192,26 @@ fn a_weights_only_policy_acts_as_its_checkpoint_and_cannot_be_resumed() {
     assert!(Trainer::resume(cfg, &policy).is_err());
     let _ = (std::fs::remove_file(ckpt), std::fs::remove_file(policy));
 }
+
+#[test]
+fn the_discriminator_can_leave_the_passive_joints_out() {
+    let mut cfg = tiny("amp_flat");
+    cfg.amp.exclude_passive_joints = true;
+    let mut t = Trainer::new(cfg).unwrap();
+    // The husky's state: 16 θ, 16 θ̇, 12 feet, 6 velocities, height = 51; 4 passive joints.
+    let d = &mut t.disc.as_mut().unwrap().0;
+    assert_eq!(d.state_dim(), 51);
+    assert_eq!(d.net.sizes[0], 2 * (51 - 8));
+    // D's output does not move with a passive joint's angle or velocity (FL_passive is joint 3),
+    // and does with an actuated one's.
+    let pairs: Vec<f32> = (0..102).map(|i| 0.01 * i as f32).collect();
+    let base = d.evaluate(&pairs);
+    let moved = |entries: &[usize], d: &mut learn::amp::Discriminator| {
+        let mut p = pairs.clone();
+        entries.iter().for_each(|&i| p[i] += 1.0);
+        d.evaluate(&p)
+    };
+    assert_eq!(moved(&[3, 16 + 3, 51 + 3, 51 + 19], d), base);
+    assert_ne!(moved(&[2], d), base);
+    t.iteration();
+}
