@@ -121,6 +121,31 @@ fn truncate_log(path: &Path, iteration: usize) -> Result<()> {
     sim::write_atomic(path, kept).map_err(anyhow::Error::msg)
 }
 
+/// A fresh run may not start over a finished one (its policy or evaluation), nor over a log
+/// that reached a checkpoint (its checkpoints gone, e.g. a committed run, whose checkpoints are
+/// not committed): that log, config and plot would be overwritten. An attempt that died before
+/// its first checkpoint leaves fewer rows than `save_interval`, and those are dropped.
+fn refuse_finished(out: &Path, log_path: &Path, save_interval: usize) -> Result<()> {
+    for product in ["policy.safetensors", "eval"] {
+        if out.join(product).exists() {
+            bail!(
+                "{}: holds a finished run ({product}); training there would overwrite its log and config: choose another --out",
+                out.display()
+            );
+        }
+    }
+    let rows = std::fs::read_to_string(log_path)
+        .map(|t| t.lines().filter(|l| l.contains("\"iteration\"")).count())
+        .unwrap_or(0);
+    if rows >= save_interval {
+        bail!(
+            "{}: its log.jsonl has {rows} iterations but no checkpoint is left; training there would cut the log: choose another --out",
+            log_path.display()
+        );
+    }
+    Ok(())
+}
+
 /// Trains into `out`; returns the final checkpoint's path.
 pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) -> Result<PathBuf> {
     std::fs::create_dir_all(out.join("checkpoints"))
@@ -155,6 +180,7 @@ pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) 
             bail!("{} already holds checkpoints: pass --resume, or choose another --out", out.display())
         }
         (Resume::No, None) => {
+            refuse_finished(out, &log_path, cfg.train.save_interval)?;
             // Rows of an attempt that died before its first checkpoint are not this run's.
             truncate_log(&log_path, 0)?;
             Trainer::new(cfg.clone()).map_err(anyhow::Error::msg)?

@@ -272,6 +272,15 @@ fn train_resume_eval_render_and_export_end_to_end() {
     let onnx = dir.join("policy.onnx");
     let x = imfloco(&["export", "--checkpoint", ck, "--out", onnx.to_str().unwrap()]);
     assert!(x.status.success() && std::fs::metadata(&onnx).unwrap().len() > 1000);
+    // Export never writes onto its input, nor a format its extension does not name.
+    let before = std::fs::read(ck).unwrap();
+    let onto = imfloco(&["export", "--checkpoint", ck, "--out", ck]);
+    assert!(!onto.status.success() && String::from_utf8_lossy(&onto.stderr).contains("is the checkpoint"));
+    assert_eq!(std::fs::read(ck).unwrap(), before, "the checkpoint was replaced");
+    let pt = dir.join("policy.pt");
+    let wrong = imfloco(&["export", "--checkpoint", ck, "--out", pt.to_str().unwrap()]);
+    assert!(!wrong.status.success() && String::from_utf8_lossy(&wrong.stderr).contains("not '.pt'"));
+    assert!(!pt.exists());
 }
 
 #[test]
@@ -325,6 +334,31 @@ fn bad_inputs_get_clear_errors() {
 /// `kill -9` in the middle of training, then `--resume`: at most one save interval is lost,
 /// the log holds every iteration once, and every row up to the checkpoint resumed from is the
 /// row an uninterrupted run with the same config and seed writes.
+#[test]
+fn a_fresh_run_does_not_overwrite_a_finished_one() {
+    let dir = temp_dir("finished");
+    let cfg = tiny_config(&dir);
+    let c = cfg.to_str().unwrap();
+    // A finished run as committed: log, config, policy and evaluation, no checkpoints.
+    let run = dir.join("finished_run");
+    let _ = std::fs::remove_dir_all(&run);
+    std::fs::create_dir_all(run.join("eval")).unwrap();
+    let log: String = (1..=40).map(|i| format!("{{\"iteration\":{i}}}\n")).collect();
+    std::fs::write(run.join("log.jsonl"), &log).unwrap();
+    std::fs::write(run.join("config.toml"), "[train]\n").unwrap();
+    let out = imfloco(&["train", "--config", c, "--out", run.to_str().unwrap(), "--quiet"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("holds a finished run (eval)"), "{err}");
+    assert_eq!(std::fs::read_to_string(run.join("log.jsonl")).unwrap(), log, "the log was touched");
+    assert_eq!(std::fs::read_to_string(run.join("config.toml")).unwrap(), "[train]\n");
+    // Its evaluation gone too, the log alone reached past a checkpoint (save_interval 1): kept.
+    std::fs::remove_dir_all(run.join("eval")).unwrap();
+    let out = imfloco(&["train", "--config", c, "--out", run.to_str().unwrap(), "--quiet"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("no checkpoint is left"), "{err}");
+    assert_eq!(std::fs::read_to_string(run.join("log.jsonl")).unwrap(), log);
+}
+
 #[test]
 fn a_killed_run_resumes_without_losing_or_repeating_iterations() {
     let dir = temp_dir("kill9");
