@@ -269,6 +269,10 @@ pub enum ImfFeet {
     All,
     /// Feet not in contact: the ones about to strike the ground.
     Swing,
+    /// The feet that touch down this step (first contact), summed, not averaged: the term pays
+    /// at the impacts the IMF is about (the paper's Fig. 1), nothing while a foot stands or
+    /// swings.
+    Touchdown,
 }
 
 /// The inertia matrix the IMF term uses: the model's (servo armature included), or every

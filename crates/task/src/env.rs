@@ -609,12 +609,21 @@ fn step_world(
             let (mut sum, mut count) = (0.0, 0usize);
             for (k, f) in task.imf.iter().enumerate() {
                 task.metrics.xi[k] = f.xi;
-                if r.imf_feet == ImfFeet::All || !sc.contact[k] {
+                let counts = match r.imf_feet {
+                    ImfFeet::All => true,
+                    ImfFeet::Swing => !sc.contact[k],
+                    ImfFeet::Touchdown => sc.first_contact[k],
+                };
+                if counts {
                     sum += f.reward(r.imf_epsilon);
                     count += 1;
                 }
             }
-            imf_reward = if count > 0 { sum / count as f64 } else { 0.0 };
+            imf_reward = match r.imf_feet {
+                ImfFeet::Touchdown => sum,
+                _ if count > 0 => sum / count as f64,
+                _ => 0.0,
+            };
         }
     }
 

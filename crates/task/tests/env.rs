@@ -399,7 +399,7 @@ fn imf_term_uses_each_worlds_feet() {
     }
     // Counting swing feet only: a robot standing on all four feet earns nothing.
     cfg.rewards.imf_feet = task::config::ImfFeet::Swing;
-    let mut env = LocomotionEnv::new(cfg).unwrap();
+    let mut env = LocomotionEnv::new(cfg.clone()).unwrap();
     for _ in 0..30 {
         env.step(&[0.0; 36]);
     }
@@ -408,6 +408,34 @@ fn imf_term_uses_each_worlds_feet() {
             assert_eq!(t.per_term_value("imf"), Some(0.0));
         }
     }
+    // Counting touchdowns: the sum of r_IMF over the feet whose contact began this step, and
+    // nothing on a step without one.
+    cfg.rewards.imf_feet = task::config::ImfFeet::Touchdown;
+    let mut env = LocomotionEnv::new(cfg).unwrap();
+    env.step(&[0.0; 36]);
+    let mut last: Vec<Vec<bool>> = env.tasks.iter().map(|t| t.metrics.contact.clone()).collect();
+    let (mut touchdowns, mut quiet) = (0, 0);
+    for step in 0..60 {
+        let a = 0.6 * (step as f32 * 0.7).sin();
+        env.step(&[a; 36]);
+        for (t, before) in env.tasks.iter().zip(last.iter_mut()) {
+            if t.finished.is_some() {
+                *before = t.metrics.contact.clone();
+                continue;
+            }
+            let down: Vec<usize> = (0..4).filter(|&k| t.metrics.contact[k] && !before[k]).collect();
+            let expected: f64 = down.iter().map(|&k| -(1.0 - t.metrics.xi[k]).ln()).sum::<f64>() * 0.02;
+            let got = t.per_term_value("imf").unwrap();
+            assert!((got - expected).abs() < 1e-9, "step {step}: {got} vs {expected} ({down:?})");
+            if down.is_empty() {
+                quiet += 1
+            } else {
+                touchdowns += 1
+            }
+            *before = t.metrics.contact.clone();
+        }
+    }
+    assert!(touchdowns > 0 && quiet > 0, "{touchdowns} steps with touchdowns, {quiet} without");
 }
 
 /// Every (s_t, s_{t+1}) the discriminator sees is two consecutive states of one episode: at
