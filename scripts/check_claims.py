@@ -64,14 +64,19 @@ def t_quantile(p, nu):
     return _QUANTILES[(p, nu)]
 
 
-def _t_quantile(p, nu):
+def solve_increasing(f, target, iterations=60):
+    """The x >= 0 where an increasing f reaches target: doubling, then bisection."""
     lo, hi = 0.0, 1.0
-    while t_cdf(hi, nu) < p:
+    while f(hi) < target:
         hi *= 2
-    for _ in range(60):
+    for _ in range(iterations):
         mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if t_cdf(mid, nu) < p else (lo, mid)
-    return (lo + hi) / 2
+        lo, hi = (mid, hi) if f(mid) < target else (lo, mid)
+    return hi
+
+
+def _t_quantile(p, nu):
+    return solve_increasing(lambda t: t_cdf(t, nu), p)
 
 
 def p_two_sided(d, mu0):
@@ -115,13 +120,7 @@ def power(effect_sd, n, alpha=0.05, steps=600):
 
 
 def min_detectable(s, n, pw=0.8):
-    lo, hi = 0.0, 1.0
-    while power(hi, n) < pw:
-        hi *= 2
-    for _ in range(40):
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if power(mid, n) < pw else (lo, mid)
-    return hi * s
+    return solve_increasing(lambda d: power(d, n), pw, iterations=40) * s
 
 
 def seeds_needed(s, effect=3.0, pw=0.8):
