@@ -165,6 +165,9 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
     }
     if args.report {
         let results = args.results.as_deref().unwrap_or(&args.out);
+        if !results.is_dir() {
+            bail!("--results {}: no such folder (a report joins the runs already in one)", results.display());
+        }
         let plan = args.jobs.as_ref().map(|_| jobs.as_slice());
         if args.reevaluate {
             for line in study::reevaluate(results)? {

@@ -335,6 +335,16 @@ fn bad_inputs_get_clear_errors() {
 /// the log holds every iteration once, and every row up to the checkpoint resumed from is the
 /// row an uninterrupted run with the same config and seed writes.
 #[test]
+fn a_report_from_a_missing_folder_is_an_error_and_creates_nothing() {
+    let missing = temp_dir("report").join("no_such_results");
+    let _ = std::fs::remove_dir_all(&missing);
+    let out = imfloco(&["reproduce", "--report", "--results", missing.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("no such folder"), "{err}");
+    assert!(!missing.exists(), "the mistyped folder was created");
+}
+
+#[test]
 fn a_fresh_run_does_not_overwrite_a_finished_one() {
     let dir = temp_dir("finished");
     let cfg = tiny_config(&dir);
