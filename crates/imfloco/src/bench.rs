@@ -380,7 +380,7 @@ pub fn learn(configs: &[PathBuf], worlds: usize, peer: Option<&Path>, precision:
     for c in configs {
         totals.push(iteration_split(c, worlds, precision)?);
     }
-    if let (Some((last, t_last)), true) = (configs.last().zip(totals.last()), configs.len() > 1) {
+    if let ([.., last], [.., t_last]) = (configs, totals.as_slice()) {
         for (c, t) in configs.iter().zip(&totals).take(configs.len() - 1) {
             println!(
                 "  iteration of {} / iteration of {} (same run, {worlds} worlds): {:.2}×",

@@ -110,15 +110,13 @@ impl AmpConfig {
         for (name, v) in [
             ("learning_rate", self.learning_rate),
             ("style_weight", self.style_weight),
+            ("grad_penalty", self.grad_penalty),
             ("trunk_weight_decay", self.trunk_weight_decay),
             ("head_weight_decay", self.head_weight_decay),
         ] {
             if !v.is_finite() || v < 0.0 {
                 return Err(format!("amp.{name} = {v}: expected a finite number >= 0"));
             }
-        }
-        if !self.grad_penalty.is_finite() || self.grad_penalty < 0.0 {
-            return Err(format!("amp.grad_penalty = {}: expected a finite number >= 0", self.grad_penalty));
         }
         if self.replay_capacity == 0 {
             return Err("amp.replay_capacity = 0: the replay buffer needs room for 1 pair".into());
@@ -257,10 +255,11 @@ impl Discriminator {
         self.state_dim
     }
 
-    /// The kept entries of both halves of every pair.
-    fn select(&self, pairs: &[f32]) -> Vec<f32> {
+    /// The kept entries of both halves of every pair (the pairs themselves, uncopied, where
+    /// D sees every entry).
+    fn select<'a>(&self, pairs: &'a [f32]) -> std::borrow::Cow<'a, [f32]> {
         if self.kept.len() == self.state_dim {
-            return pairs.to_vec();
+            return std::borrow::Cow::Borrowed(pairs);
         }
         pairs.chunks_exact(self.state_dim).flat_map(|s| self.kept.iter().map(move |&i| s[i])).collect()
     }
@@ -289,7 +288,7 @@ impl Discriminator {
     pub fn update(&mut self, expert: &[f32], policy: &[f32]) -> DiscStats {
         let d2 = 2 * self.state_dim;
         let (ne, np) = (expert.len() / d2, policy.len() / d2);
-        let (expert, policy) = (&self.select(expert), &self.select(policy));
+        let (expert, policy) = (&*self.select(expert), &*self.select(policy));
         self.normalizer.update(expert);
         self.normalizer.update(policy);
         self.net.zero_grad();

@@ -69,13 +69,19 @@ pub fn t_mean_ci(v: &[f64], level: f64) -> Option<(f64, f64)> {
 /// The `p`-quantile of Student's t distribution with `dof` degrees of freedom (0.5 ≤ p < 1),
 /// by bisection on its distribution function (`student_t_cdf`) to 1e-12.
 pub fn student_t_quantile(p: f64, dof: f64) -> f64 {
+    solve_increasing(|t| student_t_cdf(t, dof), p)
+}
+
+/// The x ≥ 0 where the increasing `f` reaches `target` (f(0) ≤ target): the bracket [0, 1]
+/// doubled until it holds the root, then bisected to a relative width of 1e-12.
+fn solve_increasing(f: impl Fn(f64) -> f64, target: f64) -> f64 {
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
-    while student_t_cdf(hi, dof) < p {
+    while f(hi) < target {
         hi *= 2.0;
     }
     while hi - lo > 1e-12 * hi.max(1.0) {
         let mid = 0.5 * (lo + hi);
-        if student_t_cdf(mid, dof) < p {
+        if f(mid) < target {
             lo = mid;
         } else {
             hi = mid;
@@ -332,24 +338,26 @@ pub fn min_detectable_effect(sd: f64, n: usize, alpha: f64, power: f64) -> f64 {
     if n < 2 || !sd.is_finite() {
         return f64::NAN;
     }
-    let (mut lo, mut hi) = (0.0f64, 1.0f64);
-    while t_test_power(hi, n, alpha) < power {
-        hi *= 2.0;
-    }
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if t_test_power(mid, n, alpha) < power {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    hi * sd
+    solve_increasing(|effect| t_test_power(effect, n, alpha), power) * sd
 }
 
 /// The fewest paired seeds (≥ 2) whose two-sided t-test at level `alpha` detects a true mean
 /// `effect` with probability `power` when the seeds' differences have standard deviation `sd`;
-/// `None` beyond `max_seeds`.
+/// `None` beyond `max_seeds`. The power grows with the seeds: the bracket is doubled, then
+/// bisected, so the answer takes O(log n) power integrals.
 pub fn seeds_needed(sd: f64, effect: f64, alpha: f64, power: f64, max_seeds: usize) -> Option<usize> {
-    (2..=max_seeds).find(|&n| t_test_power(effect / sd, n, alpha) >= power)
+    let enough = |n: usize| t_test_power(effect / sd, n, alpha) >= power;
+    if max_seeds < 2 || !enough(max_seeds) {
+        return None;
+    }
+    let (mut lo, mut hi) = (1usize, 2usize); // not enough at lo (1 seed has no test), enough at hi
+    while !enough(hi) {
+        lo = hi;
+        hi = (2 * hi).min(max_seeds);
+    }
+    while hi - lo > 1 {
+        let mid = (lo + hi) / 2;
+        if enough(mid) { hi = mid } else { lo = mid }
+    }
+    Some(hi)
 }
