@@ -6,7 +6,7 @@ use crate::plot::{Series, panels};
 use crate::run::checkpoints;
 use anyhow::{Context, Result, bail};
 use learn::eval::{EvalConfig, SpeedResult, average_results, evaluate};
-use learn::report::{PolicyResults, power_table, table};
+use learn::report::{PolicyResults, electrical_table, power_table, table};
 use learn::runner::load_policy;
 use serde::{Deserialize, Serialize};
 use sim::TerrainKind;
@@ -29,6 +29,33 @@ pub struct EvalRecord {
     /// The machine that evaluated it (`crate::machine`), where recorded.
     #[serde(default)]
     pub machine: String,
+    /// A record written before the servos' model existed, whose checkpoints are gone: its
+    /// shipped final policy evaluated later with the same protocol (`add_electrical`), for
+    /// the figures `results` lacks. `results` stays as recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_policy: Option<FinalPolicyEval>,
+}
+
+/// A run's `policy.safetensors` evaluated after the run, on `machine`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FinalPolicyEval {
+    pub policy: PathBuf,
+    pub machine: String,
+    pub results: Vec<SpeedResult>,
+    /// The largest relative difference of its CoT, measured speed, Σ|τ q̇| and RMSEs from the
+    /// evaluation recorded for the run's final checkpoint (0 on the machine that recorded it).
+    pub max_relative_difference: f64,
+}
+
+impl EvalRecord {
+    /// The results that carry the servos' figures: `results`, or the final policy's.
+    pub fn electrical_results(&self) -> Option<&[SpeedResult]> {
+        let has = |r: &[SpeedResult]| !r.is_empty() && r.iter().all(|s| s.electrical.is_some());
+        if has(&self.results) {
+            return Some(&self.results);
+        }
+        self.final_policy.as_ref().map(|f| f.results.as_slice()).filter(|r| has(r))
+    }
 }
 
 /// A record as the JSON `eval.json` holds.
@@ -82,6 +109,7 @@ pub fn evaluate_policy(
         train_wall_s,
         averaged_checkpoints: Vec::new(),
         machine: crate::machine(),
+        final_policy: None,
     })
 }
 
@@ -125,7 +153,7 @@ pub fn eval_run(dir: &Path, protocol: &EvalConfig) -> Result<EvalRecord> {
 }
 
 /// `eval.json`, `eval.md` and (with `with_plots`) the plots of one record into `out`.
-fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) -> Result<()> {
+pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) -> Result<()> {
     let protocol = &record.protocol;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     write_atomic(&out.join("eval.json"), &serde_json::to_string_pretty(record)?)?;
@@ -146,7 +174,7 @@ fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) -> Result<()>
                 .join(", ")
         )
     };
-    let md = format!(
+    let mut md = format!(
         "# Evaluation of {name}\n\n{:?} ground, {} worlds, settle {} s, measure {} s, seed {}.{averaged}\n\n{}\n{}",
         record.terrain,
         protocol.worlds,
@@ -156,6 +184,23 @@ fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) -> Result<()>
         table(&protocol.speeds, &policies),
         power_table(&protocol.speeds, &policies, &record.joints)
     );
+    if let Some(results) = record.electrical_results() {
+        let of = match &record.final_policy {
+            Some(f) if !std::ptr::eq(results, record.results.as_slice()) => format!(
+                " of `{}`, evaluated later on {} (its mechanical figures within {:.1e} of the final checkpoint's)",
+                f.policy.display(),
+                f.machine,
+                f.max_relative_difference
+            ),
+            _ => String::new(),
+        };
+        let named = [PolicyResults { name: name.clone(), seeds: vec![results.to_vec()], seed_ids: vec![] }];
+        md += &format!(
+            "\nThe servos' supply{of} (`sim::servo`, {} V datasheet model):\n\n{}",
+            results[0].electrical.as_ref().map_or(f64::NAN, |e| e.supply_voltage),
+            electrical_table(&protocol.speeds, &named, &record.joints)
+        );
+    }
     write_atomic(&out.join("eval.md"), &md)?;
     if with_plots {
         plots(out, &[("policy".to_string(), record.results.clone())])?;

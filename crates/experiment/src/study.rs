@@ -7,12 +7,14 @@
 //! `policy.safetensors` (its final actor, weights only). Local `reproduce`, a Ray driver, a
 //! SLURM array or GNU parallel all run the same plan lines, so they cannot drift.
 
-use crate::evaluation::{EvalRecord, eval_run, evaluate_policy, plots};
+use crate::evaluation::{EvalRecord, FinalPolicyEval, eval_run, evaluate_policy, plots, write_record};
 use crate::plot::{Series, panels};
 use crate::run::{Resume, iterations_for_steps, latest_checkpoint, train};
 use anyhow::{Context, Result, bail};
 use learn::eval::{EvalConfig, SpeedResult};
-use learn::report::{Column, PolicyResults, change, power_table, table};
+use learn::report::{
+    Column, PolicyResults, change, change_on, electrical_columns, electrical_table, power_table, table,
+};
 use learn::runner::ExperimentConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -467,6 +469,7 @@ fn terrain_section(
     }
     md += "\nPower and mean |τ| per joint, means over seeds:\n\n";
     md += &power_table(speeds, &all, &first.joints);
+    md += &electrical_section(speeds, &present, by_structure, include_flagged, &first.joints);
     md += &xi_table(speeds, &all);
     md += &phase_table(speeds, &all);
     std::fs::create_dir_all(plot_dir).with_context(|| format!("cannot create {}", plot_dir.display()))?;
@@ -478,6 +481,69 @@ fn terrain_section(
         "\nPlots, next to this report: `{terrain}/seeds_cot.png` (every seed's CoT per speed), `{terrain}/power_over_time.png`, `{terrain}/cot_per_speed.png`, `{terrain}/xi_gait.png` (first seed of each).\n"
     );
     Ok(md)
+}
+
+/// The servos' side of every structure whose runs all have it (`EvalRecord::electrical_results`:
+/// new runs' own figures, older runs' final policies), and each pair's electrical CoT with the
+/// same statistics as the mechanical CoT.
+fn electrical_section(
+    speeds: &[f64],
+    present: &[&String],
+    by_structure: &BTreeMap<&str, Vec<&FinishedRun>>,
+    include_flagged: bool,
+    joints: &[String],
+) -> String {
+    let of = |s: &str, seeds: Option<&[u64]>| -> Option<PolicyResults> {
+        let runs: Vec<&FinishedRun> = by_structure
+            .get(s)?
+            .iter()
+            .filter(|r| seeds.is_none_or(|k| k.contains(&r.seed)))
+            .copied()
+            .collect();
+        let results: Option<Vec<Vec<SpeedResult>>> =
+            runs.iter().map(|r| r.record.electrical_results().map(<[SpeedResult]>::to_vec)).collect();
+        Some(PolicyResults {
+            name: pretty(s),
+            seeds: results?,
+            seed_ids: runs.iter().map(|r| r.seed).collect(),
+        })
+    };
+    let all: Vec<PolicyResults> = present.iter().filter_map(|s| of(s, None)).collect();
+    if all.is_empty() {
+        return String::new();
+    }
+    let later: Vec<String> = present
+        .iter()
+        .flat_map(|s| by_structure[s.as_str()].iter())
+        .filter_map(|r| r.record.final_policy.as_ref().map(|f| (r, f)))
+        .filter(|(r, _)| r.record.results.iter().any(|x| x.electrical.is_none()))
+        .map(|(r, f)| {
+            format!("{} ({}, within {:.1e})", r.dir.display(), f.machine, f.max_relative_difference)
+        })
+        .collect();
+    let mut md = format!(
+        "\nThe servos' supply (`sim::servo`: each joint a DC motor from its datasheet, {} V; regeneration not credited), means over seeds:\n\n",
+        all[0].seeds[0][0].electrical.as_ref().map_or(f64::NAN, |e| e.supply_voltage)
+    );
+    if !later.is_empty() {
+        md += &format!(
+            "Runs recorded before the servo model have these figures from their final policy (`policy.safetensors`), evaluated later with the same protocol; the largest relative difference of its mechanical figures from the final checkpoint's record is given: {}.\n\n",
+            later.join("; ")
+        );
+    }
+    md += &electrical_table(speeds, &all, joints);
+    for with in present {
+        let Some(base) = baseline_of(with) else { continue };
+        let (Some(w), Some(b)) = (by_structure.get(with.as_str()), by_structure.get(base)) else { continue };
+        let common: Vec<u64> = w.iter().map(|r| r.seed).filter(|k| b.iter().any(|r| r.seed == *k)).collect();
+        if let (false, Some(bp), Some(wp)) =
+            (common.is_empty(), of(base, Some(&common)), of(with, Some(&common)))
+        {
+            md += "\n";
+            md += &change_on(&electrical_columns(speeds), &bp, &wp, include_flagged);
+        }
+    }
+    md
 }
 
 /// Mean ξ per foot (FL, FR, RL, RR) at each speed, mean over seeds.
@@ -612,6 +678,18 @@ pub struct Verification {
 /// Evaluates `run`'s `policy.safetensors` with the protocol its final checkpoint was
 /// evaluated with and compares the two. Same machine, same build: the same numbers.
 pub fn verify_run(run: &FinishedRun) -> Result<Verification> {
+    let (recorded, live, max_relative_difference) = evaluate_final(run)?;
+    let cot = |r: &[SpeedResult]| r.iter().map(|s| s.cost_of_transport).collect();
+    Ok(Verification {
+        recorded_cot: cot(&recorded.results),
+        live_cot: cot(&live.results),
+        max_relative_difference,
+    })
+}
+
+/// `run`'s final policy evaluated now, with the evaluation recorded for its final checkpoint
+/// and the largest relative difference between them (CoT, measured speed, Σ|τ q̇|, RMSEs).
+fn evaluate_final(run: &FinishedRun) -> Result<(EvalRecord, EvalRecord, f64)> {
     let policy = run.dir.join("policy.safetensors");
     if !policy.is_file() {
         bail!(
@@ -643,6 +721,33 @@ pub fn verify_run(run: &FinishedRun) -> Result<Verification> {
             .chain(a.rmse.iter().zip(&b.rmse).map(|(x, y)| rel(*x, *y)))
         })
         .fold(if recorded.results.len() == live.results.len() { 0.0 } else { f64::INFINITY }, f64::max);
-    let cot = |r: &EvalRecord| r.results.iter().map(|s| s.cost_of_transport).collect();
-    Ok(Verification { recorded_cot: cot(&recorded), live_cot: cot(&live), max_relative_difference })
+    Ok((recorded, live, max_relative_difference))
+}
+
+/// Gives every finished run under `results` whose record lacks the servos' figures (written
+/// before `sim::servo`; its checkpoints not committed) its final policy's evaluation: the
+/// record gains `final_policy`, its recorded figures unchanged; `eval.json` and `eval.md`
+/// are written again. Returns one line per run.
+pub fn add_electrical(results: &Path) -> Result<Vec<String>> {
+    let mut done = Vec::new();
+    for run in finished_runs(results)? {
+        if run.record.electrical_results().is_some() {
+            done.push(format!("{}: has the servos' figures", run.dir.display()));
+            continue;
+        }
+        let (_, live, max_relative_difference) = evaluate_final(&run)?;
+        let mut record = run.record.clone();
+        record.final_policy = Some(FinalPolicyEval {
+            policy: run.dir.join("policy.safetensors"),
+            machine: live.machine,
+            results: live.results,
+            max_relative_difference,
+        });
+        write_record(&record, &run.dir.join("eval"), false)?;
+        done.push(format!(
+            "{}: final policy evaluated (mechanical figures within {max_relative_difference:.1e} of the record)",
+            run.dir.display()
+        ));
+    }
+    Ok(done)
 }

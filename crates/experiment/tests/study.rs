@@ -44,6 +44,7 @@ fn finished_run(results_dir: &Path, structure: &str, seed: u64, cot: &[f64]) {
         train_wall_s: 10.0,
         averaged_checkpoints: Vec::new(),
         machine: String::new(),
+        final_policy: None,
     };
     std::fs::write(dir.join("eval.json"), serde_json::to_string(&record).unwrap()).unwrap();
 }

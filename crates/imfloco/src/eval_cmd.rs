@@ -116,6 +116,11 @@ pub struct ReproduceArgs {
     /// (its record gains what the evaluation measures now; the figures it had stay the same).
     #[arg(long, requires = "report")]
     pub reevaluate: bool,
+    /// With --report: give every finished run recorded before the servos' model its final
+    /// policy's electrical figures (`policy.safetensors` evaluated with the run's protocol;
+    /// the recorded figures stay as they are).
+    #[arg(long, requires = "report")]
+    pub electrical: bool,
 }
 
 fn default_cores() -> usize {
@@ -171,6 +176,11 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
         let plan = args.jobs.as_ref().map(|_| jobs.as_slice());
         if args.reevaluate {
             for line in study::reevaluate(results)? {
+                eprintln!("{line}");
+            }
+        }
+        if args.electrical {
+            for line in study::add_electrical(results)? {
                 eprintln!("{line}");
             }
         }

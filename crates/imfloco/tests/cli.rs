@@ -513,6 +513,34 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
     };
     assert_eq!(verified(&[]), [true, true]);
     assert_eq!(verified(&["--verify-seeds", "1"]), [true, false]);
+    // A record written before the servos' model, its checkpoints gone (as committed): its final
+    // policy gains the electrical figures; what it recorded stays as it was, byte for byte.
+    let seed_2 = results.join("flat/tiny/seed_2");
+    let json = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let mut old = json(&seed_2.join("eval/eval.json"));
+    for r in old["results"].as_array_mut().unwrap() {
+        assert!(r["electrical"]["power"].as_f64().unwrap() > 0.0, "{r}");
+        r.as_object_mut().unwrap().remove("electrical");
+    }
+    std::fs::write(seed_2.join("eval/eval.json"), serde_json::to_string_pretty(&old).unwrap()).unwrap();
+    std::fs::remove_dir_all(seed_2.join("checkpoints")).unwrap();
+    let seed_1_bytes = std::fs::read(seed_1.join("eval/eval.json")).unwrap();
+    let out = imfloco(&["reproduce", "--report", "--results", results.to_str().unwrap(), "--electrical"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read(seed_1.join("eval/eval.json")).unwrap(), seed_1_bytes);
+    let new = json(&seed_2.join("eval/eval.json"));
+    assert_eq!(new["results"], old["results"]);
+    let fin = &new["final_policy"];
+    assert_eq!(fin["max_relative_difference"].as_f64(), Some(0.0), "{fin}");
+    for (r, recorded) in fin["results"].as_array().unwrap().iter().zip(old["results"].as_array().unwrap()) {
+        assert!(r["electrical"]["power"].as_f64().unwrap() > 0.0);
+        assert_eq!(r["electrical"]["outside_envelope"].as_array().unwrap().len(), 12);
+        assert!(r["speed"] == recorded["speed"]);
+    }
+    let report = std::fs::read_to_string(results.join("report.md")).unwrap();
+    assert!(report.contains("The servos' supply") && report.contains("flat/tiny/seed_2"), "{report}");
     // The weights-only policy exports to ONNX like a checkpoint.
     let onnx = dir.join("policy.onnx");
     let export = imfloco(&[

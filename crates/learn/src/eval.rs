@@ -71,9 +71,97 @@ pub struct SpeedResult {
     /// Fraction of measured steps each foot is in contact.
     #[serde(default)]
     pub duty_factor: Vec<f64>,
+    /// What the servos drew from the supply (`sim::servo`); `None` in records written
+    /// before the model existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub electrical: Option<Electrical>,
     /// Episodes that ended early (falls) during the measurement.
     pub falls: usize,
     pub steps: usize,
+}
+
+/// The servos' side of one commanded speed, from their datasheet model (`sim::servo`): the
+/// power the supply delivers, its Cost of Transport, and how often the joints asked for more
+/// than the servo can give.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Electrical {
+    /// Mean power the supply delivers to all actuators, W, and the CoT with it (measured speed).
+    pub power: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub cost_of_transport: f64,
+    /// The share of `power` that heats the windings (I² R).
+    pub copper_share: f64,
+    /// Per actuator: the share of physics steps whose torque lay outside the torque–speed
+    /// envelope, and the largest |q̇| seen, rad/s.
+    pub outside_envelope: Vec<f64>,
+    pub peak_joint_speed: Vec<f64>,
+    /// The model's no-load speed, rad/s, and supply voltage, V.
+    pub no_load_speed: f64,
+    pub supply_voltage: f64,
+}
+
+impl Electrical {
+    /// The mean of several evaluations' figures (peak speeds: the largest).
+    fn mean(all: &[&Electrical]) -> Option<Self> {
+        let first = *all.first()?;
+        let n = all.len() as f64;
+        let mean = |f: &dyn Fn(&Electrical) -> f64| all.iter().map(|e| f(e)).sum::<f64>() / n;
+        let per_joint = |f: &dyn Fn(&Electrical) -> &Vec<f64>, combine: fn(f64, f64) -> f64, scale: f64| {
+            let len = all.iter().map(|e| f(e).len()).min().unwrap_or(0);
+            (0..len).map(|j| all.iter().map(|e| f(e)[j]).fold(0.0, combine) * scale).collect()
+        };
+        Some(Self {
+            power: mean(&|e| e.power),
+            cost_of_transport: mean(&|e| e.cost_of_transport),
+            copper_share: mean(&|e| e.copper_share),
+            outside_envelope: per_joint(&|e| &e.outside_envelope, |a, b| a + b, 1.0 / n),
+            peak_joint_speed: per_joint(&|e| &e.peak_joint_speed, f64::max, 1.0),
+            ..first.clone()
+        })
+    }
+}
+
+/// Sums of the servos' figures over a measurement, turned into [`Electrical`] at its end.
+#[derive(Debug, Clone, Default)]
+struct ElectricalSums {
+    electrical: f64,
+    copper: f64,
+    world_steps: u64,
+    outside: Vec<u64>,
+    physics_steps: u64,
+    peak: Vec<f64>,
+}
+
+impl ElectricalSums {
+    fn add(&mut self, s: &sim::ServoStep) {
+        self.outside.resize(s.outside_envelope.len(), 0);
+        self.peak.resize(s.peak_speed.len(), 0.0);
+        self.electrical += s.power.electrical;
+        self.copper += s.power.copper;
+        self.world_steps += 1;
+        self.physics_steps += u64::from(s.samples);
+        self.outside.iter_mut().zip(&s.outside_envelope).for_each(|(a, b)| *a += u64::from(*b));
+        self.peak.iter_mut().zip(&s.peak_speed).for_each(|(a, b)| *a = a.max(*b));
+    }
+
+    fn finish(&self, servo: &sim::ServoConfig, mass: f64, speed: f64) -> Electrical {
+        let power = self.electrical / self.world_steps.max(1) as f64;
+        let physics = self.physics_steps.max(1) as f64;
+        Electrical {
+            power,
+            cost_of_transport: task::metrics::cost_of_transport(power, mass, speed),
+            copper_share: if self.electrical > 0.0 { self.copper / self.electrical } else { f64::NAN },
+            outside_envelope: self.outside.iter().map(|&c| c as f64 / physics).collect(),
+            peak_joint_speed: self.peak.clone(),
+            no_load_speed: servo.no_load_speed,
+            supply_voltage: servo.supply_voltage,
+        }
+    }
+}
+
+/// A number JSON holds as `null` when it was NaN (serde_json writes NaN so).
+fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// The mean of several evaluations of one run (each a result per speed, same speeds): every
@@ -110,6 +198,11 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
             mean_xi_swing: mean_vec(k, &|r| &r.mean_xi_swing),
             mean_xi_touchdown: mean_vec(k, &|r| &r.mean_xi_touchdown),
             duty_factor: mean_vec(k, &|r| &r.duty_factor),
+            electrical: evals
+                .iter()
+                .map(|e| e[k].electrical.as_ref())
+                .collect::<Option<Vec<_>>>()
+                .and_then(|all| Electrical::mean(&all)),
             falls: evals.iter().map(|e| e[k].falls).sum(),
             steps: evals.iter().map(|e| e[k].steps).sum(),
         })
@@ -216,6 +309,7 @@ pub fn evaluate(
         };
         let mut xi_count = vec![0usize; nf];
         let mut phases = PhaseXi::new(nf);
+        let mut servos = ElectricalSums::default();
         let mut last_contact: Vec<Vec<bool>> =
             (0..n).map(|i| env.world_extras(i).metrics.contact.clone()).collect();
         for _ in 0..measure {
@@ -232,6 +326,7 @@ pub fn evaluate(
                     xi_count[k] += 1;
                 }
                 phases.add(&m.xi, &m.contact, last);
+                servos.add(&m.servo);
                 last.copy_from_slice(&m.contact);
             }
             r.power_trace.push(p / n as f64);
@@ -249,6 +344,7 @@ pub fn evaluate(
         r.cost_of_transport_signed = task::metrics::cost_of_transport(signed, mass, r.mean_speed);
         r.rmse = m.velocity_rmse();
         r.speed_rmse = m.speed_rmse();
+        r.electrical = Some(servos.finish(&task.sim.servo, mass, r.mean_speed));
         r.steps = m.steps as usize;
         r.joint_torque_abs.iter_mut().for_each(|v| *v /= (measure * n) as f64);
         r.mean_xi.iter_mut().zip(&xi_count).for_each(|(v, c)| *v /= (*c).max(1) as f64);

@@ -23,6 +23,15 @@ pub enum Column {
     Cot(usize),
     /// Index into `SpeedResult::rmse` (0 v_x, 1 v_y, 2 roll, 3 pitch, 4 yaw), mean over speeds.
     Rmse(usize),
+    /// The electrical CoT at speed `k` (`SpeedResult::electrical`; NaN where not recorded).
+    ElectricalCot(usize),
+}
+
+impl Column {
+    /// A Cost of Transport cell (one of a pair's Holm family).
+    pub fn is_cot(&self) -> bool {
+        matches!(self, Column::Cot(_) | Column::ElectricalCot(_))
+    }
 }
 
 impl PolicyResults {
@@ -32,6 +41,9 @@ impl PolicyResults {
             .map(|speeds| match c {
                 Column::Cot(k) => speeds[k].cost_of_transport,
                 Column::Rmse(i) => mean(&speeds.iter().map(|s| s.rmse[i]).collect::<Vec<_>>()),
+                Column::ElectricalCot(k) => {
+                    speeds[k].electrical.as_ref().map_or(f64::NAN, |e| e.cost_of_transport)
+                }
             })
             .collect()
     }
@@ -42,7 +54,7 @@ impl PolicyResults {
         self.seeds
             .iter()
             .map(|speeds| match c {
-                Column::Cot(k) => speeds[k].flag().is_some(),
+                Column::Cot(k) | Column::ElectricalCot(k) => speeds[k].flag().is_some(),
                 Column::Rmse(_) => speeds.iter().any(|s| s.flag().is_some()),
             })
             .collect()
@@ -68,6 +80,15 @@ fn columns(speeds: &[f64]) -> Vec<(String, Column)> {
         c.push((name.into(), Column::Rmse(i)));
     }
     c
+}
+
+/// The electrical CoT per speed, for [`change_on`].
+pub fn electrical_columns(speeds: &[f64]) -> Vec<(String, Column)> {
+    speeds
+        .iter()
+        .enumerate()
+        .map(|(k, s)| (format!("electrical CoT {s} m/s"), Column::ElectricalCot(k)))
+        .collect()
 }
 
 fn fmt(v: f64) -> String {
@@ -129,7 +150,16 @@ pub fn change(
     with_imf: &PolicyResults,
     include_flagged: bool,
 ) -> String {
-    let cols = columns(speeds);
+    change_on(&columns(speeds), baseline, with_imf, include_flagged)
+}
+
+/// [`change`] on the columns `cols` (e.g. [`electrical_columns`]).
+pub fn change_on(
+    cols: &[(String, Column)],
+    baseline: &PolicyResults,
+    with_imf: &PolicyResults,
+    include_flagged: bool,
+) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -151,7 +181,7 @@ pub fn change(
                 .then(|| (paired_change(&pick(baseline.values(*c)), &pick(with_imf.values(*c))), keep.len()))
         })
         .collect();
-    let is_cot = |c: &Column| matches!(c, Column::Cot(_));
+    let is_cot = Column::is_cot;
     let cot_p: Vec<f64> = cols
         .iter()
         .zip(&changes)
@@ -228,6 +258,52 @@ pub fn power_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]
                 pick(&|r| r.power_positive),
                 pick(&|r| r.power_signed),
                 torques.join(" | ")
+            );
+        }
+    }
+    s
+}
+
+/// The servos' side per policy and speed (`SpeedResult::electrical`), means over seeds: the
+/// supply's power and CoT next to Σ|τ q̇| of the same evaluations, the copper-loss share, the
+/// joint most often outside the torque–speed envelope with that share, and the largest joint
+/// speed against the no-load speed. Empty when a seed has no electrical figures.
+pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]) -> String {
+    let recorded = |p: &PolicyResults| p.seeds.iter().all(|sd| sd.iter().all(|r| r.electrical.is_some()));
+    if policies.is_empty() || !policies.iter().all(recorded) {
+        return String::new();
+    }
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| policy | speed | supply power [W] | electrical CoT | Σ\\|τ q̇\\| [W] | copper share | most outside the envelope | largest \\|q̇\\| / no-load speed |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    for p in policies {
+        for (k, v) in speeds.iter().enumerate() {
+            let all: Vec<&crate::eval::Electrical> =
+                p.seeds.iter().filter_map(|sd| sd[k].electrical.as_ref()).collect();
+            let m = |f: &dyn Fn(&crate::eval::Electrical) -> f64| {
+                mean(&all.iter().map(|e| f(e)).collect::<Vec<_>>())
+            };
+            let nj = all.iter().map(|e| e.outside_envelope.len()).min().unwrap_or(0);
+            let outside: Vec<f64> = (0..nj).map(|j| m(&|e| e.outside_envelope[j])).collect();
+            let worst = (0..nj).max_by(|&a, &b| outside[a].total_cmp(&outside[b]));
+            let worst = worst.map_or("–".into(), |j| {
+                format!("{} {:.1} %", joints.get(j).map_or("?", |n| n.as_str()), 100.0 * outside[j])
+            });
+            let peak = all
+                .iter()
+                .flat_map(|e| e.peak_joint_speed.iter().map(move |w| w / e.no_load_speed))
+                .fold(0.0, f64::max);
+            let mech = mean(&p.seeds.iter().map(|sd| sd[k].power_abs).collect::<Vec<_>>());
+            let _ = writeln!(
+                s,
+                "| {} | {v} | {:.1} | {} | {mech:.1} | {:.0} % | {worst} | {peak:.2} |",
+                p.name,
+                m(&|e| e.power),
+                fmt(m(&|e| e.cost_of_transport)),
+                100.0 * m(&|e| e.copper_share),
             );
         }
     }

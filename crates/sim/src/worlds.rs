@@ -4,6 +4,7 @@
 
 use crate::dynamics::Dynamics;
 use crate::robot::Robot;
+use crate::servo::{ServoConfig, ServoStep};
 use mujoco_rs::mujoco_c as ffi;
 use mujoco_rs::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -28,11 +29,23 @@ pub struct SimConfig {
     pub torque_limit: f64,
     /// Worker threads for stepping the worlds; 0: one per core.
     pub threads: usize,
+    /// The servos' datasheet, for the electrical power and the torque–speed envelope the
+    /// evaluation reports (`crate::servo`); left out of a written config at its default.
+    #[serde(skip_serializing_if = "ServoConfig::is_default")]
+    pub servo: ServoConfig,
 }
 
 impl Default for SimConfig {
     fn default() -> Self {
-        Self { timestep: 0.005, decimation: 4, kp: 20.0, kd: 0.5, torque_limit: 10.6, threads: 0 }
+        Self {
+            timestep: 0.005,
+            decimation: 4,
+            kp: 20.0,
+            kd: 0.5,
+            torque_limit: 10.6,
+            threads: 0,
+            servo: ServoConfig::default(),
+        }
     }
 }
 
@@ -54,7 +67,7 @@ impl SimConfig {
         if self.decimation == 0 {
             return Err("sim.decimation must be >= 1".into());
         }
-        Ok(())
+        self.servo.validate()
     }
 }
 
@@ -133,17 +146,24 @@ pub struct World {
     pub blowups: u64,
     /// Time since the last push, s.
     push_clock: f64,
+    /// The servos' datasheet and each actuator's joint velocity index.
+    servo_model: ServoConfig,
+    actuator_dofs: Arc<[usize]>,
+    /// The servos over the last control step (`step_control`).
+    pub servo: ServoStep,
 }
 
 impl World {
     /// Steps `decimation` physics steps holding the servo targets `targets` (one per
     /// actuator) and returns the mean actuator power over them (each step's torques at the
-    /// velocities they act on). Returns `Err` at the first unstable step; the caller resets
+    /// velocities they act on); `self.servo` gets the servos' electrical side of the same
+    /// steps. Returns `Err` at the first unstable step; the caller resets
     /// the world.
     pub fn step_control(&mut self, targets: &[f64], decimation: usize) -> Result<Power, Blowup> {
         let data = self.dynamics.data_mut();
         data.ctrl_mut().copy_from_slice(targets);
         let mut mean = Power::default();
+        self.servo.clear();
         for _ in 0..decimation {
             // mj_step computes the forces at the current state, then integrates: the power of
             // that step is those forces times the velocities before integration.
@@ -154,10 +174,13 @@ impl World {
                 return Err(Blowup::Unstable);
             }
             let p = Power::of(data.qfrc_actuator(), &qvel_before[..data.qvel().len()]);
+            let speeds = self.actuator_dofs.iter().map(|&d| qvel_before[d]);
+            self.servo.add(&self.servo_model, data.actuator_force(), speeds);
             mean.abs += p.abs;
             mean.positive += p.positive;
             mean.signed += p.signed;
         }
+        self.servo.finish();
         let n = decimation as f64;
         Ok(Power { abs: mean.abs / n, positive: mean.positive / n, signed: mean.signed / n })
     }
@@ -267,6 +290,7 @@ impl Worlds {
                 Arc::new(m)
             })
             .collect();
+        let actuator_dofs: Arc<[usize]> = robot.actuators.iter().map(|&j| robot.joints[j].dof_adr).collect();
         let worlds = (0..n)
             .map(|i| {
                 let mut rng = ChaCha8Rng::seed_from_u64(
@@ -275,6 +299,9 @@ impl Worlds {
                 let variant = rng.gen_range(0..variants.len());
                 let data = MjData::new(variants[variant].clone());
                 World {
+                    servo_model: sim.servo,
+                    actuator_dofs: actuator_dofs.clone(),
+                    servo: ServoStep::new(actuator_dofs.len()),
                     dynamics: Dynamics::with_data(data, &robot),
                     rng,
                     variant,

@@ -190,6 +190,7 @@ impl LocomotionEnv {
                     contact: vec![false; nf],
                     xi: vec![f64::NAN; nf],
                     torque_abs: vec![0.0; na],
+                    servo: sim::ServoStep::new(na),
                     ..Default::default()
                 },
                 imf: Vec::with_capacity(nf),
@@ -663,6 +664,7 @@ fn step_world(
     m.speed_error = m.speed_xy - task.command[0].hypot(task.command[1]);
     m.contact.copy_from_slice(&sc.contact);
     m.torque_abs.iter_mut().zip(&sc.torques).for_each(|(a, t)| *a = t.abs());
+    m.servo.clone_from(&world.servo);
 
     task.last_actions.copy_from_slice(&task.actions);
     task.last_dof_vel.copy_from_slice(&sc.dof_vel);

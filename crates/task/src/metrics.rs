@@ -1,6 +1,7 @@
 //! Energy and tracking metrics (DESIGN.md, "Metrics"): mechanical power in three variants,
 //! Cost of Transport with the measured speed, velocity errors per axis, contacts, ξ.
 
+use sim::ServoStep;
 pub use sim::worlds::Power;
 
 /// Standard gravity, m/s².
@@ -23,6 +24,8 @@ pub struct StepMetrics {
     pub xi: Vec<f64>,
     /// |τ| of each actuator at the step's end, N·m.
     pub torque_abs: Vec<f64>,
+    /// The servos' electrical power and torque–speed envelope over the step (`sim::servo`).
+    pub servo: ServoStep,
 }
 
 /// Running means over steps (and worlds) for CoT and RMSE.
