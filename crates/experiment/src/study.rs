@@ -512,13 +512,12 @@ fn electrical_section(
     if all.is_empty() {
         return String::new();
     }
-    let later: Vec<String> = present
+    let later: Vec<(&str, f64)> = present
         .iter()
         .flat_map(|s| by_structure[s.as_str()].iter())
-        .filter_map(|r| r.record.final_policy.as_ref().map(|f| (r, f)))
-        .filter(|(r, _)| r.record.results.iter().any(|x| x.electrical.is_none()))
-        .map(|(r, f)| {
-            format!("{} ({}, within {:.1e})", r.dir.display(), f.machine, f.max_relative_difference)
+        .filter(|r| r.record.results.iter().any(|x| x.electrical.is_none()))
+        .filter_map(|r| {
+            r.record.final_policy.as_ref().map(|f| (f.machine.as_str(), f.max_relative_difference))
         })
         .collect();
     let mut md = format!(
@@ -526,9 +525,14 @@ fn electrical_section(
         all[0].seeds[0][0].electrical.as_ref().map_or(f64::NAN, |e| e.supply_voltage)
     );
     if !later.is_empty() {
+        let mut machines: Vec<&str> = later.iter().map(|(m, _)| *m).collect();
+        machines.dedup();
+        let (lo, hi) =
+            later.iter().fold((f64::INFINITY, 0.0_f64), |(lo, hi), (_, d)| (lo.min(*d), hi.max(*d)));
         md += &format!(
-            "Runs recorded before the servo model have these figures from their final policy (`policy.safetensors`), evaluated later with the same protocol; the largest relative difference of its mechanical figures from the final checkpoint's record is given: {}.\n\n",
-            later.join("; ")
+            "{} recorded before the servo model: the figures of its final policy (`policy.safetensors`), evaluated later with the same protocol on {}; its mechanical figures differ from the final checkpoint's record by at most {lo:.1e} to {hi:.1e} (relative, per run).\n\n",
+            if later.len() == 1 { "1 run".to_string() } else { format!("{} runs", later.len()) },
+            machines.join(", ")
         );
     }
     md += &electrical_table(speeds, &all, joints);
@@ -737,10 +741,16 @@ pub fn add_electrical(results: &Path) -> Result<Vec<String>> {
         }
         let (_, live, max_relative_difference) = evaluate_final(&run)?;
         let mut record = run.record.clone();
+        // The figures, not the traces: the record's own traces already show the gait.
+        let results = live
+            .results
+            .into_iter()
+            .map(|r| SpeedResult { power_trace: Vec::new(), xi_trace: Vec::new(), ..r })
+            .collect();
         record.final_policy = Some(FinalPolicyEval {
             policy: run.dir.join("policy.safetensors"),
             machine: live.machine,
-            results: live.results,
+            results,
             max_relative_difference,
         });
         write_record(&record, &run.dir.join("eval"), false)?;

@@ -540,7 +540,10 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
         assert!(r["speed"] == recorded["speed"]);
     }
     let report = std::fs::read_to_string(results.join("report.md")).unwrap();
-    assert!(report.contains("The servos' supply") && report.contains("flat/tiny/seed_2"), "{report}");
+    assert!(
+        report.contains("The servos' supply") && report.contains("1 run recorded before the servo model"),
+        "{report}"
+    );
     // The weights-only policy exports to ONNX like a checkpoint.
     let onnx = dir.join("policy.onnx");
     let export = imfloco(&[

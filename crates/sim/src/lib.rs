@@ -13,7 +13,7 @@ pub use dynamics::Dynamics;
 pub use mujoco_rs;
 pub use robot::{Foot, FramePoint, Joint, JointKind, Robot, RobotOptions};
 pub use scene::Ground;
-pub use servo::{ServoConfig, ServoPower, ServoStep};
+pub use servo::{Actuator, ServoConfig, ServoPower, ServoStep};
 pub use terrain::{Terrain, TerrainConfig, TerrainKind};
 pub use worlds::{Blowup, DomainRandConfig, Power, SimConfig, World, Worlds};
 

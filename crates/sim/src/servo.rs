@@ -55,6 +55,22 @@ pub fn rpm(r: f64) -> f64 {
     r * std::f64::consts::TAU / 60.0
 }
 
+/// How the servo torque is limited: at a constant ±`sim.torque_limit` (the paper's and
+/// legged_gym's ideal joint), or also by the servo's torque–speed line (IsaacLab `DCMotor`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Actuator {
+    #[default]
+    Ideal,
+    DcMotor,
+}
+
+impl Actuator {
+    pub fn is_ideal(&self) -> bool {
+        *self == Actuator::Ideal
+    }
+}
+
 /// What the supply delivers to one servo over one physics step, W.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ServoPower {
@@ -113,6 +129,15 @@ impl ServoConfig {
     pub fn torque_range(&self, omega: f64) -> (f64, f64) {
         let s = omega / self.no_load_speed;
         (self.stall_torque * (-1.0 - s), self.stall_torque * (1.0 - s))
+    }
+
+    /// IsaacLab's `DCMotor` clipping range at joint speed `omega`: the torque–speed line
+    /// capped at ±`effort_limit`, the speed first clipped to ±ω₀ (1 + effort_limit / τ_s)
+    /// (`isaaclab/actuators/actuator_pd.py`, saturation effort τ_s, velocity limit ω₀).
+    pub fn dc_motor_limits(&self, omega: f64, effort_limit: f64) -> (f64, f64) {
+        let w_max = self.no_load_speed * (1.0 + effort_limit / self.stall_torque);
+        let (lo, hi) = self.torque_range(omega.clamp(-w_max, w_max));
+        (lo.max(-effort_limit), hi.min(effort_limit))
     }
 
     /// Whether `tau` at `omega` lies inside the torque–speed envelope (|U| ≤ V).
@@ -207,6 +232,21 @@ mod tests {
         let hi = s.torque_range(2.0).1;
         let u = |tau: f64| s.resistance() * tau / s.torque_constant() + s.back_emf_constant() * 2.0;
         assert!((u(hi) - s.supply_voltage).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_dc_motor_range_is_isaaclabs() {
+        let s = ServoConfig::default();
+        let w0 = s.no_load_speed;
+        // At rest: ±τ_s, under the effort limit; the limit caps where the line exceeds it.
+        assert_eq!(s.dc_motor_limits(0.0, 10.6), (-9.9, 9.9));
+        assert_eq!(s.dc_motor_limits(0.0, 5.0), (-5.0, 5.0));
+        // Half the no-load speed forward: τ_s / 2 forward, the full effort backward.
+        let (lo, hi) = s.dc_motor_limits(0.5 * w0, 10.6);
+        assert!((hi - 4.95).abs() < 1e-12 && lo == -10.6);
+        // Far past the no-load speed the speed is clipped at ω₀ (1 + 10.6 / 9.9) first.
+        let (lo, hi) = s.dc_motor_limits(100.0 * w0, 10.6);
+        assert!((hi - 9.9 * (1.0 - (1.0 + 10.6 / 9.9))).abs() < 1e-12 && lo == -10.6, "{lo} {hi}");
     }
 
     #[test]

@@ -4,7 +4,7 @@
 
 use crate::dynamics::Dynamics;
 use crate::robot::Robot;
-use crate::servo::{ServoConfig, ServoStep};
+use crate::servo::{Actuator, ServoConfig, ServoStep};
 use mujoco_rs::mujoco_c as ffi;
 use mujoco_rs::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -33,6 +33,11 @@ pub struct SimConfig {
     /// evaluation reports (`crate::servo`); left out of a written config at its default.
     #[serde(skip_serializing_if = "ServoConfig::is_default")]
     pub servo: ServoConfig,
+    /// `"ideal"`: the torque clipped at ±`torque_limit` (the paper's setting); `"dc_motor"`:
+    /// also at the servo's torque–speed line (`servo`'s stall torque and no-load speed),
+    /// IsaacLab's `DCMotor` with `torque_limit` as its effort limit, each physics step.
+    #[serde(skip_serializing_if = "Actuator::is_ideal")]
+    pub actuator: Actuator,
 }
 
 impl Default for SimConfig {
@@ -45,6 +50,7 @@ impl Default for SimConfig {
             torque_limit: 10.6,
             threads: 0,
             servo: ServoConfig::default(),
+            actuator: Actuator::Ideal,
         }
     }
 }
@@ -146,9 +152,11 @@ pub struct World {
     pub blowups: u64,
     /// Time since the last push, s.
     push_clock: f64,
-    /// The servos' datasheet and each actuator's joint velocity index.
+    /// The servos' datasheet, the actuator model, the torque limit, and the actuated joints.
     servo_model: ServoConfig,
-    actuator_dofs: Arc<[usize]>,
+    actuator: Actuator,
+    torque_limit: f64,
+    servo_joints: Arc<ServoJoints>,
     /// The servos over the last control step (`step_control`).
     pub servo: ServoStep,
 }
@@ -165,6 +173,9 @@ impl World {
         let mut mean = Power::default();
         self.servo.clear();
         for _ in 0..decimation {
+            if self.actuator == Actuator::DcMotor {
+                dc_motor_ctrl(data, targets, &self.servo_model, self.torque_limit, &self.servo_joints);
+            }
             // mj_step computes the forces at the current state, then integrates: the power of
             // that step is those forces times the velocities before integration.
             let qvel_before: [f64; 64] = copy_prefix(data.qvel());
@@ -174,7 +185,7 @@ impl World {
                 return Err(Blowup::Unstable);
             }
             let p = Power::of(data.qfrc_actuator(), &qvel_before[..data.qvel().len()]);
-            let speeds = self.actuator_dofs.iter().map(|&d| qvel_before[d]);
+            let speeds = self.servo_joints.dofs.iter().map(|&d| qvel_before[d]);
             self.servo.add(&self.servo_model, data.actuator_force(), speeds);
             mean.abs += p.abs;
             mean.positive += p.positive;
@@ -209,6 +220,58 @@ impl World {
             qvel[1] = vy * dr.push_velocity;
         }
     }
+}
+
+/// Per actuator, in model order: its joint's position and velocity index, and its control
+/// range where the model limits it (the targets' range).
+#[derive(Debug)]
+struct ServoJoints {
+    qpos: Vec<usize>,
+    dofs: Vec<usize>,
+    ctrl_range: Vec<Option<[f64; 2]>>,
+}
+
+impl ServoJoints {
+    fn of(robot: &Robot) -> Self {
+        let m = &robot.model;
+        Self {
+            qpos: robot.actuators.iter().map(|&j| robot.joints[j].qpos_adr).collect(),
+            dofs: robot.actuators.iter().map(|&j| robot.joints[j].dof_adr).collect(),
+            ctrl_range: (0..m.nu() as usize)
+                .map(|a| m.actuator_ctrllimited()[a].then(|| m.actuator_ctrlrange()[a]))
+                .collect(),
+        }
+    }
+}
+
+/// Sets each position servo's control so that its force at the current state is the PD
+/// torque to `targets` clipped at the DC-motor range (`ServoConfig::dc_motor_limits`): the
+/// servo force kp·ctrl − kp·q − kd·q̇ with ctrl = target + (τ_clipped − τ_PD) / kp. The
+/// target is first clipped to the actuator's control range, as the ideal servo's is (the
+/// model variants leave that range unenforced in this mode: `configure`). The gains are the
+/// model variant's own (domain randomisation scales them).
+fn dc_motor_ctrl(
+    data: &mut MjData<Arc<MjModel>>,
+    targets: &[f64],
+    servo: &ServoConfig,
+    effort_limit: f64,
+    joints: &ServoJoints,
+) {
+    let model = data.model().clone();
+    let (gain, bias) = (model.actuator_gainprm(), model.actuator_biasprm());
+    let mut ctrl = [0.0; 64];
+    {
+        let (qpos, qvel) = (data.qpos(), data.qvel());
+        for (a, &target) in targets.iter().enumerate() {
+            let target = joints.ctrl_range[a].map_or(target, |[lo, hi]| target.clamp(lo, hi));
+            let (kp, kd) = (gain[a][0], -bias[a][2]);
+            let (q, qd) = (qpos[joints.qpos[a]], qvel[joints.dofs[a]]);
+            let tau = kp * (target - q) - kd * qd;
+            let (lo, hi) = servo.dc_motor_limits(qd, effort_limit);
+            ctrl[a] = target + (tau.clamp(lo, hi) - tau) / kp;
+        }
+    }
+    data.ctrl_mut()[..targets.len()].copy_from_slice(&ctrl[..targets.len()]);
 }
 
 /// The first up-to-64 entries of `v` (robots here have nv ≤ 64; checked at start-up).
@@ -290,7 +353,7 @@ impl Worlds {
                 Arc::new(m)
             })
             .collect();
-        let actuator_dofs: Arc<[usize]> = robot.actuators.iter().map(|&j| robot.joints[j].dof_adr).collect();
+        let servo_joints = Arc::new(ServoJoints::of(&robot));
         let worlds = (0..n)
             .map(|i| {
                 let mut rng = ChaCha8Rng::seed_from_u64(
@@ -300,8 +363,10 @@ impl Worlds {
                 let data = MjData::new(variants[variant].clone());
                 World {
                     servo_model: sim.servo,
-                    actuator_dofs: actuator_dofs.clone(),
-                    servo: ServoStep::new(actuator_dofs.len()),
+                    actuator: sim.actuator,
+                    torque_limit: sim.torque_limit,
+                    servo_joints: servo_joints.clone(),
+                    servo: ServoStep::new(servo_joints.dofs.len()),
                     dynamics: Dynamics::with_data(data, &robot),
                     rng,
                     variant,
@@ -407,6 +472,10 @@ fn configure(
         }
         m.actuator_forcerange_mut()[a] = [-sim.torque_limit, sim.torque_limit];
         m.actuator_forcelimited_mut()[a] = true;
+        if sim.actuator == Actuator::DcMotor {
+            // `dc_motor_ctrl` clips the targets itself and sets controls past the range.
+            m.actuator_ctrllimited_mut()[a] = false;
+        }
     }
     if let Some(f) = friction {
         for g in m.geom_friction_mut() {

@@ -60,3 +60,50 @@ fn worlds_reject_bad_settings() {
     assert!(Worlds::new(robot(), 1, bad, DomainRandConfig::default(), 0).unwrap_err().contains("sim.kp"));
     assert!(Worlds::new(robot(), 0, SimConfig::default(), DomainRandConfig::default(), 0).is_err());
 }
+
+#[test]
+fn a_dc_motor_follows_its_torque_speed_line() {
+    use sim::servo::Actuator;
+    let robot = Robot::load(ROTOR, &RobotOptions { feet: Some(vec![]), passive: vec![] }).unwrap();
+    // τ_s = 2 N·m, ω₀ = 5 rad/s, effort limit 3 N·m: forward, τ = 2 (1 − ω/5) while the PD
+    // torque (target far ahead) is larger; braking at speed, −min(2 (1 + ω/5), 3).
+    let servo =
+        ServoConfig { stall_torque: 2.0, stall_current: 1.0, no_load_speed: 5.0, ..Default::default() };
+    let sim = SimConfig {
+        timestep: 0.001,
+        decimation: 1,
+        kp: 1000.0,
+        kd: 0.0,
+        torque_limit: 3.0,
+        threads: 1,
+        servo,
+        actuator: Actuator::DcMotor,
+    };
+    let mut worlds = Worlds::new(robot, 1, sim.clone(), DomainRandConfig::default(), 0).unwrap();
+    let w = &mut worlds.worlds[0];
+    let qpos0 = w.dynamics.data().qpos().to_vec();
+    w.reset(&qpos0, &[0.0; 7]);
+    let (h, inertia) = (0.001, 0.012);
+    let mut omega = 0.0;
+    for _ in 0..3000 {
+        w.step_control(&[100.0], 1).unwrap();
+        let tau = 2.0 * (1.0 - omega / 5.0);
+        assert!((w.dynamics.data().actuator_force()[0] - tau).abs() < 1e-9, "at ω = {omega}");
+        omega += h * tau / inertia; // explicit Euler
+        assert!((w.dynamics.data().qvel()[6] - omega).abs() < 1e-9);
+    }
+    // Past 3000 steps the rotor runs near ω₀ (time constant I ω₀ / τ_s = 0.03 s), never beyond.
+    assert!(omega < 5.0 && omega > 4.99, "{omega}");
+    w.step_control(&[-100.0], 1).unwrap();
+    let braking = w.dynamics.data().actuator_force()[0];
+    assert!((braking + 3.0).abs() < 1e-9, "{braking}: the effort limit, not 2 (1 + ω/5) = 4");
+    // The ideal servo under the same command saturates at the constant limit.
+    let robot = Robot::load(ROTOR, &RobotOptions { feet: Some(vec![]), passive: vec![] }).unwrap();
+    let mut ideal =
+        Worlds::new(robot, 1, SimConfig { actuator: Actuator::Ideal, ..sim }, DomainRandConfig::default(), 0)
+            .unwrap();
+    let w = &mut ideal.worlds[0];
+    w.reset(&qpos0, &[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 4.0]);
+    w.step_control(&[100.0], 1).unwrap();
+    assert!((w.dynamics.data().actuator_force()[0] - 3.0).abs() < 1e-9);
+}
