@@ -6,7 +6,7 @@ use crate::plot::{Series, panels};
 use crate::run::checkpoints;
 use anyhow::{Context, Result, bail};
 use learn::eval::{EvalConfig, SpeedResult, average_results, evaluate};
-use learn::report::{PolicyResults, electrical_table, power_table, table};
+use learn::report::{PolicyResults, electrical_table, power_table, table, tile_table};
 use learn::runner::load_policy;
 use serde::{Deserialize, Serialize};
 use sim::TerrainKind;
@@ -184,6 +184,13 @@ pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) ->
         table(&protocol.speeds, &policies),
         power_table(&protocol.speeds, &policies, &record.joints)
     );
+    let tiles = tile_table(&protocol.speeds, &policies);
+    if !tiles.is_empty() {
+        md += &format!(
+            "\nPer tile type and level (evaluation terrain seed {}; worlds start on every level and column, facing +x):\n\n{tiles}",
+            protocol.rough_terrain_seed
+        );
+    }
     if let Some(results) = record.electrical_results() {
         let of = match &record.final_policy {
             Some(f) if !std::ptr::eq(results, record.results.as_slice()) => format!(

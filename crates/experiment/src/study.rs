@@ -14,6 +14,7 @@ use anyhow::{Context, Result, bail};
 use learn::eval::{EvalConfig, SpeedResult};
 use learn::report::{
     Column, PolicyResults, change, change_on, electrical_columns, electrical_table, power_table, table,
+    tile_table,
 };
 use learn::runner::ExperimentConfig;
 use serde::{Deserialize, Serialize};
@@ -450,6 +451,13 @@ fn terrain_section(
         present.iter().map(|s| format!("{} {}", pretty(s), seeds_of(s))).collect::<Vec<_>>().join("; ")
     );
     md += &table(speeds, &all);
+    let tiles = tile_table(speeds, &all);
+    if !tiles.is_empty() {
+        md += &format!(
+            "\nThe same per tile type and level (evaluation terrain seed {}; each step counted on the tile its world stood on, a fall where it happened), so that an average over easy tiles cannot hide a failure on stairs:\n\n{tiles}",
+            protocol.rough_terrain_seed
+        );
+    }
     for with in &present {
         let Some(base) = baseline_of(with) else { continue };
         let Some(b) = by_structure.get(base).filter(|b| !b.is_empty()) else { continue };

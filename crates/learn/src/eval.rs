@@ -22,6 +22,9 @@ pub struct EvalConfig {
     /// A run's figures are the mean over its last this many checkpoints, so one unlucky
     /// checkpoint does not decide a run (`imfloco reproduce`).
     pub last_checkpoints: usize,
+    /// Rough ground only: the seed of the evaluation terrain (training's default is 1), so
+    /// no policy is measured on the tiles it trained on (`TaskConfig::rough_evaluation_terrain`).
+    pub rough_terrain_seed: u64,
 }
 
 impl Default for EvalConfig {
@@ -33,6 +36,7 @@ impl Default for EvalConfig {
             measure_s: 5.0,
             seed: 1,
             last_checkpoints: 3,
+            rough_terrain_seed: 2,
         }
     }
 }
@@ -75,9 +79,70 @@ pub struct SpeedResult {
     /// before the model existed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub electrical: Option<Electrical>,
+    /// Rough ground: the same figures per tile type and level (each step counted on the tile
+    /// its world stood on when the step began; a fall on the tile it happened on).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tiles: Vec<TileResult>,
     /// Episodes that ended early (falls) during the measurement.
     pub falls: usize,
     pub steps: usize,
+}
+
+/// One tile type and level of a rough-ground evaluation.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct TileResult {
+    pub tile_type: String,
+    pub level: usize,
+    /// World-steps measured on such tiles.
+    pub steps: u64,
+    pub power_abs: f64,
+    pub mean_speed: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub cost_of_transport: f64,
+    /// RMSE of v_x against the command, m/s.
+    pub rmse_vx: f64,
+    pub falls: usize,
+}
+
+/// Sums per (tile type, level), turned into [`TileResult`]s at the end.
+#[derive(Debug, Clone, Default)]
+struct TileSums {
+    /// By (type index, level).
+    cells: std::collections::BTreeMap<(usize, usize), TileCell>,
+}
+
+/// One (type, level)'s world-steps, Σ power, Σ speed, Σ e_vx² and falls.
+#[derive(Debug, Clone, Copy, Default)]
+struct TileCell(u64, f64, f64, f64, usize);
+
+impl TileSums {
+    fn add(&mut self, type_index: usize, level: usize, m: &task::metrics::StepMetrics, fell: bool) {
+        let c = self.cells.entry((type_index, level)).or_default();
+        c.0 += 1;
+        c.1 += m.power.abs;
+        c.2 += m.speed_xy;
+        c.3 += m.velocity_error[0].powi(2);
+        c.4 += usize::from(fell);
+    }
+
+    fn finish(&self, mass: f64) -> Vec<TileResult> {
+        self.cells
+            .iter()
+            .map(|(&(k, level), &TileCell(n, p, v, e, falls))| {
+                let n_f = n.max(1) as f64;
+                TileResult {
+                    tile_type: sim::terrain::TILE_TYPE_NAMES[k].to_string(),
+                    level,
+                    steps: n,
+                    power_abs: p / n_f,
+                    mean_speed: v / n_f,
+                    cost_of_transport: task::metrics::cost_of_transport(p / n_f, mass, v / n_f),
+                    rmse_vx: (e / n_f).sqrt(),
+                    falls,
+                }
+            })
+            .collect()
+    }
 }
 
 /// The servos' side of one commanded speed, from their datasheet model (`sim::servo`): the
@@ -198,6 +263,7 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
             mean_xi_swing: mean_vec(k, &|r| &r.mean_xi_swing),
             mean_xi_touchdown: mean_vec(k, &|r| &r.mean_xi_touchdown),
             duty_factor: mean_vec(k, &|r| &r.duty_factor),
+            tiles: average_tiles(&evals.iter().map(|e| e[k].tiles.as_slice()).collect::<Vec<_>>()),
             electrical: evals
                 .iter()
                 .map(|e| e[k].electrical.as_ref())
@@ -205,6 +271,34 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
                 .and_then(|all| Electrical::mean(&all)),
             falls: evals.iter().map(|e| e[k].falls).sum(),
             steps: evals.iter().map(|e| e[k].steps).sum(),
+        })
+        .collect()
+}
+
+/// The mean of several evaluations' per-tile figures (steps and falls summed); empty unless
+/// every evaluation has the same tiles.
+fn average_tiles(all: &[&[TileResult]]) -> Vec<TileResult> {
+    let Some(first) = all.first() else { return Vec::new() };
+    let same = |t: &[TileResult]| {
+        t.len() == first.len()
+            && t.iter().zip(first.iter()).all(|(a, b)| (&a.tile_type, a.level) == (&b.tile_type, b.level))
+    };
+    if !all.iter().all(|t| same(t)) {
+        return Vec::new();
+    }
+    let n = all.len() as f64;
+    (0..first.len())
+        .map(|i| {
+            let mean = |f: &dyn Fn(&TileResult) -> f64| all.iter().map(|t| f(&t[i])).sum::<f64>() / n;
+            TileResult {
+                steps: all.iter().map(|t| t[i].steps).sum(),
+                power_abs: mean(&|t| t.power_abs),
+                mean_speed: mean(&|t| t.mean_speed),
+                cost_of_transport: mean(&|t| t.cost_of_transport),
+                rmse_vx: mean(&|t| t.rmse_vx),
+                falls: all.iter().map(|t| t[i].falls).sum(),
+                ..first[i].clone()
+            }
         })
         .collect()
 }
@@ -286,9 +380,13 @@ pub fn evaluate(
     cfg: &EvalConfig,
 ) -> Result<Vec<SpeedResult>, String> {
     let mut out = Vec::new();
+    let farthest = cfg.speeds.iter().fold(0.0_f64, |m, v| m.max(v.abs())) * (cfg.settle_s + cfg.measure_s);
     for &speed in &cfg.speeds {
         let mut t = task.for_evaluation(speed, cfg.worlds, (cfg.settle_s + cfg.measure_s) * 2.0 + 1.0);
         t.env.seed = cfg.seed;
+        if t.terrain.kind == sim::TerrainKind::Rough {
+            t.rough_evaluation_terrain(cfg.rough_terrain_seed, farthest);
+        }
         let dt = t.sim.control_dt();
         let mut env = LocomotionEnv::new(t)?;
         env.set_commands([speed, 0.0, 0.0]);
@@ -310,12 +408,25 @@ pub fn evaluate(
         let mut xi_count = vec![0usize; nf];
         let mut phases = PhaseXi::new(nf);
         let mut servos = ElectricalSums::default();
+        let mut tiles = TileSums::default();
+        let tile_of = |env: &LocomotionEnv, i: usize| -> Option<(usize, usize)> {
+            let t = env.terrain.as_ref()?;
+            let q = env.worlds.worlds[i].dynamics.data().qpos();
+            let (level, column) = t.tile_at(q[0], q[1])?;
+            Some((
+                sim::terrain::TILE_TYPE_NAMES.iter().position(|n| *n == t.tile_types[column].name())?,
+                level,
+            ))
+        };
+        let mut on_tile: Vec<Option<(usize, usize)>> = (0..n).map(|i| tile_of(&env, i)).collect();
         let mut last_contact: Vec<Vec<bool>> =
             (0..n).map(|i| env.world_extras(i).metrics.contact.clone()).collect();
         for _ in 0..measure {
             let actions = policy.act_inference(env.observations(), n);
             let step = env.step(&actions);
             r.falls += step.dones.iter().filter(|d| **d).count();
+            let fell: Vec<bool> =
+                step.dones.iter().zip(step.timeouts.iter()).map(|(d, t)| *d && !*t).collect();
             let mut p = 0.0;
             for (i, last) in last_contact.iter_mut().enumerate() {
                 let m = env.world_extras(i).metrics;
@@ -327,9 +438,13 @@ pub fn evaluate(
                 }
                 phases.add(&m.xi, &m.contact, last);
                 servos.add(&m.servo);
+                if let Some((k, level)) = on_tile[i] {
+                    tiles.add(k, level, m, fell[i]);
+                }
                 last.copy_from_slice(&m.contact);
             }
             r.power_trace.push(p / n as f64);
+            on_tile.iter_mut().enumerate().for_each(|(i, t)| *t = tile_of(&env, i));
             r.xi_trace.push(env.world_extras(0).metrics.xi.clone());
         }
         let m: MetricsAccumulator = env.take_metrics();
@@ -345,6 +460,7 @@ pub fn evaluate(
         r.rmse = m.velocity_rmse();
         r.speed_rmse = m.speed_rmse();
         r.electrical = Some(servos.finish(&task.sim.servo, mass, r.mean_speed));
+        r.tiles = tiles.finish(mass);
         r.steps = m.steps as usize;
         r.joint_torque_abs.iter_mut().for_each(|v| *v /= (measure * n) as f64);
         r.mean_xi.iter_mut().zip(&xi_count).for_each(|(v, c)| *v /= (*c).max(1) as f64);

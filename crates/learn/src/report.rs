@@ -309,3 +309,54 @@ pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[St
     }
     s
 }
+
+/// Rough ground, per tile type and level (`SpeedResult::tiles`): CoT, measured speed and the
+/// falls on that kind of tile, per policy and commanded speed; means over seeds, falls summed.
+/// Empty unless every seed has per-tile figures.
+pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
+    let recorded = |p: &PolicyResults| p.seeds.iter().all(|sd| sd.iter().all(|r| !r.tiles.is_empty()));
+    if policies.is_empty() || !policies.iter().all(recorded) {
+        return String::new();
+    }
+    let levels = policies
+        .iter()
+        .flat_map(|p| p.seeds.iter().flatten().flat_map(|r| r.tiles.iter().map(|t| t.level + 1)))
+        .max()
+        .unwrap_or(0);
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| policy | speed | tile type | {} |",
+        (0..levels).map(|l| format!("level {l}: CoT, m/s, falls")).collect::<Vec<_>>().join(" | ")
+    );
+    let _ = writeln!(s, "|---|---|---|{}", "---|".repeat(levels));
+    for p in policies {
+        for (k, v) in speeds.iter().enumerate() {
+            for kind in sim::terrain::TILE_TYPE_NAMES {
+                let cells: Vec<String> = (0..levels)
+                    .map(|level| {
+                        let of: Vec<&crate::eval::TileResult> = p
+                            .seeds
+                            .iter()
+                            .filter_map(|sd| {
+                                sd[k].tiles.iter().find(|t| t.tile_type == kind && t.level == level)
+                            })
+                            .collect();
+                        if of.is_empty() {
+                            return "–".into();
+                        }
+                        let m = |f: &dyn Fn(&crate::eval::TileResult) -> f64| {
+                            mean(&of.iter().map(|t| f(t)).collect::<Vec<_>>())
+                        };
+                        let falls: usize = of.iter().map(|t| t.falls).sum();
+                        format!("{}, {:.2}, {falls}", fmt(m(&|t| t.cost_of_transport)), m(&|t| t.mean_speed))
+                    })
+                    .collect();
+                if cells.iter().any(|c| c != "–") {
+                    let _ = writeln!(s, "| {} | {v} | {kind} | {} |", p.name, cells.join(" | "));
+                }
+            }
+        }
+    }
+    s
+}

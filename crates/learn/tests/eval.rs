@@ -48,6 +48,13 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
         let cot = r.power_abs / (6.7 * 9.81 * r.mean_speed);
         assert!((r.cost_of_transport - cot).abs() < 1e-9 * cot.abs(), "{} vs {cot}", r.cost_of_transport);
         assert!(r.power_positive <= r.power_abs + 1e-12 && r.power_signed.abs() <= r.power_abs + 1e-12);
+        // The servos' supply pays at least the winding's heat; the shares are shares.
+        let e = r.electrical.as_ref().expect("electrical figures");
+        assert!(e.power > 0.0 && (0.0..=1.0).contains(&e.copper_share), "{e:?}");
+        assert_eq!(e.outside_envelope.len(), 12);
+        assert!(e.outside_envelope.iter().all(|s| (0.0..=1.0).contains(s)));
+        assert!(e.peak_joint_speed.iter().all(|w| *w >= 0.0) && e.no_load_speed > 4.0);
+        assert!(r.tiles.is_empty(), "flat ground has no tiles");
     }
     let other = EvalConfig { seed: 4, ..protocol };
     assert_ne!(evaluate(&mut t.ppo.policy, &task, &other).unwrap(), a, "another seed, other worlds");
@@ -159,4 +166,44 @@ fn flagged_cells_are_marked_and_left_out_of_the_change() {
     assert!(c.contains("-15.0 %") && c.contains("2 of 3 seeds"), "{c}");
     let all = change(&speeds, &base, &imf, true);
     assert!(!all.contains("of 3 seeds") && all.contains("-37.8 %"), "{all}");
+}
+
+#[test]
+fn rough_evaluation_covers_every_level_and_type_and_is_deterministic() {
+    let mut t = tiny_trainer();
+    t.iteration();
+    let mut task = t.cfg.task.clone();
+    task.terrain.kind = sim::TerrainKind::Rough;
+    let protocol =
+        EvalConfig { worlds: 50, speeds: vec![1.0], settle_s: 0.1, measure_s: 0.3, ..Default::default() };
+    let a = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
+    let b = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
+    let json = |r: &Vec<SpeedResult>| serde_json::to_string(r).unwrap();
+    assert_eq!(json(&a), json(&b), "same checkpoint and seed, same tables");
+    let r = &a[0];
+    // 50 worlds on 5 levels × 10 columns, from their tiles' centres: every (type, level)
+    // is measured, and every measured world-step and fall is counted on one tile.
+    for kind in sim::terrain::TILE_TYPE_NAMES {
+        for level in 0..5 {
+            assert!(r.tiles.iter().any(|x| x.tile_type == kind && x.level == level), "{kind} {level}");
+        }
+    }
+    assert_eq!(r.tiles.iter().map(|x| x.steps).sum::<u64>(), r.steps as u64);
+    assert_eq!(r.tiles.iter().map(|x| x.falls).sum::<usize>(), r.falls);
+    // The evaluation terrain: its own seed, and room to walk straight ahead from the top level.
+    let farthest = 1.0 * (protocol.settle_s + protocol.measure_s);
+    let mut eval_task = task.for_evaluation(1.0, 50, 1.0);
+    eval_task.rough_evaluation_terrain(protocol.rough_terrain_seed, 14.0);
+    assert!(farthest < 14.0 && eval_task.terrain.seed == 2 && eval_task.env.reset_yaw_range == 0.0);
+    let grid = sim::Terrain::generate(&eval_task.terrain).unwrap();
+    let [x, y, _] = grid.tile_center(4, 3);
+    assert_eq!(grid.tile_at(x + 14.0, y), Some((4, 3)), "14 m from the top level's centre: still rough");
+    let train_grid = sim::Terrain::generate(&task.terrain).unwrap();
+    // The same tile (roughness, level 0) drawn from another seed.
+    let ([a, b, _], [c, d, _]) = (grid.tile_center(0, 0), train_grid.tile_center(0, 0));
+    let differ = (0..50).filter(|k| {
+        let dy = -1.5 + 0.06 * *k as f64;
+        grid.height_at(a + 1.2, b + dy) != train_grid.height_at(c + 1.2, d + dy)
+    });
+    assert!(differ.count() > 40, "the evaluation terrain is not the training terrain");
 }

@@ -72,6 +72,24 @@ pub struct TerrainConfig {
     pub platform_size: f64,
     /// Seed of the generator.
     pub seed: u64,
+    /// Rows of tiles beyond the last level, at the hardest level's difficulty, so that a
+    /// world walking straight ahead from the top level stays on rough ground (the evaluation
+    /// protocol's; training has none).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub extra_levels: usize,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
+}
+
+/// The types' names, in `proportions` order.
+pub const TILE_TYPE_NAMES: [&str; 5] = ["roughness", "slope", "stairs up", "stairs down", "obstacles"];
+
+impl TileType {
+    pub fn name(&self) -> &'static str {
+        TILE_TYPE_NAMES[TILE_TYPES.iter().position(|t| t == self).unwrap_or(0)]
+    }
 }
 
 impl Default for TerrainConfig {
@@ -94,6 +112,7 @@ impl Default for TerrainConfig {
             obstacle_size: [0.2, 0.5],
             platform_size: 1.0,
             seed: 1,
+            extra_levels: 0,
         }
     }
 }
@@ -152,7 +171,8 @@ impl Terrain {
         let h = config.horizontal_scale;
         let cells = |len: f64| (len / h).round() as usize;
         let (tile, border) = (cells(config.tile_size), cells(config.border));
-        let ncol = config.levels * tile + 2 * border + 1; // x: levels
+        let rows = config.levels + config.extra_levels;
+        let ncol = rows * tile + 2 * border + 1; // x: levels
         let nrow = config.columns * tile + 2 * border + 1; // y: tiles per level
         let len_x = (ncol - 1) as f64 * h;
         let len_y = (nrow - 1) as f64 * h;
@@ -166,9 +186,9 @@ impl Terrain {
             tile_types: column_types(config),
         };
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-        for level in 0..config.levels {
+        for level in 0..rows {
             for col in 0..config.columns {
-                let difficulty = (level as f64 + 1.0) / config.levels as f64;
+                let difficulty = (level.min(config.levels - 1) as f64 + 1.0) / config.levels as f64;
                 let tile_heights = generate_tile(config, t.tile_types[col], difficulty, tile + 1, &mut rng);
                 for r in 0..=tile {
                     for c in 0..=tile {
@@ -196,12 +216,29 @@ impl Terrain {
             + v * ((1.0 - u) * z(r + 1, c) + u * z(r + 1, c + 1))
     }
 
+    /// Rows of tiles along x: the levels and the extra rows beyond them.
+    pub fn rows(&self) -> usize {
+        self.config.levels + self.config.extra_levels
+    }
+
     /// World position of the centre of tile (`level`, `column`), on its platform.
     pub fn tile_center(&self, level: usize, column: usize) -> [f64; 3] {
         let s = self.config.tile_size;
-        let x = -(self.config.levels as f64) * s / 2.0 + (level as f64 + 0.5) * s;
+        let x = -(self.rows() as f64) * s / 2.0 + (level as f64 + 0.5) * s;
         let y = -(self.config.columns as f64) * s / 2.0 + (column as f64 + 0.5) * s;
         [x, y, self.height_at(x, y)]
+    }
+
+    /// The tile under world `(x, y)`: its difficulty level (an extra row counts as the last
+    /// level) and column; `None` on the border or off the grid.
+    pub fn tile_at(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let s = self.config.tile_size;
+        let (fx, fy) =
+            ((x + self.rows() as f64 * s / 2.0) / s, (y + self.config.columns as f64 * s / 2.0) / s);
+        if !(fx >= 0.0 && fy >= 0.0 && fx < self.rows() as f64 && fy < self.config.columns as f64) {
+            return None;
+        }
+        Some(((fx as usize).min(self.config.levels - 1), fy as usize))
     }
 
     /// Lowest and highest height.

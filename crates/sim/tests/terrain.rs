@@ -98,6 +98,42 @@ fn difficulty_grows_with_level() {
 }
 
 #[test]
+fn extra_rows_keep_the_hardest_difficulty_and_tiles_are_found_by_position() {
+    let base = TerrainConfig { levels: 3, ..rough() };
+    let t = Terrain::generate(&TerrainConfig { extra_levels: 2, ..base.clone() }).unwrap();
+    let tile = (t.config.tile_size / t.config.horizontal_scale).round() as usize;
+    let border = (t.config.border / t.config.horizontal_scale).round() as usize;
+    assert_eq!(t.ncol, 5 * tile + 2 * border + 1);
+    let spread = |col: usize, row: usize| {
+        let v: Vec<f64> = (0..=tile)
+            .flat_map(|r| (0..=tile).map(move |c| (r, c)))
+            .map(|(r, c)| t.heights[(border + col * tile + r) * t.ncol + border + row * tile + c])
+            .collect();
+        v.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - v.iter().cloned().fold(f64::INFINITY, f64::min)
+    };
+    for (col, kind) in t.tile_types.iter().enumerate() {
+        // Slopes and stairs are fixed by their difficulty: the extra rows repeat the last level.
+        if matches!(kind, TileType::Slope | TileType::StairsUp | TileType::StairsDown) {
+            for row in [3, 4] {
+                assert!((spread(col, row) - spread(col, 2)).abs() < 1e-12, "{kind:?} row {row}");
+            }
+            assert!(spread(col, 2) > spread(col, 1));
+        }
+    }
+    // Every tile centre is found again; an extra row reports the last level; the border none.
+    for row in 0..5 {
+        for col in 0..5 {
+            let [x, y, _] = t.tile_center(row, col);
+            assert_eq!(t.tile_at(x, y), Some((row.min(2), col)));
+        }
+    }
+    let [hx, hy] = t.half_extents();
+    assert_eq!(t.tile_at(hx - 0.5 * t.config.border, 0.0), None);
+    assert_eq!(t.tile_at(0.0, -hy + 0.5 * t.config.border), None);
+    assert_eq!(t.tile_types[0].name(), "roughness");
+}
+
+#[test]
 fn bad_terrain_settings_name_the_field() {
     let err = Terrain::generate(&TerrainConfig { horizontal_scale: 0.0, ..rough() }).unwrap_err();
     assert!(err.contains("terrain.horizontal_scale"), "{err}");

@@ -91,6 +91,22 @@ impl TaskConfig {
         t
     }
 
+    /// The rough-ground evaluation terrain (docs/rough.md, the protocol): the training grid
+    /// generated anew with `seed` (training's is another), with enough rows at the hardest
+    /// difficulty beyond the last level that a world walking `walk_m` straight ahead from any
+    /// level stays on rough ground; the worlds spread evenly over every level and column
+    /// (world i on level ⌊i / columns⌋ mod levels, column i mod columns), each starting at its
+    /// tile's centre facing +x, through rising levels of its column's type.
+    pub fn rough_evaluation_terrain(&mut self, seed: u64, walk_m: f64) {
+        let t = &mut self.terrain;
+        t.seed = seed;
+        let half_tile = 0.5 * t.tile_size;
+        t.extra_levels = ((walk_m - half_tile).max(0.0) / t.tile_size).ceil() as usize + 1;
+        self.env.max_initial_level = t.levels - 1;
+        self.env.reset_yaw_range = 0.0;
+        self.env.reset_xy_offset = 0.0;
+    }
+
     /// The effective configuration as TOML (`imfloco train --print-config`).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("the config serialises")
