@@ -29,6 +29,7 @@ import ctypes
 import io
 import json
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -44,23 +45,59 @@ import ray
 KEEP = ("config.toml", "log.jsonl", "training.png", "policy.safetensors", "eval")
 
 
+# A plan's names become folder names: one path component each, never `.` or `..`.
+NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+
+
 def job_id(job: dict) -> str:
     return f"{job['terrain']}/{job['structure']}/seed_{job['seed']}"
 
 
+def check_job(job: dict) -> str | None:
+    """Why a plan line cannot run here (the field named), or None. A plan is input, not code:
+    its names must stay inside the results and scratch folders."""
+    for key in ("structure", "terrain", "seed", "cores", "command", "run_dir"):
+        if key not in job:
+            return f"no `{key}`"
+    for key in ("structure", "terrain"):
+        if not isinstance(job[key], str) or not NAME.fullmatch(job[key]):
+            return f"`{key}` = {job[key]!r} is not a plain name (letters, digits, `_`, `.`, `-`)"
+    for key, least in (("seed", 0), ("cores", 1)):
+        if type(job[key]) is not int or job[key] < least:
+            return f"`{key}` = {job[key]!r} must be an integer >= {least}"
+    if not isinstance(job["command"], str) or not isinstance(job["run_dir"], str):
+        return "`command` and `run_dir` must be strings"
+    if len(Path(job["run_dir"]).parts) < 3:
+        return f"`run_dir` = {job['run_dir']!r} is not <results>/<terrain>/<structure>/seed_<k>"
+    return None
+
+
 def read_plan(path: Path) -> list[dict]:
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise SystemExit(f"{path}: cannot read the plan ({e.strerror})")
     jobs = []
-    for number, line in enumerate(path.read_text().splitlines(), 1):
+    for number, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
         try:
             job = json.loads(line)
-            for key in ("structure", "terrain", "seed", "cores", "command"):
-                job[key]
-        except (json.JSONDecodeError, KeyError, TypeError) as e:
+        except json.JSONDecodeError as e:
             raise SystemExit(f"{path} line {number}: not a job ({e})")
+        why = check_job(job) if isinstance(job, dict) else "not a JSON object"
+        if why:
+            raise SystemExit(f"{path} line {number}: not a job ({why})")
         jobs.append(job)
     return jobs
+
+
+def inside(folder: Path, jid: str) -> Path:
+    """`folder/jid`, refused unless it stays inside `folder` (symbolic links resolved)."""
+    path = (folder / jid).resolve()
+    if not path.is_relative_to(folder.resolve()):
+        raise SystemExit(f"{jid}: leaves {folder}")
+    return path
 
 
 def worker_argv(job: dict, imfloco: str, run_dir: str) -> list[str]:
@@ -141,7 +178,7 @@ def run_job(job: dict, repo: str, imfloco: str, scratch: str, progress) -> bytes
     """One plan line on a worker: runs it (resuming from the scratch folder's checkpoints),
     returns the finished run's files."""
     jid = job_id(job)
-    run_dir = Path(scratch) / jid
+    run_dir = inside(Path(scratch), jid)
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "worker.pid").write_text(str(os.getpid()))
     attempt = int((run_dir / "attempts").read_text()) + 1 if (run_dir / "attempts").exists() else 1
@@ -187,16 +224,28 @@ def main(argv: list[str] | None = None) -> int:
     repo = a.repo.resolve()
     imfloco = a.imfloco or str(repo / "target" / "release" / "imfloco")
     results = (a.results or repo / results_dir_of(jobs)).resolve()
+    dests = {job_id(j): inside(results, job_id(j)) for j in jobs}
+    if a.num_cpus is not None and a.num_cpus < 1:
+        raise SystemExit(f"--num-cpus {a.num_cpus}: must be >= 1")
     if a.address:
         ray.init(address=a.address)
     else:
         ray.init(num_cpus=a.num_cpus, include_dashboard=False)
+    # A job asking for more cores than any node has would wait forever: refuse it now.
+    largest = max((n.get("Resources", {}).get("CPU", 0) for n in ray.nodes() if n.get("Alive")), default=0)
+    too_big = [j for j in jobs if j["cores"] > largest]
+    if too_big:
+        ray.shutdown()
+        raise SystemExit(
+            f"{job_id(too_big[0])}: asks for {too_big[0]['cores']} cores; the largest node of this cluster has "
+            f"{largest:g} ({len(too_big)} such jobs; plan again with --cores-per-job)"
+        )
 
     progress = Progress.remote()
     pending = {}
     done = failed = 0
     for job in jobs:
-        dest = results / job_id(job)
+        dest = dests[job_id(job)]
         if (dest / "eval" / "eval.json").is_file():
             done += 1
             continue
@@ -211,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         for ref in ready:
             job = pending.pop(ref)
             try:
-                unpack(ray.get(ref), results / job_id(job))
+                unpack(ray.get(ref), dests[job_id(job)])
                 done += 1
                 print(f"finished {job_id(job)}", flush=True)
             except ray.exceptions.RayError as e:

@@ -111,3 +111,37 @@ def test_a_damaged_plan_line_is_an_error_naming_the_line(plan, tmp_path):
         [sys.executable, "-m", "imfloco.ray_study", "--plan", str(bad)], cwd=ROOT, env=env, capture_output=True, text=True
     )
     assert out.returncode != 0 and f"{bad} line 2: not a job" in out.stderr, out.stderr
+
+
+def driver(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "imfloco.ray_study", *args], cwd=ROOT, capture_output=True, text=True)
+
+
+def test_a_plan_line_cannot_reach_outside_the_results(plan, tmp_path):
+    _, plan_path = plan
+    victims = tmp_path / "victims"
+    victims.mkdir()
+    (victims / "keep.txt").write_text("mine")
+    job = json.loads(plan_path.read_text().splitlines()[0])
+    for terrain in ("../victims", str(victims), ".."):
+        bad = tmp_path / "bad.jsonl"
+        bad.write_text(json.dumps({**job, "terrain": terrain}) + "\n")
+        out = driver("--plan", str(bad), "--results", str(tmp_path / "results"), "--scratch", str(tmp_path / "scratch"))
+        assert out.returncode != 0 and "`terrain`" in out.stderr and "Traceback" not in out.stderr, out.stderr
+    assert [p.name for p in victims.iterdir()] == ["keep.txt"] and not (tmp_path / "results").exists()
+
+
+def test_bad_plans_and_impossible_requests_fail_in_one_line(plan, tmp_path):
+    _, plan_path = plan
+    out = driver("--plan", str(tmp_path / "missing.jsonl"))
+    assert out.returncode != 0 and "cannot read the plan" in out.stderr and "Traceback" not in out.stderr, out.stderr
+    job = json.loads(plan_path.read_text().splitlines()[0])
+    for field, value in (("run_dir", "seed_1"), ("cores", 0), ("seed", "one")):
+        bad = tmp_path / "bad.jsonl"
+        bad.write_text(json.dumps({**job, field: value}) + "\n")
+        out = driver("--plan", str(bad))
+        assert out.returncode != 0 and f"`{field}`" in out.stderr and "Traceback" not in out.stderr, out.stderr
+    # Two cores asked of a one-CPU Ray: refused before anything is submitted, not a wait forever.
+    out = driver("--plan", str(plan_path), "--results", str(tmp_path / "r"), "--num-cpus", "1")
+    assert out.returncode != 0 and "asks for 2 cores" in out.stderr and "Traceback" not in out.stderr, out.stderr
+    assert not (tmp_path / "r").exists()

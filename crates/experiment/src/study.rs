@@ -165,6 +165,9 @@ pub fn plan(spec: &StudySpec) -> Result<Vec<Job>> {
     if spec.structures.is_empty() {
         bail!("no structures given");
     }
+    if spec.seeds == 0 {
+        bail!("--seeds must be >= 1");
+    }
     let mut jobs = Vec::new();
     for terrain in &spec.terrains {
         for seed in 1..=spec.seeds {
@@ -183,6 +186,13 @@ pub fn plan(spec: &StudySpec) -> Result<Vec<Job>> {
                     cores: spec.cores,
                     command: String::new(),
                 };
+                // The same rules as a plan line read back (`--budget 0`, `--cores-per-job 0`).
+                job.validate().map_err(|why| {
+                    anyhow::anyhow!(
+                        "{}",
+                        why.replace("`budget`", "--budget").replace("`cores`", "--cores-per-job")
+                    )
+                })?;
                 job.config_hash = config_hash(&job_config(&job)?);
                 job.command = job_command(&job);
                 jobs.push(job);
@@ -204,9 +214,60 @@ pub fn read_plan(path: &Path) -> Result<Vec<Job>> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            serde_json::from_str(l).with_context(|| format!("{} line {}: not a job", path.display(), i + 1))
+            let job: Job = serde_json::from_str(l)
+                .with_context(|| format!("{} line {}: not a job", path.display(), i + 1))?;
+            job.validate().map_err(|why| anyhow::anyhow!("{} line {}: {why}", path.display(), i + 1))?;
+            Ok(job)
         })
         .collect()
+}
+
+impl Job {
+    /// A plan line is input: its names are plain folder names, its run folder is
+    /// `<results>/<terrain>/<structure>/seed_<seed>`, its counts are at least 1.
+    pub fn validate(&self) -> Result<(), String> {
+        let plain = |s: &str| {
+            !s.is_empty()
+                && s != "."
+                && s != ".."
+                && s.chars().all(|c| c.is_ascii_alphanumeric() || "_.-".contains(c))
+        };
+        for (field, v) in [("structure", &self.structure), ("terrain", &self.terrain)] {
+            if !plain(v) {
+                return Err(format!(
+                    "`{field}` = {v:?} is not a plain name (letters, digits, `_`, `.`, `-`)"
+                ));
+            }
+        }
+        for (field, v) in [
+            ("budget", self.budget),
+            ("eval_worlds", self.eval_worlds as u64),
+            ("last_checkpoints", self.last_checkpoints as u64),
+            ("cores", self.cores as u64),
+        ] {
+            if v == 0 {
+                return Err(format!("`{field}` must be >= 1"));
+            }
+        }
+        let tail: Vec<String> = self
+            .run_dir
+            .components()
+            .rev()
+            .take(3)
+            .map(|c| c.as_os_str().to_string_lossy().into_owned())
+            .collect();
+        let expected = [format!("seed_{}", self.seed), self.structure.clone(), self.terrain.clone()];
+        if tail != expected {
+            return Err(format!(
+                "`run_dir` = {} is not <results>/{}/{}/seed_{}",
+                self.run_dir.display(),
+                self.terrain,
+                self.structure,
+                self.seed
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Runs one job: nothing where its evaluation is there; else trains (resuming from the run's

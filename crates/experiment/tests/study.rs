@@ -145,6 +145,30 @@ fn a_plan_lists_every_job_with_its_folder_and_round_trips_through_jsonl() {
     std::fs::write(&path, text.replacen("\"seed\":2", "\"seed\":\"two\"", 1)).unwrap();
     let err = format!("{:#}", study::read_plan(&path).unwrap_err());
     assert!(err.contains("plan.jsonl line 3"), "{err}");
+    // A plan is input: names that leave the results folder, run folders that are not the
+    // job's, and counts of 0 are refused with the field named.
+    let bad = |edit: &dyn Fn(&mut Job), field: &str| {
+        let mut job = jobs[0].clone();
+        edit(&mut job);
+        std::fs::write(&path, study::plan_jsonl(&[job]).unwrap()).unwrap();
+        let err = format!("{:#}", study::read_plan(&path).unwrap_err());
+        assert!(err.contains("line 1") && err.contains(&format!("`{field}`")), "{field}: {err}");
+    };
+    bad(&|j| j.terrain = "../victims".into(), "terrain");
+    bad(&|j| j.structure = "/tmp".into(), "structure");
+    bad(&|j| j.run_dir = PathBuf::from("/tmp/elsewhere"), "run_dir");
+    bad(&|j| j.last_checkpoints = 0, "last_checkpoints");
+    bad(&|j| j.budget = 0, "budget");
+    for (edit, flag) in [
+        (&(|s: &mut StudySpec| s.seeds = 0) as &dyn Fn(&mut StudySpec), "--seeds"),
+        (&|s: &mut StudySpec| s.budget = 0, "--budget"),
+        (&|s: &mut StudySpec| s.cores = 0, "--cores-per-job"),
+    ] {
+        let mut s = spec(&dir);
+        edit(&mut s);
+        let err = format!("{:#}", study::plan(&s).unwrap_err());
+        assert!(err.contains(flag), "{flag}: {err}");
+    }
 }
 
 #[test]
