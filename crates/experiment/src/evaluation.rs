@@ -6,7 +6,7 @@ use crate::plot::{Series, panels};
 use crate::run::checkpoints;
 use anyhow::{Context, Result, bail};
 use learn::eval::{EvalConfig, SpeedResult, average_results, evaluate};
-use learn::report::{PolicyResults, electrical_table, power_table, table, tile_table};
+use learn::report::{PolicyResults, electrical_table, impact_table, power_table, table, tile_table};
 use learn::runner::load_policy;
 use serde::{Deserialize, Serialize};
 use sim::TerrainKind;
@@ -50,11 +50,20 @@ pub struct FinalPolicyEval {
 impl EvalRecord {
     /// The results that carry the servos' figures: `results`, or the final policy's.
     pub fn electrical_results(&self) -> Option<&[SpeedResult]> {
-        let has = |r: &[SpeedResult]| !r.is_empty() && r.iter().all(|s| s.electrical.is_some());
-        if has(&self.results) {
+        self.results_with(|s| s.electrical.is_some())
+    }
+
+    /// The results that carry the touchdowns' figures: `results`, or the final policy's.
+    pub fn impact_results(&self) -> Option<&[SpeedResult]> {
+        self.results_with(|s| s.impacts.is_some())
+    }
+
+    fn results_with(&self, has: impl Fn(&SpeedResult) -> bool) -> Option<&[SpeedResult]> {
+        let all = |r: &[SpeedResult]| !r.is_empty() && r.iter().all(&has);
+        if all(&self.results) {
             return Some(&self.results);
         }
-        self.final_policy.as_ref().map(|f| f.results.as_slice()).filter(|r| has(r))
+        self.final_policy.as_ref().map(|f| f.results.as_slice()).filter(|r| all(r))
     }
 }
 
@@ -191,21 +200,31 @@ pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) ->
             protocol.rough_terrain_seed
         );
     }
+    let later = |results: &[SpeedResult]| match &record.final_policy {
+        Some(f) if !std::ptr::eq(results, record.results.as_slice()) => format!(
+            " of `{}`, evaluated later on {} (its mechanical figures within {:.1e} of the final checkpoint's)",
+            f.policy.display(),
+            f.machine,
+            f.max_relative_difference
+        ),
+        _ => String::new(),
+    };
+    let named = |results: &[SpeedResult]| {
+        [PolicyResults { name: name.clone(), seeds: vec![results.to_vec()], seed_ids: vec![] }]
+    };
     if let Some(results) = record.electrical_results() {
-        let of = match &record.final_policy {
-            Some(f) if !std::ptr::eq(results, record.results.as_slice()) => format!(
-                " of `{}`, evaluated later on {} (its mechanical figures within {:.1e} of the final checkpoint's)",
-                f.policy.display(),
-                f.machine,
-                f.max_relative_difference
-            ),
-            _ => String::new(),
-        };
-        let named = [PolicyResults { name: name.clone(), seeds: vec![results.to_vec()], seed_ids: vec![] }];
         md += &format!(
-            "\nThe servos' supply{of} (`sim::servo`, {} V datasheet model):\n\n{}",
+            "\nThe servos' supply{} (`sim::servo`, {} V datasheet model):\n\n{}",
+            later(results),
             results[0].electrical.as_ref().map_or(f64::NAN, |e| e.supply_voltage),
-            electrical_table(&protocol.speeds, &named, &record.joints)
+            electrical_table(&protocol.speeds, &named(results), &record.joints)
+        );
+    }
+    if let Some(results) = record.impact_results() {
+        md += &format!(
+            "\nImpacts at touchdown{} (`sim::impacts`):\n\n{}",
+            later(results),
+            impact_table(&protocol.speeds, &named(results))
         );
     }
     write_atomic(&out.join("eval.md"), &md)?;

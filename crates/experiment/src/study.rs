@@ -13,8 +13,8 @@ use crate::run::{Resume, iterations_for_steps, latest_checkpoint, train};
 use anyhow::{Context, Result, bail};
 use learn::eval::{EvalConfig, SpeedResult};
 use learn::report::{
-    Column, PolicyResults, change, change_on, electrical_columns, electrical_table, power_table, table,
-    tile_table,
+    Column, PolicyResults, change, change_on, electrical_columns, electrical_table, impact_columns,
+    impact_cot_correlation, impact_table, power_table, table, tile_table,
 };
 use learn::runner::ExperimentConfig;
 use serde::{Deserialize, Serialize};
@@ -538,7 +538,7 @@ fn terrain_section(
     }
     md += "\nPower and mean |τ| per joint, means over seeds:\n\n";
     md += &power_table(speeds, &all, &first.joints);
-    md += &electrical_section(speeds, &present, by_structure, include_flagged, &first.joints);
+    md += &extra_sections(speeds, &present, by_structure, include_flagged, &first.joints);
     md += &xi_table(speeds, &all);
     md += &phase_table(speeds, &all);
     std::fs::create_dir_all(plot_dir).with_context(|| format!("cannot create {}", plot_dir.display()))?;
@@ -552,15 +552,30 @@ fn terrain_section(
     Ok(md)
 }
 
-/// The servos' side of every structure whose runs all have it (`EvalRecord::electrical_results`:
-/// new runs' own figures, older runs' final policies), and each pair's electrical CoT with the
-/// same statistics as the mechanical CoT.
-fn electrical_section(
-    speeds: &[f64],
+/// A table of several policies' results, and a line on one pair (base, with IMF).
+type TableOf<'a> = Box<dyn Fn(&[PolicyResults]) -> String + 'a>;
+type PairLine<'a> = Box<dyn Fn(&PolicyResults, &PolicyResults) -> String + 'a>;
+
+/// Figures the evaluation measures beyond the recorded ones: per structure whose runs all have
+/// them (`select`: new runs' own results, older runs' final policies), a table and each pair's
+/// change with the same statistics as the mechanical CoT.
+struct ExtraFigures<'a> {
+    /// The runs' results that carry the figures.
+    select: fn(&EvalRecord) -> Option<&[SpeedResult]>,
+    /// Whether a record's own results lack them (its figures come from its final policy).
+    lacking: fn(&SpeedResult) -> bool,
+    heading: String,
+    table: TableOf<'a>,
+    columns: Vec<(String, Column)>,
+    /// A line per pair after its change (base, with IMF).
+    per_pair: Option<PairLine<'a>>,
+}
+
+fn extra_section(
     present: &[&String],
     by_structure: &BTreeMap<&str, Vec<&FinishedRun>>,
     include_flagged: bool,
-    joints: &[String],
+    extra: &ExtraFigures,
 ) -> String {
     let of = |s: &str, seeds: Option<&[u64]>| -> Option<PolicyResults> {
         let runs: Vec<&FinishedRun> = by_structure
@@ -570,7 +585,7 @@ fn electrical_section(
             .copied()
             .collect();
         let results: Option<Vec<Vec<SpeedResult>>> =
-            runs.iter().map(|r| r.record.electrical_results().map(<[SpeedResult]>::to_vec)).collect();
+            runs.iter().map(|r| (extra.select)(&r.record).map(<[SpeedResult]>::to_vec)).collect();
         Some(PolicyResults {
             name: pretty(s),
             seeds: results?,
@@ -584,27 +599,24 @@ fn electrical_section(
     let later: Vec<(&str, f64)> = present
         .iter()
         .flat_map(|s| by_structure[s.as_str()].iter())
-        .filter(|r| r.record.results.iter().any(|x| x.electrical.is_none()))
+        .filter(|r| r.record.results.iter().any(extra.lacking))
         .filter_map(|r| {
             r.record.final_policy.as_ref().map(|f| (f.machine.as_str(), f.max_relative_difference))
         })
         .collect();
-    let mut md = format!(
-        "\nThe servos' supply (`sim::servo`: each joint a DC motor from its datasheet, {} V; regeneration not credited), means over seeds:\n\n",
-        all[0].seeds[0][0].electrical.as_ref().map_or(f64::NAN, |e| e.supply_voltage)
-    );
+    let mut md = format!("\n{}\n\n", extra.heading);
     if !later.is_empty() {
         let mut machines: Vec<&str> = later.iter().map(|(m, _)| *m).collect();
         machines.dedup();
         let (lo, hi) =
             later.iter().fold((f64::INFINITY, 0.0_f64), |(lo, hi), (_, d)| (lo.min(*d), hi.max(*d)));
         md += &format!(
-            "{} recorded before the servo model: the figures of its final policy (`policy.safetensors`), evaluated later with the same protocol on {}; its mechanical figures differ from the final checkpoint's record by at most {lo:.1e} to {hi:.1e} (relative, per run).\n\n",
+            "{} recorded before these figures were measured: those of its final policy (`policy.safetensors`), evaluated later with the same protocol on {}; its mechanical figures differ from the final checkpoint's record by at most {lo:.1e} to {hi:.1e} (relative, per run).\n\n",
             if later.len() == 1 { "1 run".to_string() } else { format!("{} runs", later.len()) },
             machines.join(", ")
         );
     }
-    md += &electrical_table(speeds, &all, joints);
+    md += &(extra.table)(&all);
     for with in present {
         let Some(base) = baseline_of(with) else { continue };
         let (Some(w), Some(b)) = (by_structure.get(with.as_str()), by_structure.get(base)) else { continue };
@@ -613,10 +625,40 @@ fn electrical_section(
             (common.is_empty(), of(base, Some(&common)), of(with, Some(&common)))
         {
             md += "\n";
-            md += &change_on(&electrical_columns(speeds), &bp, &wp, include_flagged);
+            md += &change_on(&extra.columns, &bp, &wp, include_flagged);
+            if let Some(f) = &extra.per_pair {
+                md += &f(&bp, &wp);
+            }
         }
     }
     md
+}
+
+/// The servos' supply and the touchdowns, where the runs have them.
+fn extra_sections(
+    speeds: &[f64],
+    present: &[&String],
+    by_structure: &BTreeMap<&str, Vec<&FinishedRun>>,
+    include_flagged: bool,
+    joints: &[String],
+) -> String {
+    let electrical = ExtraFigures {
+        select: EvalRecord::electrical_results,
+        lacking: |r| r.electrical.is_none(),
+        heading: "The servos' supply (`sim::servo`: each joint a DC motor from its datasheet, 12 V by default; regeneration not credited), means over seeds:".into(),
+        table: Box::new(|all| electrical_table(speeds, all, joints)),
+        columns: electrical_columns(speeds),
+        per_pair: None,
+    };
+    let impacts = ExtraFigures {
+        select: EvalRecord::impact_results,
+        lacking: |r| r.impacts.is_none(),
+        heading: "Impacts at touchdown (`sim::impacts`: the kinetic energy a perfectly plastic impact of the foot removes, ½ v⁻ᵀ Λ v⁻ with the joints free and ½ v⁻ᵀ Λ_L v⁻ locked, at the physics step MuJoCo first reports the contact; MuJoCo's normal impulse and kinetic-energy drop over the impact window), means over seeds:".into(),
+        table: Box::new(|all| impact_table(speeds, all)),
+        columns: impact_columns(speeds),
+        per_pair: Some(Box::new(|b, w| impact_cot_correlation(speeds, b, w))),
+    };
+    [electrical, impacts].iter().map(|e| extra_section(present, by_structure, include_flagged, e)).collect()
 }
 
 /// Mean ξ per foot (FL, FR, RL, RR) at each speed, mean over seeds.
@@ -797,15 +839,16 @@ fn evaluate_final(run: &FinishedRun) -> Result<(EvalRecord, EvalRecord, f64)> {
     Ok((recorded, live, max_relative_difference))
 }
 
-/// Gives every finished run under `results` whose record lacks the servos' figures (written
-/// before `sim::servo`; its checkpoints not committed) its final policy's evaluation: the
-/// record gains `final_policy`, its recorded figures unchanged; `eval.json` and `eval.md`
-/// are written again. Returns one line per run.
-pub fn add_electrical(results: &Path) -> Result<Vec<String>> {
+/// Gives every finished run under `results` whose record lacks figures the evaluation
+/// measures now (the servos', `sim::servo`; the touchdowns', `sim::impacts`; its checkpoints
+/// not committed) its final policy's evaluation: the record gains `final_policy`, its
+/// recorded figures unchanged; `eval.json` and `eval.md` are written again. Returns one line
+/// per run.
+pub fn add_final_policy(results: &Path) -> Result<Vec<String>> {
     let mut done = Vec::new();
     for run in finished_runs(results)? {
-        if run.record.electrical_results().is_some() {
-            done.push(format!("{}: has the servos' figures", run.dir.display()));
+        if run.record.electrical_results().is_some() && run.record.impact_results().is_some() {
+            done.push(format!("{}: has every figure", run.dir.display()));
             continue;
         }
         let (_, live, max_relative_difference) = evaluate_final(&run)?;

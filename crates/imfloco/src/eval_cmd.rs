@@ -116,11 +116,11 @@ pub struct ReproduceArgs {
     /// (its record gains what the evaluation measures now; the figures it had stay the same).
     #[arg(long, requires = "report")]
     pub reevaluate: bool,
-    /// With --report: give every finished run recorded before the servos' model its final
-    /// policy's electrical figures (`policy.safetensors` evaluated with the run's protocol;
-    /// the recorded figures stay as they are).
-    #[arg(long, requires = "report")]
-    pub electrical: bool,
+    /// With --report: give every finished run whose record lacks figures measured now (the
+    /// servos' electrical side, the impacts at touchdown) its final policy's evaluation
+    /// (`policy.safetensors` with the run's protocol; the recorded figures stay as they are).
+    #[arg(long, requires = "report", alias = "electrical")]
+    pub final_policy: bool,
 }
 
 fn default_cores() -> usize {
@@ -179,8 +179,8 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
                 eprintln!("{line}");
             }
         }
-        if args.electrical {
-            for line in study::add_electrical(results)? {
+        if args.final_policy {
+            for line in study::add_final_policy(results)? {
                 eprintln!("{line}");
             }
         }

@@ -527,7 +527,7 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
     std::fs::write(seed_2.join("eval/eval.json"), serde_json::to_string_pretty(&old).unwrap()).unwrap();
     std::fs::remove_dir_all(seed_2.join("checkpoints")).unwrap();
     let seed_1_bytes = std::fs::read(seed_1.join("eval/eval.json")).unwrap();
-    let out = imfloco(&["reproduce", "--report", "--results", results.to_str().unwrap(), "--electrical"]);
+    let out = imfloco(&["reproduce", "--report", "--results", results.to_str().unwrap(), "--final-policy"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(std::fs::read(seed_1.join("eval/eval.json")).unwrap(), seed_1_bytes);
     let new = json(&seed_2.join("eval/eval.json"));
@@ -537,11 +537,13 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
     for (r, recorded) in fin["results"].as_array().unwrap().iter().zip(old["results"].as_array().unwrap()) {
         assert!(r["electrical"]["power"].as_f64().unwrap() > 0.0);
         assert_eq!(r["electrical"]["outside_envelope"].as_array().unwrap().len(), 12);
+        assert_eq!(r["impacts"]["touchdowns"].as_array().unwrap().len(), 4);
         assert!(r["speed"] == recorded["speed"]);
     }
     let report = std::fs::read_to_string(results.join("report.md")).unwrap();
     assert!(
-        report.contains("The servos' supply") && report.contains("1 run recorded before the servo model"),
+        report.contains("The servos' supply")
+            && report.contains("1 run recorded before these figures were measured"),
         "{report}"
     );
     // The weights-only policy exports to ONNX like a checkpoint.

@@ -22,6 +22,9 @@ pub struct EvalConfig {
     /// A run's figures are the mean over its last this many checkpoints, so one unlucky
     /// checkpoint does not decide a run (`imfloco reproduce`).
     pub last_checkpoints: usize,
+    /// The impact window after each touchdown over which MuJoCo's impulse and kinetic-energy
+    /// drop are measured, s (`sim::impacts`; MuJoCo's default contact time constant).
+    pub impact_window_s: f64,
     /// Rough ground only: the seed of the evaluation terrain (training's default is 1), so
     /// no policy is measured on the tiles it trained on (`TaskConfig::rough_evaluation_terrain`).
     pub rough_terrain_seed: u64,
@@ -36,6 +39,7 @@ impl Default for EvalConfig {
             measure_s: 5.0,
             seed: 1,
             last_checkpoints: 3,
+            impact_window_s: 0.02,
             rough_terrain_seed: 2,
         }
     }
@@ -79,6 +83,10 @@ pub struct SpeedResult {
     /// before the model existed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub electrical: Option<Electrical>,
+    /// Impacts at touchdown (`sim::impacts`); `None` in records written before they were
+    /// measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub impacts: Option<Impacts>,
     /// Rough ground: the same figures per tile type and level (each step counted on the tile
     /// its world stood on when the step began; a fall on the tile it happened on).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -86,6 +94,123 @@ pub struct SpeedResult {
     /// Episodes that ended early (falls) during the measurement.
     pub falls: usize,
     pub steps: usize,
+}
+
+/// The touchdowns of one commanded speed (`sim::impacts`): the kinetic energy a perfectly
+/// plastic impact of the foot point removes with the joints free (½ v⁻ᵀ Λ v⁻) and locked
+/// (½ v⁻ᵀ Λ_L v⁻), per touchdown, per metre travelled and as a share of the mechanical energy
+/// Σ|τ q̇| dt; what MuJoCo's contact did over the impact window; the same per foot.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Impacts {
+    /// Touchdowns measured (all worlds), per foot.
+    pub touchdowns: Vec<u64>,
+    /// Means per touchdown over all feet, J (losses), m/s (speed), N·s (impulse).
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub loss_plastic: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub loss_locked: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub touchdown_speed: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub impulse: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub kinetic_drop: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub xi: f64,
+    /// Σ loss_plastic over the distance walked, J/m, and over Σ|τ q̇| dt.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub loss_per_metre: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub share_of_mechanical: f64,
+    /// Per foot: the mean loss_plastic and touchdown speed per touchdown.
+    #[serde(deserialize_with = "nan_from_null")]
+    pub foot_loss_plastic: Vec<f64>,
+    #[serde(deserialize_with = "nan_from_null")]
+    pub foot_touchdown_speed: Vec<f64>,
+}
+
+impl Impacts {
+    /// The mean of several evaluations' figures (touchdowns summed).
+    fn mean(all: &[&Impacts]) -> Option<Self> {
+        if all.is_empty() {
+            return None;
+        }
+        let n = all.len() as f64;
+        let mean = |f: &dyn Fn(&Impacts) -> f64| all.iter().map(|e| f(e)).sum::<f64>() / n;
+        let per_foot = |f: &dyn Fn(&Impacts) -> &Vec<f64>| {
+            let len = all.iter().map(|e| f(e).len()).min().unwrap_or(0);
+            (0..len).map(|k| all.iter().map(|e| f(e)[k]).sum::<f64>() / n).collect()
+        };
+        let feet = all.iter().map(|e| e.touchdowns.len()).min().unwrap_or(0);
+        Some(Self {
+            touchdowns: (0..feet).map(|k| all.iter().map(|e| e.touchdowns[k]).sum()).collect(),
+            loss_plastic: mean(&|e| e.loss_plastic),
+            loss_locked: mean(&|e| e.loss_locked),
+            touchdown_speed: mean(&|e| e.touchdown_speed),
+            impulse: mean(&|e| e.impulse),
+            kinetic_drop: mean(&|e| e.kinetic_drop),
+            xi: mean(&|e| e.xi),
+            loss_per_metre: mean(&|e| e.loss_per_metre),
+            share_of_mechanical: mean(&|e| e.share_of_mechanical),
+            foot_loss_plastic: per_foot(&|e| &e.foot_loss_plastic),
+            foot_touchdown_speed: per_foot(&|e| &e.foot_touchdown_speed),
+        })
+    }
+}
+
+/// Sums over the touchdowns of a measurement.
+#[derive(Debug, Clone, Default)]
+struct ImpactSums {
+    n: Vec<u64>,
+    plastic: Vec<f64>,
+    speed: Vec<f64>,
+    locked: f64,
+    impulse: f64,
+    kinetic: f64,
+    xi: f64,
+}
+
+impl ImpactSums {
+    fn add(&mut self, t: &sim::impacts::Touchdown) {
+        let k = t.foot;
+        if self.n.len() <= k {
+            self.n.resize(k + 1, 0);
+            self.plastic.resize(k + 1, 0.0);
+            self.speed.resize(k + 1, 0.0);
+        }
+        self.n[k] += 1;
+        self.plastic[k] += t.loss_plastic;
+        self.speed[k] += t.speed;
+        self.locked += t.loss_locked;
+        self.impulse += t.impulse;
+        self.kinetic += t.kinetic_drop;
+        self.xi += t.xi;
+    }
+
+    /// With the distance walked (m) and the mechanical energy (J) of the same world-steps.
+    fn finish(&self, feet: usize, distance: f64, mechanical: f64) -> Impacts {
+        let mut s = self.clone();
+        s.n.resize(feet, 0);
+        s.plastic.resize(feet, 0.0);
+        s.speed.resize(feet, 0.0);
+        let total = s.n.iter().sum::<u64>();
+        let per = |v: f64| if total > 0 { v / total as f64 } else { f64::NAN };
+        let plastic: f64 = s.plastic.iter().sum();
+        let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+        Impacts {
+            touchdowns: s.n.clone(),
+            loss_plastic: per(plastic),
+            loss_locked: per(s.locked),
+            touchdown_speed: per(s.speed.iter().sum()),
+            impulse: per(s.impulse),
+            kinetic_drop: per(s.kinetic),
+            xi: per(s.xi),
+            loss_per_metre: ratio(plastic, distance),
+            share_of_mechanical: ratio(plastic, mechanical),
+            foot_loss_plastic: (0..feet).map(|k| ratio(s.plastic[k], s.n[k] as f64)).collect(),
+            foot_touchdown_speed: (0..feet).map(|k| ratio(s.speed[k], s.n[k] as f64)).collect(),
+        }
+    }
 }
 
 /// One tile type and level of a rough-ground evaluation.
@@ -155,6 +280,7 @@ pub struct Electrical {
     #[serde(deserialize_with = "f64_or_nan")]
     pub cost_of_transport: f64,
     /// The share of `power` that heats the windings (I² R).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub copper_share: f64,
     /// Per actuator: the share of physics steps whose torque lay outside the torque–speed
     /// envelope, and the largest |q̇| seen, rad/s.
@@ -263,6 +389,11 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
             mean_xi_swing: mean_vec(k, &|r| &r.mean_xi_swing),
             mean_xi_touchdown: mean_vec(k, &|r| &r.mean_xi_touchdown),
             duty_factor: mean_vec(k, &|r| &r.duty_factor),
+            impacts: evals
+                .iter()
+                .map(|e| e[k].impacts.as_ref())
+                .collect::<Option<Vec<_>>>()
+                .and_then(|all| Impacts::mean(&all)),
             tiles: average_tiles(&evals.iter().map(|e| e[k].tiles.as_slice()).collect::<Vec<_>>()),
             electrical: evals
                 .iter()
@@ -390,6 +521,11 @@ pub fn evaluate(
         let dt = t.sim.control_dt();
         let mut env = LocomotionEnv::new(t)?;
         env.set_commands([speed, 0.0, 0.0]);
+        let window = (cfg.impact_window_s / env.cfg.sim.timestep).round().max(1.0) as usize;
+        {
+            let sim::Worlds { robot, worlds, .. } = &mut env.worlds;
+            worlds.iter_mut().for_each(|w| w.track_impacts(robot, window));
+        }
         let (settle, measure) = ((cfg.settle_s / dt).round() as usize, (cfg.measure_s / dt).round() as usize);
         let n = env.num_envs();
         for _ in 0..settle {
@@ -397,6 +533,9 @@ pub fn evaluate(
             env.step(&actions);
         }
         env.take_metrics();
+        env.worlds.worlds.iter_mut().for_each(|w| drop(w.take_touchdowns()));
+        let mut impacts = ImpactSums::default();
+        let (mut distance, mut mechanical) = (0.0, 0.0);
         let na = env.num_actions();
         let nf = env.world_extras(0).metrics.xi.len();
         let mut r = SpeedResult {
@@ -438,6 +577,8 @@ pub fn evaluate(
                 }
                 phases.add(&m.xi, &m.contact, last);
                 servos.add(&m.servo);
+                distance += m.speed_xy * dt;
+                mechanical += m.power.abs * dt;
                 if let Some((k, level)) = on_tile[i] {
                     tiles.add(k, level, m, fell[i]);
                 }
@@ -445,6 +586,9 @@ pub fn evaluate(
             }
             r.power_trace.push(p / n as f64);
             on_tile.iter_mut().enumerate().for_each(|(i, t)| *t = tile_of(&env, i));
+            for w in env.worlds.worlds.iter_mut() {
+                w.take_touchdowns().iter().for_each(|t| impacts.add(t));
+            }
             r.xi_trace.push(env.world_extras(0).metrics.xi.clone());
         }
         let m: MetricsAccumulator = env.take_metrics();
@@ -461,6 +605,7 @@ pub fn evaluate(
         r.speed_rmse = m.speed_rmse();
         r.electrical = Some(servos.finish(&task.sim.servo, mass, r.mean_speed));
         r.tiles = tiles.finish(mass);
+        r.impacts = Some(impacts.finish(nf, distance, mechanical));
         r.steps = m.steps as usize;
         r.joint_torque_abs.iter_mut().for_each(|v| *v /= (measure * n) as f64);
         r.mean_xi.iter_mut().zip(&xi_count).for_each(|(v, c)| *v /= (*c).max(1) as f64);

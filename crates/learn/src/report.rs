@@ -25,12 +25,14 @@ pub enum Column {
     Rmse(usize),
     /// The electrical CoT at speed `k` (`SpeedResult::electrical`; NaN where not recorded).
     ElectricalCot(usize),
+    /// The plastic impact loss per metre at speed `k` (`SpeedResult::impacts`).
+    ImpactPerMetre(usize),
 }
 
 impl Column {
     /// A Cost of Transport cell (one of a pair's Holm family).
     pub fn is_cot(&self) -> bool {
-        matches!(self, Column::Cot(_) | Column::ElectricalCot(_))
+        matches!(self, Column::Cot(_) | Column::ElectricalCot(_) | Column::ImpactPerMetre(_))
     }
 }
 
@@ -44,6 +46,9 @@ impl PolicyResults {
                 Column::ElectricalCot(k) => {
                     speeds[k].electrical.as_ref().map_or(f64::NAN, |e| e.cost_of_transport)
                 }
+                Column::ImpactPerMetre(k) => {
+                    speeds[k].impacts.as_ref().map_or(f64::NAN, |i| i.loss_per_metre)
+                }
             })
             .collect()
     }
@@ -54,7 +59,9 @@ impl PolicyResults {
         self.seeds
             .iter()
             .map(|speeds| match c {
-                Column::Cot(k) | Column::ElectricalCot(k) => speeds[k].flag().is_some(),
+                Column::Cot(k) | Column::ElectricalCot(k) | Column::ImpactPerMetre(k) => {
+                    speeds[k].flag().is_some()
+                }
                 Column::Rmse(_) => speeds.iter().any(|s| s.flag().is_some()),
             })
             .collect()
@@ -88,6 +95,15 @@ pub fn electrical_columns(speeds: &[f64]) -> Vec<(String, Column)> {
         .iter()
         .enumerate()
         .map(|(k, s)| (format!("electrical CoT {s} m/s"), Column::ElectricalCot(k)))
+        .collect()
+}
+
+/// The plastic impact loss per metre per speed, for [`change_on`].
+pub fn impact_columns(speeds: &[f64]) -> Vec<(String, Column)> {
+    speeds
+        .iter()
+        .enumerate()
+        .map(|(k, s)| (format!("impact loss per metre {s} m/s"), Column::ImpactPerMetre(k)))
         .collect()
 }
 
@@ -359,4 +375,66 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
         }
     }
     s
+}
+
+/// The touchdowns per policy and speed (`SpeedResult::impacts`), means over seeds: how fast
+/// the feet land, the kinetic energy a plastic impact removes per touchdown with the joints
+/// free and locked, per metre and as a share of Σ|τ q̇| dt, ξ at touchdown, and MuJoCo's
+/// impulse and kinetic-energy drop over the impact window. Empty unless every seed has them.
+pub fn impact_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
+    let recorded = |p: &PolicyResults| p.seeds.iter().all(|sd| sd.iter().all(|r| r.impacts.is_some()));
+    if policies.is_empty() || !policies.iter().all(recorded) {
+        return String::new();
+    }
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| policy | speed | touchdowns | touchdown speed [m/s] | loss per touchdown, joints free / locked [J] | loss per metre [J/m] | share of Σ\\|τ q̇\\| | ξ at touchdown | MuJoCo: impulse [N s] / kinetic-energy drop [J] |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    for p in policies {
+        for (k, v) in speeds.iter().enumerate() {
+            let all: Vec<&crate::eval::Impacts> =
+                p.seeds.iter().filter_map(|sd| sd[k].impacts.as_ref()).collect();
+            let m = |f: &dyn Fn(&crate::eval::Impacts) -> f64| {
+                mean(&all.iter().map(|e| f(e)).collect::<Vec<_>>())
+            };
+            let n: u64 = all.iter().map(|e| e.touchdowns.iter().sum::<u64>()).sum();
+            let _ = writeln!(
+                s,
+                "| {} | {v} | {n} | {:.2} | {} / {} | {} | {:.1} % | {} | {} / {} |",
+                p.name,
+                m(&|e| e.touchdown_speed),
+                fmt(m(&|e| e.loss_plastic)),
+                fmt(m(&|e| e.loss_locked)),
+                fmt(m(&|e| e.loss_per_metre)),
+                100.0 * m(&|e| e.share_of_mechanical),
+                fmt(m(&|e| e.xi)),
+                fmt(m(&|e| e.impulse)),
+                fmt(m(&|e| e.kinetic_drop)),
+            );
+        }
+    }
+    s
+}
+
+/// Per speed, seed by seed: does the change in impact loss per metre explain the change in
+/// CoT? Pearson's r between the two relative changes (IMF against its baseline, paired by
+/// seed), with the seeds it used.
+pub fn impact_cot_correlation(speeds: &[f64], baseline: &PolicyResults, with_imf: &PolicyResults) -> String {
+    let n = baseline.seeds.len().min(with_imf.seeds.len());
+    let cells: Vec<String> = (0..speeds.len())
+        .map(|k| {
+            let rel = |c: Column| -> Vec<f64> {
+                let (b, w) = (baseline.values(c), with_imf.values(c));
+                (0..n).map(|i| (w[i] - b[i]) / b[i]).collect()
+            };
+            let (impact, cot) = (rel(Column::ImpactPerMetre(k)), rel(Column::Cot(k)));
+            format!("{} m/s: r = {} ({n} seeds)", speeds[k], fmt(crate::stats::pearson(&impact, &cot)))
+        })
+        .collect();
+    format!(
+        "\nSeed by seed, the change in impact loss per metre against the change in CoT (Pearson r): {}.\n",
+        cells.join("; ")
+    )
 }

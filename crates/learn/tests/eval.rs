@@ -55,6 +55,13 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
         assert!(e.outside_envelope.iter().all(|s| (0.0..=1.0).contains(s)));
         assert!(e.peak_joint_speed.iter().all(|w| *w >= 0.0) && e.no_load_speed > 4.0);
         assert!(r.tiles.is_empty(), "flat ground has no tiles");
+        // Touchdowns: per foot; a plastic impact with the joints free removes at most what it
+        // would with them locked (Λ ≤ Λ_L).
+        let i = r.impacts.as_ref().expect("impact figures");
+        assert_eq!(i.touchdowns.len(), 4);
+        if i.touchdowns.iter().sum::<u64>() > 0 {
+            assert!(i.loss_plastic <= i.loss_locked + 1e-12 && i.loss_plastic >= 0.0, "{i:?}");
+        }
     }
     let other = EvalConfig { seed: 4, ..protocol };
     assert_ne!(evaluate(&mut t.ppo.policy, &task, &other).unwrap(), a, "another seed, other worlds");

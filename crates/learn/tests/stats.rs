@@ -14,6 +14,16 @@ fn normal(rng: &mut ChaCha8Rng, mu: f64, sigma: f64) -> f64 {
 }
 
 #[test]
+fn pearson_of_known_pairs() {
+    use learn::stats::pearson;
+    // y = 2x + 1 exactly: r = 1; reversed: −1; x = (1, 2, 3, 4), y = (2, 1, 4, 3): r = 0.6.
+    assert!((pearson(&[1.0, 2.0, 3.0, 4.0], &[3.0, 5.0, 7.0, 9.0]) - 1.0).abs() < 1e-12);
+    assert!((pearson(&[1.0, 2.0, 3.0, 4.0], &[9.0, 7.0, 5.0, 3.0]) + 1.0).abs() < 1e-12);
+    assert!((pearson(&[1.0, 2.0, 3.0, 4.0], &[2.0, 1.0, 4.0, 3.0]) - 0.6).abs() < 1e-12);
+    assert!(pearson(&[1.0, 2.0], &[1.0, 2.0]).is_nan() && pearson(&[1.0; 4], &[1.0, 2.0, 3.0, 4.0]).is_nan());
+}
+
+#[test]
 fn mean_and_sample_standard_deviation() {
     assert_eq!(mean(&[1.0, 2.0, 3.0, 6.0]), 3.0);
     assert!((std(&[1.0, 2.0, 3.0, 6.0]) - (14.0f64 / 3.0).sqrt()).abs() < 1e-12);

@@ -2,6 +2,7 @@
 //! foot Jacobians, and the IMF of each foot.
 
 pub mod dynamics;
+pub mod impacts;
 pub mod robot;
 pub mod scene;
 pub mod servo;

@@ -3,6 +3,7 @@
 //! control step, blow-ups detected and counted, domain randomisation by model variants.
 
 use crate::dynamics::Dynamics;
+use crate::impacts::{ImpactTracker, Touchdown};
 use crate::robot::Robot;
 use crate::servo::{Actuator, ServoConfig, ServoStep};
 use mujoco_rs::mujoco_c as ffi;
@@ -159,6 +160,8 @@ pub struct World {
     servo_joints: Arc<ServoJoints>,
     /// The servos over the last control step (`step_control`).
     pub servo: ServoStep,
+    /// Touchdowns, where measured (`track_impacts`).
+    impacts: Option<ImpactTracker>,
 }
 
 impl World {
@@ -168,11 +171,11 @@ impl World {
     /// steps. Returns `Err` at the first unstable step; the caller resets
     /// the world.
     pub fn step_control(&mut self, targets: &[f64], decimation: usize) -> Result<Power, Blowup> {
-        let data = self.dynamics.data_mut();
-        data.ctrl_mut().copy_from_slice(targets);
+        self.dynamics.data_mut().ctrl_mut().copy_from_slice(targets);
         let mut mean = Power::default();
         self.servo.clear();
         for _ in 0..decimation {
+            let data = self.dynamics.data_mut();
             if self.actuator == Actuator::DcMotor {
                 dc_motor_ctrl(data, targets, &self.servo_model, self.torque_limit, &self.servo_joints);
             }
@@ -184,16 +187,34 @@ impl World {
                 self.blowups += 1;
                 return Err(Blowup::Unstable);
             }
-            let p = Power::of(data.qfrc_actuator(), &qvel_before[..data.qvel().len()]);
+            let nv = data.qvel().len();
+            let p = Power::of(data.qfrc_actuator(), &qvel_before[..nv]);
             let speeds = self.servo_joints.dofs.iter().map(|&d| qvel_before[d]);
             self.servo.add(&self.servo_model, data.actuator_force(), speeds);
             mean.abs += p.abs;
             mean.positive += p.positive;
             mean.signed += p.signed;
+            if let Some(t) = self.impacts.as_mut() {
+                let h = self.dynamics.data().model().opt().timestep;
+                t.after_step(&mut self.dynamics, &qvel_before[..nv], h);
+            }
         }
         self.servo.finish();
         let n = decimation as f64;
         Ok(Power { abs: mean.abs / n, positive: mean.positive / n, signed: mean.signed / n })
+    }
+
+    /// Measures every touchdown from now on (`crate::impacts`; the evaluation's), over impact
+    /// windows of `window` physics steps; `take_touchdowns` returns them.
+    pub fn track_impacts(&mut self, robot: &Robot, window: usize) {
+        let mut t = ImpactTracker::new(robot, window);
+        t.reset(&self.dynamics);
+        self.impacts = Some(t);
+    }
+
+    /// The touchdowns whose impact window closed since the last call (none unless tracked).
+    pub fn take_touchdowns(&mut self) -> Vec<Touchdown> {
+        self.impacts.as_mut().map_or_else(Vec::new, ImpactTracker::take)
     }
 
     /// Puts the world in state (`qpos`, `qvel`), forgetting everything else (warnings too).
@@ -204,6 +225,9 @@ impl World {
         data.qvel_mut().copy_from_slice(qvel);
         data.forward();
         self.push_clock = 0.0;
+        if let Some(t) = self.impacts.as_mut() {
+            t.reset(&self.dynamics);
+        }
     }
 
     /// Applies a random base velocity kick when the push interval has passed.
@@ -367,6 +391,7 @@ impl Worlds {
                     torque_limit: sim.torque_limit,
                     servo_joints: servo_joints.clone(),
                     servo: ServoStep::new(servo_joints.dofs.len()),
+                    impacts: None,
                     dynamics: Dynamics::with_data(data, &robot),
                     rng,
                     variant,
