@@ -25,6 +25,9 @@ pub struct EvalConfig {
     /// The impact window after each touchdown over which MuJoCo's impulse and kinetic-energy
     /// drop are measured, s (`sim::impacts`; MuJoCo's default contact time constant).
     pub impact_window_s: f64,
+    /// The time a foot must have been out of contact for its next contact to count as a
+    /// touchdown, s: a swing, not a contact flickering while the foot slides or settles.
+    pub impact_min_air_s: f64,
     /// Rough ground only: the seed of the evaluation terrain (training's default is 1), so
     /// no policy is measured on the tiles it trained on (`TaskConfig::rough_evaluation_terrain`).
     pub rough_terrain_seed: u64,
@@ -40,6 +43,7 @@ impl Default for EvalConfig {
             seed: 1,
             last_checkpoints: 3,
             impact_window_s: 0.02,
+            impact_min_air_s: 0.05,
             rough_terrain_seed: 2,
         }
     }
@@ -102,8 +106,10 @@ pub struct SpeedResult {
 /// Σ|τ q̇| dt; what MuJoCo's contact did over the impact window; the same per foot.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct Impacts {
-    /// Touchdowns measured (all worlds), per foot.
+    /// Touchdowns measured (all worlds), per foot, and their rate per foot and world-second.
     pub touchdowns: Vec<u64>,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub rate_per_foot: f64,
     /// Means per touchdown over all feet, J (losses), m/s (speed), N·s (impulse).
     #[serde(deserialize_with = "f64_or_nan")]
     pub loss_plastic: f64,
@@ -144,6 +150,7 @@ impl Impacts {
         let feet = all.iter().map(|e| e.touchdowns.len()).min().unwrap_or(0);
         Some(Self {
             touchdowns: (0..feet).map(|k| all.iter().map(|e| e.touchdowns[k]).sum()).collect(),
+            rate_per_foot: mean(&|e| e.rate_per_foot),
             loss_plastic: mean(&|e| e.loss_plastic),
             loss_locked: mean(&|e| e.loss_locked),
             touchdown_speed: mean(&|e| e.touchdown_speed),
@@ -187,8 +194,9 @@ impl ImpactSums {
         self.xi += t.xi;
     }
 
-    /// With the distance walked (m) and the mechanical energy (J) of the same world-steps.
-    fn finish(&self, feet: usize, distance: f64, mechanical: f64) -> Impacts {
+    /// With the world-seconds, the distance walked (m) and the mechanical energy (J) of the
+    /// same world-steps.
+    fn finish(&self, feet: usize, world_seconds: f64, distance: f64, mechanical: f64) -> Impacts {
         let mut s = self.clone();
         s.n.resize(feet, 0);
         s.plastic.resize(feet, 0.0);
@@ -199,6 +207,7 @@ impl ImpactSums {
         let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
         Impacts {
             touchdowns: s.n.clone(),
+            rate_per_foot: ratio(total as f64, world_seconds * feet as f64),
             loss_plastic: per(plastic),
             loss_locked: per(s.locked),
             touchdown_speed: per(s.speed.iter().sum()),
@@ -521,10 +530,11 @@ pub fn evaluate(
         let dt = t.sim.control_dt();
         let mut env = LocomotionEnv::new(t)?;
         env.set_commands([speed, 0.0, 0.0]);
-        let window = (cfg.impact_window_s / env.cfg.sim.timestep).round().max(1.0) as usize;
+        let steps = |s: f64| (s / env.cfg.sim.timestep).round().max(0.0) as usize;
+        let (window, min_air) = (steps(cfg.impact_window_s).max(1), steps(cfg.impact_min_air_s));
         {
             let sim::Worlds { robot, worlds, .. } = &mut env.worlds;
-            worlds.iter_mut().for_each(|w| w.track_impacts(robot, window));
+            worlds.iter_mut().for_each(|w| w.track_impacts(robot, window, min_air));
         }
         let (settle, measure) = ((cfg.settle_s / dt).round() as usize, (cfg.measure_s / dt).round() as usize);
         let n = env.num_envs();
@@ -535,7 +545,7 @@ pub fn evaluate(
         env.take_metrics();
         env.worlds.worlds.iter_mut().for_each(|w| drop(w.take_touchdowns()));
         let mut impacts = ImpactSums::default();
-        let (mut distance, mut mechanical) = (0.0, 0.0);
+        let (mut distance, mut mechanical, mut world_seconds) = (0.0, 0.0, 0.0);
         let na = env.num_actions();
         let nf = env.world_extras(0).metrics.xi.len();
         let mut r = SpeedResult {
@@ -578,6 +588,7 @@ pub fn evaluate(
                 phases.add(&m.xi, &m.contact, last);
                 servos.add(&m.servo);
                 distance += m.speed_xy * dt;
+                world_seconds += dt;
                 mechanical += m.power.abs * dt;
                 if let Some((k, level)) = on_tile[i] {
                     tiles.add(k, level, m, fell[i]);
@@ -605,7 +616,7 @@ pub fn evaluate(
         r.speed_rmse = m.speed_rmse();
         r.electrical = Some(servos.finish(&task.sim.servo, mass, r.mean_speed));
         r.tiles = tiles.finish(mass);
-        r.impacts = Some(impacts.finish(nf, distance, mechanical));
+        r.impacts = Some(impacts.finish(nf, world_seconds, distance, mechanical));
         r.steps = m.steps as usize;
         r.joint_torque_abs.iter_mut().for_each(|v| *v /= (measure * n) as f64);
         r.mean_xi.iter_mut().zip(&xi_count).for_each(|(v, c)| *v /= (*c).max(1) as f64);

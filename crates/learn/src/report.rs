@@ -389,7 +389,7 @@ pub fn impact_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| policy | speed | touchdowns | touchdown speed [m/s] | loss per touchdown, joints free / locked [J] | loss per metre [J/m] | share of Σ\\|τ q̇\\| | ξ at touchdown | MuJoCo: impulse [N s] / kinetic-energy drop [J] |"
+        "| policy | speed | touchdowns per foot and second | touchdown speed [m/s] | loss per touchdown, joints free / locked [J] | loss per metre [J/m] | share of Σ\\|τ q̇\\| | ξ at touchdown | MuJoCo: impulse [N s] / kinetic-energy drop [J] |"
     );
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
     for p in policies {
@@ -399,11 +399,11 @@ pub fn impact_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
             let m = |f: &dyn Fn(&crate::eval::Impacts) -> f64| {
                 mean(&all.iter().map(|e| f(e)).collect::<Vec<_>>())
             };
-            let n: u64 = all.iter().map(|e| e.touchdowns.iter().sum::<u64>()).sum();
             let _ = writeln!(
                 s,
-                "| {} | {v} | {n} | {:.2} | {} / {} | {} | {:.1} % | {} | {} / {} |",
+                "| {} | {v} | {:.2} | {:.2} | {} / {} | {} | {:.1} % | {} | {} / {} |",
                 p.name,
+                m(&|e| e.rate_per_foot),
                 m(&|e| e.touchdown_speed),
                 fmt(m(&|e| e.loss_plastic)),
                 fmt(m(&|e| e.loss_locked)),

@@ -48,8 +48,12 @@ struct Open {
 /// Finds touchdowns physics step by physics step and measures them (`World::track_impacts`).
 #[derive(Debug, Clone)]
 pub struct ImpactTracker {
-    /// Physics steps of the impact window (≥ 1).
+    /// Physics steps of the impact window (≥ 1), and the physics steps a foot must have been
+    /// out of contact for its next contact to be a touchdown (contacts that flicker for a step
+    /// or two while a foot slides or settles are not impacts).
     window: usize,
+    min_air: usize,
+    air: Vec<usize>,
     /// Each foot's body and frame point.
     feet: Vec<(usize, crate::robot::FramePoint)>,
     in_contact: Vec<bool>,
@@ -60,10 +64,12 @@ pub struct ImpactTracker {
 }
 
 impl ImpactTracker {
-    pub fn new(robot: &Robot, window: usize) -> Self {
+    pub fn new(robot: &Robot, window: usize, min_air: usize) -> Self {
         let nf = robot.feet.len();
         Self {
             window: window.max(1),
+            min_air,
+            air: vec![0; nf],
             feet: robot.feet.iter().map(|f| (f.body, f.point)).collect(),
             in_contact: vec![false; nf],
             normal_force: vec![0.0; nf],
@@ -77,6 +83,7 @@ impl ImpactTracker {
         self.open.clear();
         self.contacts(dynamics.data());
         self.in_contact.iter_mut().zip(&self.normal_force).for_each(|(c, f)| *c = *f > 0.0);
+        self.air.fill(0);
     }
 
     /// The touchdowns measured since the last call.
@@ -112,7 +119,12 @@ impl ImpactTracker {
     pub fn after_step<M: ModelType>(&mut self, dynamics: &mut Dynamics<M>, qvel: &[f64], h: f64) {
         self.contacts(dynamics.data());
         let touching: Vec<bool> = self.normal_force.iter().map(|f| *f > 0.0).collect();
-        let new: Vec<usize> = (0..touching.len()).filter(|&k| touching[k] && !self.in_contact[k]).collect();
+        let new: Vec<usize> = (0..touching.len())
+            .filter(|&k| touching[k] && !self.in_contact[k] && self.air[k] >= self.min_air)
+            .collect();
+        for (a, t) in self.air.iter_mut().zip(&touching) {
+            *a = if *t { 0 } else { *a + 1 };
+        }
         self.in_contact.copy_from_slice(&touching);
         if new.is_empty() && self.open.is_empty() {
             return;

@@ -205,9 +205,10 @@ impl World {
     }
 
     /// Measures every touchdown from now on (`crate::impacts`; the evaluation's), over impact
-    /// windows of `window` physics steps; `take_touchdowns` returns them.
-    pub fn track_impacts(&mut self, robot: &Robot, window: usize) {
-        let mut t = ImpactTracker::new(robot, window);
+    /// windows of `window` physics steps, of feet that were in the air for at least `min_air`
+    /// physics steps; `take_touchdowns` returns them.
+    pub fn track_impacts(&mut self, robot: &Robot, window: usize, min_air: usize) {
+        let mut t = ImpactTracker::new(robot, window, min_air);
         t.reset(&self.dynamics);
         self.impacts = Some(t);
     }

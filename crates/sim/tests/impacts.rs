@@ -16,7 +16,7 @@ fn first_touchdown(model: &str) -> sim::impacts::Touchdown {
     let w = &mut worlds[0];
     let (qpos, qvel) = (w.dynamics.data().qpos().to_vec(), vec![0.0; robot.nv()]);
     w.reset(&qpos, &qvel);
-    w.track_impacts(robot, 20);
+    w.track_impacts(robot, 20, 10);
     for _ in 0..100 {
         w.step_control(&[], 10).unwrap();
         if let Some(t) = w.take_touchdowns().first() {
@@ -69,7 +69,7 @@ fn measuring_impacts_leaves_the_trajectory_as_it_was() {
         let Worlds { robot, worlds, .. } = &mut worlds;
         let w = &mut worlds[0];
         if track {
-            w.track_impacts(robot, 5);
+            w.track_impacts(robot, 5, 10);
         }
         let mut touchdowns = 0;
         for _ in 0..60 {
@@ -81,4 +81,28 @@ fn measuring_impacts_leaves_the_trajectory_as_it_was() {
     let (a, b) = (run(false), run(true));
     assert_eq!((&a.0, &a.1), (&b.0, &b.1), "bit for bit");
     assert!(a.2 == 0 && b.2 >= 1, "touchdowns: {} untracked, {} tracked", a.2, b.2);
+}
+
+#[test]
+fn a_short_hop_is_a_touchdown_only_after_the_minimum_air_time() {
+    // Resting on the ground, kicked up at 0.3 m/s: 2 v / g = 61 ms in the air.
+    let hop = |min_air: usize| {
+        let robot = Robot::load(data("ball.xml"), &RobotOptions::default()).unwrap();
+        let sim = SimConfig { timestep: 0.001, decimation: 10, threads: 1, ..Default::default() };
+        let mut worlds = Worlds::new(robot, 1, sim, DomainRandConfig::default(), 0).unwrap();
+        let Worlds { robot, worlds, .. } = &mut worlds;
+        let w = &mut worlds[0];
+        let mut qpos = w.dynamics.data().qpos().to_vec();
+        qpos[2] = 0.0499;
+        w.reset(&qpos, &[0.0, 0.0, 0.3, 0.0, 0.0, 0.0]);
+        w.track_impacts(robot, 5, min_air);
+        (0..30)
+            .map(|_| {
+                w.step_control(&[], 10).unwrap();
+                w.take_touchdowns().len()
+            })
+            .sum::<usize>()
+    };
+    assert_eq!(hop(10), 1, "a 61 ms hop is a touchdown at a 10 ms minimum");
+    assert_eq!(hop(100), 0, "and not at 100 ms");
 }
