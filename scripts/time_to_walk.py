@@ -5,7 +5,7 @@ speed, v_x RMSE and falls per speed, the discriminator's mean D on expert and po
 the style reward per step from the run's log, and whether the checkpoint walks: measured speed
 within 10 % of every command, v_x RMSE ≤ 0.15 m/s, no falls (the AMP issue's criterion).
 
-    python3 scripts/time_to_walk.py RUN_DIR [--speeds 1 1.5 2] [--worlds 100] [--every 1]
+    python3 scripts/time_to_walk.py RUN_DIR [--speeds 1 1.5 2] [--worlds 100] [--every 1] [--rough]
 
 RUN_DIR is an `imfloco train --out` folder (its `checkpoints/` and `log.jsonl`). The
 evaluations are written to RUN_DIR/walk/iter_<k>/ (kept: the script does not evaluate a
@@ -21,7 +21,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def walks(results, tol=0.10, rmse_max=0.15):
+def walks(results, worlds, rough, tol=0.10, rmse_max=0.15):
+    """Flat (the AMP issue's): speed within 10 %, v_x RMSE <= 0.15 m/s, no falls. Rough (the rough
+    issue's, on the evaluation terrain of docs/rough.md): speed within 10 %, falls <= 5 % of worlds."""
+    if rough:
+        return all(abs(r["mean_speed"] - r["speed"]) <= tol * r["speed"] and r["falls"] <= 0.05 * worlds
+                   for r in results)
     return all(abs(r["mean_speed"] - r["speed"]) <= tol * r["speed"] and r["rmse"][0] <= rmse_max
                and r["falls"] == 0 for r in results)
 
@@ -32,6 +37,8 @@ def main():
     ap.add_argument("--speeds", type=float, nargs="+", default=[1.0, 1.5, 2.0])
     ap.add_argument("--worlds", type=int, default=100)
     ap.add_argument("--every", type=int, default=1, help="evaluate every k-th checkpoint")
+    ap.add_argument("--rough", action="store_true",
+                    help="the rough criterion (falls <= 5 %% of worlds, no RMSE bound) and the curriculum level")
     args = ap.parse_args()
     log = {}
     for line in (args.run / "log.jsonl").read_text().splitlines():
@@ -39,11 +46,13 @@ def main():
         if "iteration" in row and "mean_speed" in row:
             log[row["iteration"]] = row
     ckpts = sorted(args.run.glob("checkpoints/iter_*.safetensors"))[:: args.every]
-    print(f"{args.run}: {len(ckpts)} checkpoints; criterion: speed within 10 %, v_x RMSE ≤ 0.15 m/s, "
-          f"no falls, at {' / '.join(f'{s:g}' for s in args.speeds)} m/s")
+    rule = "falls ≤ 5 % of worlds" if args.rough else "v_x RMSE ≤ 0.15 m/s, no falls"
+    print(f"{args.run}: {len(ckpts)} checkpoints; criterion: speed within 10 %, {rule}, "
+          f"at {' / '.join(f'{s:g}' for s in args.speeds)} m/s")
+    extra = "curriculum level (mean) / top-level share" if args.rough else "D expert / policy | style / step"
     print("| iteration | env steps | train wall [s] | " + " | ".join(
-        f"{s:g} m/s: speed, RMSE v_x, falls" for s in args.speeds) + " | D expert / policy | style / step | walks |")
-    print("|---" * (5 + len(args.speeds)) + "|")
+        f"{s:g} m/s: speed, RMSE v_x, falls" for s in args.speeds) + f" | {extra} | walks |")
+    print("|---" * (4 + len(args.speeds) + (1 if args.rough else 2)) + "|")
     first = None
     for c in ckpts:
         it = int(re.search(r"iter_(\d+)", c.name).group(1))
@@ -55,12 +64,16 @@ def main():
         res = json.loads((out / "eval.json").read_text())["results"]
         row = log.get(it, {})
         disc = row.get("disc") or {}
-        ok = walks(res)
+        ok = walks(res, args.worlds, args.rough)
         first = first or (ok and it)
         cells = " | ".join(f"{r['mean_speed']:.2f}, {r['rmse'][0]:.3f}, {r['falls']}" for r in res)
-        d = f"{disc['d_expert']:.2f} / {disc['d_policy']:.2f}" if disc else "–"
-        print(f"| {it} | {row.get('env_steps', 0):,} | {row.get('wall_s', float('nan')):.0f} | {cells} | {d} | "
-              f"{row.get('mean_style_reward', float('nan')):.3f} | {'yes' if ok else 'no'} |")
+        if args.rough:
+            extra = f"{row.get('terrain_level', float('nan')):.2f} / {row.get('top_level_share', float('nan')):.2f}"
+        else:
+            d = f"{disc['d_expert']:.2f} / {disc['d_policy']:.2f}" if disc else "–"
+            extra = f"{d} | {row.get('mean_style_reward', float('nan')):.3f}"
+        print(f"| {it} | {row.get('env_steps', 0):,} | {row.get('wall_s', float('nan')):.0f} | {cells} | {extra} | "
+              f"{'yes' if ok else 'no'} |")
     print(f"\nfirst walking checkpoint: {('iteration ' + str(first)) if first else 'none'}")
 
 

@@ -44,6 +44,11 @@ pub trait TrainEnv: VecEnv {
     fn foot_names(&self) -> Vec<String>;
     /// Indices (into `joint_names`) of the joints no actuator drives.
     fn passive_joints(&self) -> Vec<usize>;
+    /// On rough ground: the worlds' mean curriculum level and the share of worlds on the top
+    /// level (legged_gym's `terrain_levels`); `None` on flat ground.
+    fn terrain_levels(&self) -> Option<(f64, f64)> {
+        None
+    }
 }
 
 impl TrainEnv for LocomotionEnv {
@@ -98,5 +103,12 @@ impl TrainEnv for LocomotionEnv {
 
     fn passive_joints(&self) -> Vec<usize> {
         self.worlds.robot.joints.iter().enumerate().filter(|(_, j)| !j.actuated).map(|(i, _)| i).collect()
+    }
+
+    fn terrain_levels(&self) -> Option<(f64, f64)> {
+        let top = self.terrain.as_ref()?.config.levels - 1;
+        let n = self.tasks.len().max(1) as f64;
+        let mean = self.tasks.iter().map(|t| t.level as f64).sum::<f64>() / n;
+        Some((mean, self.tasks.iter().filter(|t| t.level == top).count() as f64 / n))
     }
 }

@@ -133,6 +133,11 @@ pub struct IterationLog {
     pub cost_of_transport: f64,
     pub mean_speed: f64,
     pub blowups: u64,
+    /// Rough ground: the worlds' mean curriculum level and the share on the top level.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub terrain_level: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub top_level_share: Option<f64>,
 }
 
 /// Policy, optimiser, discriminator and environment. The environment is read only through
@@ -336,6 +341,8 @@ impl<E: TrainEnv> Trainer<E> {
             cost_of_transport: metrics.cost_of_transport(self.env.mass()),
             mean_speed: metrics.mean_speed(),
             blowups: self.env.blowups(),
+            terrain_level: self.env.terrain_levels().map(|l| l.0),
+            top_level_share: self.env.terrain_levels().map(|l| l.1),
         }
     }
 

@@ -215,3 +215,17 @@ fn the_discriminator_can_leave_the_passive_joints_out() {
     assert_ne!(moved(&[2], d), base);
     t.iteration();
 }
+
+#[test]
+fn the_log_gives_the_curriculum_level_on_rough_ground_only() {
+    let mut cfg = tiny("hand_crafted_rough");
+    cfg.task.terrain.columns = 2;
+    cfg.task.env.max_initial_level = 1;
+    let mut t = Trainer::new(cfg).unwrap();
+    let log = t.iteration();
+    // 8 worlds spread over levels 0 and 1 at the start (level = ⌊i / columns⌋ mod 2): mean 0.5.
+    assert_eq!(log.terrain_level, Some(0.5));
+    assert_eq!(log.top_level_share, Some(0.0));
+    let flat = Trainer::new(tiny("hand_crafted_flat")).unwrap().iteration();
+    assert_eq!((flat.terrain_level, flat.top_level_share), (None, None));
+}
