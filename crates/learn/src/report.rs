@@ -176,6 +176,9 @@ pub fn change_on(
     with_imf: &PolicyResults,
     include_flagged: bool,
 ) -> String {
+    // The Table II columns: Holm over their CoT cells; a table of one kind: over all of them.
+    let one_kind = cols.iter().all(|(_, c)| c.is_cot());
+    let (family, what) = if one_kind { ("row's cells", "change") } else { ("CoT cells", "CoT change") };
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -221,7 +224,7 @@ pub fn change_on(
         .collect();
     let _ = writeln!(
         s,
-        "| change, {n} seed(s) [95 % bootstrap CI] t [95 % Student-t CI], P(improvement), paired t-test p (Holm over the CoT cells) | {} |",
+        "| change, {n} seed(s) [95 % bootstrap CI] t [95 % Student-t CI], P(improvement), paired t-test p (Holm over the {family}) | {} |",
         cells.join(" | ")
     );
     let power: Vec<String> = cols
@@ -241,7 +244,7 @@ pub fn change_on(
     if !power.is_empty() {
         let _ = writeln!(
             s,
-            "\nSmallest CoT change these seeds detect with 80 % power (two-sided paired t-test, α = 0.05, at the seeds' spread): {}.",
+            "\nSmallest {what} these seeds detect with 80 % power (two-sided paired t-test, α = 0.05, at the seeds' spread): {}.",
             power.join("; ")
         );
     }
