@@ -583,13 +583,65 @@ fn content_checksum<'a>(named: impl Iterator<Item = (&'a str, &'a [u8])>) -> Str
     h.hex()
 }
 
-/// Checks a loaded file's content against the checksum it was written with (files written
-/// before checksums existed have none and pass).
+/// The metadata key of the whole file's checksum: every other metadata entry (the config, the
+/// counters, the content checksum, which covers every tensor) in key order.
+pub const FILE_CHECKSUM_KEY: &str = "file_fnv1a64";
+
+fn file_checksum(metadata: &std::collections::HashMap<String, String>) -> String {
+    let mut entries: Vec<(&String, &String)> =
+        metadata.iter().filter(|(k, _)| *k != FILE_CHECKSUM_KEY).collect();
+    entries.sort();
+    let mut h = task::deployment::Fnv1a64::default();
+    for (k, v) in entries {
+        h.update(k.as_bytes());
+        h.update(&[0]);
+        h.update(v.as_bytes());
+        h.update(&[0]);
+    }
+    h.hex()
+}
+
+/// How much of a file its checksums cover.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Integrity {
+    /// Header and tensors (files written from the header checksum on).
+    Whole,
+    /// The tensors only: the header (config, normaliser sizes, counters) is not checked.
+    TensorsOnly,
+    /// Nothing (files written before checksums existed).
+    Unchecked,
+}
+
+impl Integrity {
+    /// A warning for a file whose header is not covered, naming it; `None` for a whole one.
+    pub fn warning(&self, path: &std::path::Path) -> Option<String> {
+        let what = match self {
+            Integrity::Whole => return None,
+            Integrity::TensorsOnly => "its checksum covers the tensors, not the header",
+            Integrity::Unchecked => "it has no checksum",
+        };
+        Some(format!(
+            "warning: {}: written by an older imfloco, {what}: its config and counters are used unchecked",
+            path.display()
+        ))
+    }
+}
+
+/// Checks a loaded file against the checksums it was written with: the whole file's (header
+/// included) where it has one, the tensors' in any case where present.
 pub fn verify_checksum(
     st: &safetensors::SafeTensors,
     metadata: &std::collections::HashMap<String, String>,
-) -> Result<(), String> {
-    let Some(want) = metadata.get(CHECKSUM_KEY) else { return Ok(()) };
+) -> Result<Integrity, String> {
+    if let Some(want) = metadata.get(FILE_CHECKSUM_KEY) {
+        let got = file_checksum(metadata);
+        if &got != want {
+            return Err(format!(
+                "header checksum {got} does not match the {want} it was written with: its config or counters were changed"
+            ));
+        }
+    }
+    let Some(want) = metadata.get(CHECKSUM_KEY) else { return Ok(Integrity::Unchecked) };
     let mut names: Vec<String> = st.names().into_iter().map(str::to_string).collect();
     names.sort();
     let views: Vec<(String, safetensors::tensor::TensorView)> =
@@ -600,7 +652,7 @@ pub fn verify_checksum(
             "content checksum {got} does not match the {want} it was written with: the file is damaged"
         ));
     }
-    Ok(())
+    Ok(if metadata.contains_key(FILE_CHECKSUM_KEY) { Integrity::Whole } else { Integrity::TensorsOnly })
 }
 
 /// Writes tensors (and string metadata) to a safetensors buffer; with metadata, a content
@@ -643,6 +695,8 @@ pub fn write_tensors(
             tensors.iter().zip(&encoded).map(|(t, (_, b))| (t.name.as_str(), b.as_slice())).collect();
         named.sort_by(|a, b| a.0.cmp(b.0));
         m.insert(CHECKSUM_KEY.into(), content_checksum(named.into_iter()));
+        let whole = file_checksum(m);
+        m.insert(FILE_CHECKSUM_KEY.into(), whole);
     }
     let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
         .iter()

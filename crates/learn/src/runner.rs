@@ -379,7 +379,7 @@ impl<E: TrainEnv> Trainer<E> {
         let meta = header.metadata().clone().unwrap_or_default();
         let get = |k: &str| meta.get(k).cloned().ok_or_else(|| err(format!("metadata '{k}' is missing")));
         let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
-        crate::nn::verify_checksum(&st, &meta).map_err(err)?;
+        warn_partial(crate::nn::verify_checksum(&st, &meta).map_err(err)?, path);
         t.ppo.policy.load_tensors("policy.", &st).map_err(err)?;
         let adam_t = get("adam_t")?.parse().map_err(|_| err("bad adam_t".into()))?;
         let sizes = t.ppo.policy.param_sizes();
@@ -427,6 +427,13 @@ fn rng_from_state(s: &str) -> Result<ChaCha8Rng, String> {
     Ok(rng)
 }
 
+/// Says so on stderr when a file's checksums do not cover its header.
+fn warn_partial(integrity: crate::nn::Integrity, path: &Path) {
+    if let Some(w) = integrity.warning(path) {
+        eprintln!("{w}");
+    }
+}
+
 /// Whether a checkpoint file is sound: it parses, its content matches its checksum, and every
 /// tensor is finite. The error names the path and what is wrong.
 pub fn check_checkpoint(path: &Path) -> Result<(), String> {
@@ -435,7 +442,7 @@ pub fn check_checkpoint(path: &Path) -> Result<(), String> {
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
     let meta = header.metadata().clone().unwrap_or_default();
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
-    crate::nn::verify_checksum(&st, &meta).map_err(err)?;
+    warn_partial(crate::nn::verify_checksum(&st, &meta).map_err(err)?, path);
     for name in st.names() {
         let t = st.tensor(name).map_err(|e| err(e.to_string()))?;
         let n: usize = t.shape().iter().product();
@@ -461,7 +468,7 @@ pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, ExperimentCo
     let config = meta.get("config").ok_or_else(|| err("not an imfloco checkpoint (no config)".into()))?;
     let cfg = ExperimentConfig::from_toml(config).map_err(|e| err(format!("its config: {e}")))?;
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
-    crate::nn::verify_checksum(&st, &meta).map_err(err)?;
+    warn_partial(crate::nn::verify_checksum(&st, &meta).map_err(err)?, path);
     let dim = |name: &str| {
         st.tensor(name).map(|t| t.shape()[0]).map_err(|_| err(format!("tensor '{name}' is missing")))
     };

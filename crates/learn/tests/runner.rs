@@ -229,3 +229,40 @@ fn the_log_gives_the_curriculum_level_on_rough_ground_only() {
     let flat = Trainer::new(tiny("hand_crafted_flat")).unwrap().iteration();
     assert_eq!((flat.terrain_level, flat.top_level_share), (None, None));
 }
+
+#[test]
+fn an_edited_header_is_refused_and_an_old_file_loads_with_a_warning() {
+    let mut t = Trainer::new(tiny("hand_crafted_flat")).unwrap();
+    t.iteration();
+    let (ckpt, policy) = (temp("header"), temp("header-policy"));
+    t.save_checkpoint(&ckpt).unwrap();
+    learn::runner::save_policy(&ckpt, &policy).unwrap();
+    for path in [&ckpt, &policy] {
+        let bytes = std::fs::read(path).unwrap();
+        let integrity = {
+            let (_, h) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+            let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+            learn::nn::verify_checksum(&st, &h.metadata().clone().unwrap()).unwrap()
+        };
+        assert_eq!(integrity, learn::nn::Integrity::Whole);
+        // The servo gain in the header's config, edited in place (same length): the tensors'
+        // checksum still matches, the file's does not.
+        let text = String::from_utf8_lossy(&bytes).into_owned();
+        let at = text.find("kp = 20.0").expect("the config in the header");
+        let mut edited = bytes.clone();
+        edited[at..at + 9].copy_from_slice(b"kp = 90.0");
+        std::fs::write(path, &edited).unwrap();
+        let err = load_policy(path).err().expect("an edited header is refused");
+        assert!(err.contains("header checksum") && err.contains(&path.display().to_string()), "{err}");
+    }
+    let _ = (std::fs::remove_file(ckpt), std::fs::remove_file(policy));
+    // A committed policy from before the header checksum loads, with a warning (stderr).
+    let old = PathBuf::from(ROOT).join("results/flat/hand_crafted/seed_1/policy.safetensors");
+    let bytes = std::fs::read(&old).unwrap();
+    let (_, h) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let integrity = learn::nn::verify_checksum(&st, &h.metadata().clone().unwrap()).unwrap();
+    assert_eq!(integrity, learn::nn::Integrity::TensorsOnly);
+    assert!(integrity.warning(&old).unwrap().contains("not the header"));
+    assert!(load_policy(&old).is_ok());
+}
