@@ -252,7 +252,7 @@ fn an_edited_header_is_refused_and_an_old_file_loads_with_a_warning() {
         let mut edited = bytes.clone();
         edited[at..at + 9].copy_from_slice(b"kp = 90.0");
         std::fs::write(path, &edited).unwrap();
-        let err = load_policy(path).err().expect("an edited header is refused");
+        let err = load_policy(path).expect_err("an edited header is refused");
         assert!(err.contains("header checksum") && err.contains(&path.display().to_string()), "{err}");
     }
     let _ = (std::fs::remove_file(ckpt), std::fs::remove_file(policy));
