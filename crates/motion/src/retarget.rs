@@ -66,8 +66,11 @@ pub struct RetargetConfig {
     /// Gain of that pull, per IK iteration.
     pub rest_weight: f64,
     /// A frame whose worst foot ends farther than this from its target is counted in the
-    /// report (never an error: the clip keeps the closest reachable pose), m.
+    /// report (the clip keeps the closest reachable pose), m.
     pub report_error: f64,
+    /// More than this share of frames over `report_error` makes the clip an error (keypoints
+    /// the robot cannot follow: another skeleton, another scale, noise); 1 keeps any clip.
+    pub max_share_over: f64,
     /// Shift the clip so that its first frame's base is at x = y = 0 (`retarget_motion`:
     /// `new_frames[:, 0:2] -= new_frames[0, 0:2]`).
     pub start_at_origin: bool,
@@ -97,6 +100,7 @@ impl Default for RetargetConfig {
             rest_pose: Vec::new(),
             rest_weight: 0.0,
             report_error: 0.02,
+            max_share_over: 0.25,
             start_at_origin: false,
             loop_mode: LoopMode::Wrap,
             motion_weight: 1.0,
@@ -369,6 +373,24 @@ pub fn retarget(
     if !(cfg.scale.is_finite() && cfg.scale > 0.0 && cfg.fps.is_finite() && cfg.fps > 0.0) {
         return Err(format!("retarget.scale {} and retarget.fps {} must be > 0", cfg.scale, cfg.fps));
     }
+    for (name, v, least) in [
+        ("ik_damping", cfg.ik_damping, 0.0),
+        ("rest_weight", cfg.rest_weight, 0.0),
+        ("motion_weight", cfg.motion_weight, 0.0),
+        ("max_share_over", cfg.max_share_over, 0.0),
+    ] {
+        if !(v.is_finite() && v >= least) {
+            return Err(format!("retarget.{name} = {v} must be a finite number >= {least}"));
+        }
+    }
+    for (name, v) in [("ik_tolerance", cfg.ik_tolerance), ("report_error", cfg.report_error)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(format!("retarget.{name} = {v} must be a finite number > 0"));
+        }
+    }
+    if cfg.ik_iterations == 0 {
+        return Err("retarget.ik_iterations must be >= 1".into());
+    }
     if !cfg.robot_hips.is_empty() && cfg.robot_hips.len() != 4 {
         return Err(format!(
             "retarget.robot_hips: {} names, expected 4 (FL, FR, RL, RR)",
@@ -425,6 +447,17 @@ pub fn retarget(
         report.frames_over += usize::from(err > cfg.report_error);
         report.frames_at_limit += usize::from(act.at_limit(&qpos));
         poses.push(qpos.clone());
+    }
+    let share = report.frames_over as f64 / report.foot_error.len().max(1) as f64;
+    if share > cfg.max_share_over {
+        return Err(format!(
+            "{:.0} % of the frames end a foot more than {:.0} mm from its target (retarget.max_share_over = {}): \
+             these keypoints do not fit the robot ({}); set max_share_over = 1 to keep the clip anyway",
+            100.0 * share,
+            1e3 * cfg.report_error,
+            cfg.max_share_over,
+            report.summary()
+        ));
     }
     if cfg.start_at_origin {
         let (x0, y0) = (poses[0][0], poses[0][1]);

@@ -275,3 +275,27 @@ fn a_preset_is_overridden_field_by_field_and_frames_are_cut() {
         assert!(motion::retarget::frame_range(bad, 593).is_err(), "{bad}");
     }
 }
+
+#[test]
+fn keypoints_no_dog_made_fail_unless_asked_to_keep_the_clip() {
+    // 40 frames of 27 keypoints drawn uniformly in a 2 m cube: no skeleton the robot can follow.
+    let mut r = rng();
+    let frames: Vec<Vec<[f64; 3]>> =
+        (0..40).map(|_| (0..27).map(|_| [0; 3].map(|_| r.gen_range(-1.0..1.0))).collect()).collect();
+    let robot = husky();
+    let cfg = RetargetConfig::preset("dog").unwrap();
+    let err = retarget(&robot, &frames, &cfg, "noise").unwrap_err();
+    assert!(err.contains("% of the frames") && err.contains("max_share_over"), "{err}");
+    let keep = RetargetConfig { max_share_over: 1.0, ..cfg.clone() };
+    let (_, report) = retarget(&robot, &frames, &keep, "noise").unwrap();
+    assert!(report.frames_over > 30, "{}", report.summary());
+    // Settings the IK cannot run with are refused, the field named.
+    for (bad, field) in [
+        (RetargetConfig { ik_iterations: 0, ..cfg.clone() }, "ik_iterations"),
+        (RetargetConfig { motion_weight: -1.0, ..cfg.clone() }, "motion_weight"),
+        (RetargetConfig { ik_tolerance: f64::NAN, ..cfg.clone() }, "ik_tolerance"),
+    ] {
+        let err = retarget(&robot, &frames, &bad, "noise").unwrap_err();
+        assert!(err.contains(field), "{field}: {err}");
+    }
+}

@@ -51,6 +51,7 @@ impl TaskConfig {
         self.terrain.validate()?;
         self.commands.validate()?;
         self.rewards.validate()?;
+        self.observations.validate()?;
         if self.env.num_worlds == 0 {
             return Err("env.num_worlds must be >= 1".into());
         }
@@ -275,6 +276,36 @@ impl Default for ObservationConfig {
             noise_dof_pos: 0.01,
             noise_dof_vel: 1.5,
         }
+    }
+}
+
+impl ObservationConfig {
+    /// Scales and the action clip are finite and > 0, noise amplitudes finite and >= 0.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("lin_vel_scale", self.lin_vel_scale),
+            ("ang_vel_scale", self.ang_vel_scale),
+            ("dof_pos_scale", self.dof_pos_scale),
+            ("dof_vel_scale", self.dof_vel_scale),
+            ("action_scale", self.action_scale),
+            ("clip_actions", self.clip_actions),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("observations.{name} = {v} must be a finite number > 0"));
+            }
+        }
+        for (name, v) in [
+            ("noise_lin_vel", self.noise_lin_vel),
+            ("noise_ang_vel", self.noise_ang_vel),
+            ("noise_gravity", self.noise_gravity),
+            ("noise_dof_pos", self.noise_dof_pos),
+            ("noise_dof_vel", self.noise_dof_vel),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("observations.{name} = {v} must be a finite number >= 0"));
+            }
+        }
+        Ok(())
     }
 }
 

@@ -311,6 +311,20 @@ fn the_papers_configs_parse_with_the_papers_weights() {
     assert!(err.contains("sim.timestep"), "{err}");
     let err = TaskConfig::from_toml("[sim]\ntimstep = 0.01\n").unwrap_err();
     assert!(err.contains("timstep"), "{err}");
+    // Numbers the step would clamp or scale with: refused, the field named (issue 27's cases).
+    for (text, field) in [
+        ("clip_actions = -1.0", "observations.clip_actions"),
+        ("clip_actions = 0.0", "observations.clip_actions"),
+        ("action_scale = nan", "observations.action_scale"),
+        ("noise_dof_vel = -0.5", "observations.noise_dof_vel"),
+    ] {
+        let err = TaskConfig::from_toml(&format!("[observations]\n{text}\n")).unwrap_err();
+        assert!(err.contains(field), "{text}: {err}");
+    }
+    let err = TaskConfig::from_toml("[sim.servo]\nstall_current = 0.0\n").unwrap_err();
+    assert!(err.contains("sim.servo.stall_current"), "{err}");
+    let err = TaskConfig::from_toml("[sim]\nactuator = \"dc\"\n").unwrap_err();
+    assert!(err.contains("dc_motor"), "{err}");
 }
 
 #[test]
