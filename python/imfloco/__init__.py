@@ -118,15 +118,26 @@ class VecEnv(_gym.vector.VectorEnv if _gym else object):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Resets every world. A new ``seed`` rebuilds the worlds with it; the same seed gives
         the same episodes."""
+        env = self._open()
         if seed is not None and seed != self._seed:
             self._seed = seed
             self._env = _imfloco.Env(self._config, self.num_envs, seed)
             return self._env.observations(), {}
-        return self._env.reset(), {}
+        return env.reset(), {}
 
     def step(self, actions):
-        a = np.ascontiguousarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
-        return self._env.step(a)
+        env = self._open()
+        a = np.ascontiguousarray(actions, dtype=np.float32)
+        expected = (self.num_envs, self.single_action_space.shape[0])
+        if a.shape != expected:
+            # Exactly the batch's shape: (12, 4) for 4 worlds of 12 joints is not reshaped.
+            raise ValueError(f"actions have shape {a.shape}: expected {expected} (worlds, actions)")
+        return env.step(a)
+
+    def _open(self):
+        if self._env is None:
+            raise RuntimeError("this VecEnv is closed")
+        return self._env
 
     def close(self, **kwargs):
         self._env = None

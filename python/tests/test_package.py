@@ -168,6 +168,15 @@ def test_the_vector_env_follows_gymnasium_with_same_step_autoreset(tmp_path):
         np.testing.assert_array_equal(obs2, trajectory[t])
     with pytest.raises(ValueError, match=r"actions have shape \[4, 3\]: expected \[4, 12\]"):
         env._env.step(np.zeros((4, 3), np.float32))
+    # The batch's shape exactly: 12 × 4 numbers for 4 worlds × 12 joints are not reshaped.
+    with pytest.raises(ValueError, match=r"actions have shape \(12, 4\): expected \(4, 12\)"):
+        env.step(np.zeros((12, 4), np.float32))
+    env.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        env.step(np.zeros((4, 12), np.float32))
+    # More worlds than memory holds: an error, not the interpreter ending in MuJoCo's allocator.
+    with pytest.raises(ValueError, match="GiB available"):
+        imfloco.VecEnv(tiny_config(tmp_path), num_envs=10**7, seed=3)
 
 
 def test_a_cleanrl_style_ppo_loop_on_the_vector_env_changes_its_return(tmp_path):

@@ -354,6 +354,7 @@ impl Worlds {
         if n == 0 {
             return Err("the number of worlds must be >= 1".into());
         }
+        check_memory(&robot, n)?;
         let threads = if sim.threads == 0 {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         } else {
@@ -448,6 +449,35 @@ impl Worlds {
             worlds.par_iter_mut().zip(per_world.par_iter_mut()).enumerate().for_each(|(i, (w, t))| f(i, w, t))
         });
     }
+}
+
+/// Refuses a world count whose data would not fit in the memory this machine has available
+/// (MuJoCo ends the process on a failed allocation): each world's `MjData` is the model's
+/// arena and buffer (`narena`, `nbuffer`), plus its scratch; the estimate is a lower bound.
+fn check_memory(robot: &Robot, n: usize) -> Result<(), String> {
+    let m = robot.model.ffi();
+    let per_world = (m.narena + m.nbuffer).max(0) as u64 + 64 * 1024;
+    let need = per_world.saturating_mul(n as u64);
+    let Some(available) = available_memory() else { return Ok(()) };
+    if need > available {
+        let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+        return Err(format!(
+            "{} worlds need at least {:.1} GiB ({} KiB each); this machine has {:.1} GiB available",
+            n,
+            gib(need),
+            per_world / 1024,
+            gib(available)
+        ));
+    }
+    Ok(())
+}
+
+/// `MemAvailable` of /proc/meminfo, bytes (None where it cannot be read).
+fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
 }
 
 fn check_position_servos(robot: &Robot) -> Result<(), String> {
