@@ -90,7 +90,7 @@ struct Models {
     loaded: HashMap<String, Result<Loaded, String>>,
 }
 
-type Loaded = (&'static Robot, Dynamics<&'static sim::mujoco_rs::prelude::MjModel>);
+type Loaded = (Robot, Dynamics<std::sync::Arc<sim::mujoco_rs::prelude::MjModel>>);
 
 impl Models {
     fn get(&mut self, name: &str) -> Result<&mut Loaded, String> {
@@ -102,11 +102,12 @@ impl Models {
             {
                 return Err(format!("model '{name}' must be a file inside {}", dir.display()));
             }
-            // Robots live as long as the command; leaking them lets their data borrow them.
+            // The data shares a copy of the model, so the cache owns both (no borrow to outlive).
             let robot = Robot::load(&path, &RobotOptions { feet: Some(Vec::new()), passive: Vec::new() })
                 .map_err(|e| e.to_string())?;
-            let robot: &'static Robot = Box::leak(Box::new(robot));
-            Ok((robot, Dynamics::new(robot)))
+            let model = std::sync::Arc::new(robot.model.clone());
+            let dynamics = Dynamics::with_data(sim::mujoco_rs::prelude::MjData::new(model), &robot);
+            Ok((robot, dynamics))
         });
         entry.as_mut().map_err(|e| e.clone())
     }

@@ -1,4 +1,4 @@
-//! The evaluation protocol (DESIGN.md): a policy walks straight ahead at fixed commanded
+//! The evaluation protocol (docs/study.md): a policy walks straight ahead at fixed commanded
 //! speeds in many worlds with domain randomisation and noise off; after a settling period a
 //! fixed window is measured — Cost of Transport with the measured speed, velocity RMSE per
 //! axis, the three power variants, per-joint mean |τ|, traces of power and ξ.

@@ -68,7 +68,7 @@ impl TaskConfig {
         positive("env.episode_length_s", self.env.episode_length_s)
     }
 
-    /// The evaluation variant (DESIGN.md's protocol): `worlds` worlds walking straight ahead at
+    /// The evaluation variant (the protocol of docs/study.md): `worlds` worlds walking straight ahead at
     /// a fixed `speed` for episodes of `episode_s` seconds, with domain randomisation,
     /// observation noise and the curriculum off, and ξ measured at every step.
     pub fn for_evaluation(&self, speed: f64, worlds: usize, episode_s: f64) -> Self {
@@ -421,14 +421,9 @@ pub const HAND_CRAFTED_WEIGHTS: [(&str, f64); 13] = [
     ("stand_still", -0.5),
 ];
 
-/// The paper's AMP task reward (eq. 15) weights: w_v = 2.5, w_ω = 1.5 (the style weight 2.0
-/// belongs to the learner, which computes the style reward).
-pub const AMP_TASK_WEIGHTS: [(&str, f64); 2] = [("task_lin_vel", 2.5), ("task_ang_vel", 1.5)];
-
-/// IMF weights of the paper's Results section.
-pub const IMF_WEIGHT_AMP: f64 = 10.0;
+/// The hand-crafted IMF weight on flat ground (the paper's Results; `configs/*.toml` carry
+/// every weight, tested against the paper in `tests/env.rs`).
 pub const IMF_WEIGHT_HAND_CRAFTED_FLAT: f64 = 0.15;
-pub const IMF_WEIGHT_HAND_CRAFTED_ROUGH: f64 = 1.5;
 
 impl Default for RewardConfig {
     fn default() -> Self {

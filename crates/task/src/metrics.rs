@@ -1,4 +1,4 @@
-//! Energy and tracking metrics (DESIGN.md, "Metrics"): mechanical power in three variants,
+//! Energy and tracking metrics (docs/study.md): mechanical power in three variants,
 //! Cost of Transport with the measured speed, velocity errors per axis, contacts, ξ.
 
 use sim::ServoStep;
@@ -49,18 +49,6 @@ impl MetricsAccumulator {
             *s += e * e;
         }
         self.sum_sq_speed_error += m.speed_error * m.speed_error;
-    }
-
-    pub fn merge(&mut self, other: &Self) {
-        self.steps += other.steps;
-        self.sum_power.abs += other.sum_power.abs;
-        self.sum_power.positive += other.sum_power.positive;
-        self.sum_power.signed += other.sum_power.signed;
-        self.sum_speed += other.sum_speed;
-        for (s, o) in self.sum_sq_error.iter_mut().zip(other.sum_sq_error) {
-            *s += o;
-        }
-        self.sum_sq_speed_error += other.sum_sq_speed_error;
     }
 
     /// Mean power of each variant, W.
