@@ -107,6 +107,11 @@ pub fn impact_columns(speeds: &[f64]) -> Vec<(String, Column)> {
         .collect()
 }
 
+/// Whether there are policies and every result of every seed satisfies `has`.
+fn every_result(policies: &[PolicyResults], has: impl Fn(&SpeedResult) -> bool) -> bool {
+    !policies.is_empty() && policies.iter().all(|p| p.seeds.iter().all(|sd| sd.iter().all(&has)))
+}
+
 fn fmt(v: f64) -> String {
     if v.is_finite() { format!("{v:.3}") } else { "–".into() }
 }
@@ -288,8 +293,7 @@ pub fn power_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]
 /// joint most often outside the torque–speed envelope with that share, and the largest joint
 /// speed against the no-load speed. Empty when a seed has no electrical figures.
 pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]) -> String {
-    let recorded = |p: &PolicyResults| p.seeds.iter().all(|sd| sd.iter().all(|r| r.electrical.is_some()));
-    if policies.is_empty() || !policies.iter().all(recorded) {
+    if !every_result(policies, |r| r.electrical.is_some()) {
         return String::new();
     }
     let mut s = String::new();
@@ -333,8 +337,7 @@ pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[St
 /// falls on that kind of tile, per policy and commanded speed; means over seeds, falls summed.
 /// Empty unless every seed has per-tile figures.
 pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
-    let recorded = |p: &PolicyResults| p.seeds.iter().all(|sd| sd.iter().all(|r| !r.tiles.is_empty()));
-    if policies.is_empty() || !policies.iter().all(recorded) {
+    if !every_result(policies, |r| !r.tiles.is_empty()) {
         return String::new();
     }
     let levels = policies
@@ -385,8 +388,7 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
 /// free and locked, per metre and as a share of Σ|τ q̇| dt, ξ at touchdown, and MuJoCo's
 /// impulse and kinetic-energy drop over the impact window. Empty unless every seed has them.
 pub fn impact_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
-    let recorded = |p: &PolicyResults| p.seeds.iter().all(|sd| sd.iter().all(|r| r.impacts.is_some()));
-    if policies.is_empty() || !policies.iter().all(recorded) {
+    if !every_result(policies, |r| r.impacts.is_some()) {
         return String::new();
     }
     let mut s = String::new();
