@@ -16,6 +16,57 @@ pub fn iterations_for_steps(cfg: &ExperimentConfig, steps: u64) -> usize {
     steps.div_ceil(per_iteration.max(1)).max(1) as usize
 }
 
+/// What a caller may change of a config for one run: the CLI's `train` flags, a study job's
+/// fields and the Python `train()` arguments all go through [`Overrides::apply`], so they
+/// behave the same.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Overrides {
+    /// train.seed and env.seed.
+    pub seed: Option<u64>,
+    /// env.num_worlds.
+    pub worlds: Option<usize>,
+    /// The budget in PPO iterations, or in environment control steps (whole iterations).
+    pub iterations: Option<usize>,
+    pub steps: Option<u64>,
+}
+
+impl Overrides {
+    /// `cfg` with the overrides applied, the checkpoint interval capped at the budget (so a
+    /// short run still leaves a checkpoint), validated. Messages name the option.
+    pub fn apply(&self, mut cfg: ExperimentConfig) -> Result<ExperimentConfig> {
+        if self.iterations.is_some() && self.steps.is_some() {
+            bail!("give the budget as iterations or as steps, not both");
+        }
+        if self.iterations == Some(0) {
+            bail!("iterations = 0 (--iterations 0): train at least one iteration");
+        }
+        if self.steps == Some(0) {
+            bail!(
+                "steps = 0 (--steps 0): the budget must be at least one iteration's worth of environment steps"
+            );
+        }
+        if self.worlds == Some(0) {
+            bail!("worlds = 0 (--worlds 0): at least one world");
+        }
+        if let Some(s) = self.seed {
+            cfg.train.seed = s;
+            cfg.task.env.seed = s;
+        }
+        if let Some(n) = self.worlds {
+            cfg.task.env.num_worlds = n;
+        }
+        if let Some(i) = self.iterations {
+            cfg.train.iterations = i;
+        }
+        if let Some(steps) = self.steps {
+            cfg.train.iterations = iterations_for_steps(&cfg, steps);
+        }
+        cfg.train.save_interval = cfg.train.save_interval.min(cfg.train.iterations.max(1));
+        cfg.validate().map_err(anyhow::Error::msg)?;
+        Ok(cfg)
+    }
+}
+
 /// The checkpoints in `dir/checkpoints`, oldest first (by iteration number).
 pub fn checkpoints(dir: &Path) -> Vec<PathBuf> {
     let Ok(entries) = std::fs::read_dir(dir.join("checkpoints")) else {

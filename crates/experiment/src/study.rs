@@ -9,7 +9,7 @@
 
 use crate::evaluation::{EvalRecord, FinalPolicyEval, eval_run, evaluate_policy, plots, write_record};
 use crate::plot::{Series, panels};
-use crate::run::{Resume, iterations_for_steps, latest_checkpoint, train};
+use crate::run::{Overrides, Resume, latest_checkpoint, train};
 use anyhow::{Context, Result, bail};
 use learn::eval::{EvalConfig, SpeedResult};
 use learn::report::{
@@ -88,16 +88,10 @@ pub fn baseline_of(structure: &str) -> Option<&str> {
 
 /// The effective config of a job: its config file with seed, worlds and budget applied.
 pub fn job_config(job: &Job) -> Result<ExperimentConfig> {
-    let mut cfg = ExperimentConfig::from_file(&job.config).map_err(anyhow::Error::msg)?;
-    cfg.train.seed = job.seed;
-    cfg.task.env.seed = job.seed;
-    if let Some(w) = job.worlds {
-        cfg.task.env.num_worlds = w;
-    }
-    cfg.train.iterations = iterations_for_steps(&cfg, job.budget);
-    cfg.train.save_interval = cfg.train.save_interval.min(cfg.train.iterations);
-    cfg.validate().map_err(|e| anyhow::anyhow!("{}: {e}", job.config.display()))?;
-    Ok(cfg)
+    let cfg = ExperimentConfig::from_file(&job.config).map_err(anyhow::Error::msg)?;
+    let over =
+        Overrides { seed: Some(job.seed), worlds: job.worlds, iterations: None, steps: Some(job.budget) };
+    over.apply(cfg).map_err(|e| anyhow::anyhow!("{}: {e:#}", job.config.display()))
 }
 
 /// The hash a job carries of its effective config.

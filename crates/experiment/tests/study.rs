@@ -215,3 +215,26 @@ fn a_job_command_is_one_shell_word_per_field_whatever_the_path() {
     assert_eq!(words[..2], ["imfloco", "job"]);
     assert!(words.contains(&job.config_hash));
 }
+
+#[test]
+fn one_override_path_for_the_cli_the_study_and_python() {
+    use experiment::run::Overrides;
+    let dir = temp_dir("overrides");
+    let cfg = learn::runner::ExperimentConfig::from_file(&tiny_configs(&dir).join("tiny_flat.toml")).unwrap();
+    let over = Overrides { seed: Some(7), worlds: Some(3), iterations: None, steps: Some(100) };
+    let c = over.apply(cfg.clone()).unwrap();
+    assert_eq!((c.train.seed, c.task.env.seed, c.task.env.num_worlds), (7, 7, 3));
+    // 100 steps of 3 worlds × steps_per_env, whole iterations; a checkpoint at the end at least.
+    let per = (3 * c.ppo.steps_per_env) as u64;
+    assert_eq!(c.train.iterations as u64, 100u64.div_ceil(per));
+    assert!(c.train.save_interval <= c.train.iterations);
+    for (bad, says) in [
+        (Overrides { iterations: Some(2), steps: Some(10), ..Default::default() }, "not both"),
+        (Overrides { iterations: Some(0), ..Default::default() }, "--iterations 0"),
+        (Overrides { steps: Some(0), ..Default::default() }, "--steps 0"),
+        (Overrides { worlds: Some(0), ..Default::default() }, "--worlds 0"),
+    ] {
+        let err = format!("{:#}", bad.apply(cfg.clone()).unwrap_err());
+        assert!(err.contains(says), "{says}: {err}");
+    }
+}

@@ -1,7 +1,7 @@
 //! `imfloco train`: the command line over `experiment::run::train`.
 
-use anyhow::{Result, bail};
-use experiment::run::{Resume, iterations_for_steps, train};
+use anyhow::Result;
+use experiment::run::{Overrides, Resume, train};
 use learn::runner::ExperimentConfig;
 use std::path::PathBuf;
 
@@ -45,28 +45,10 @@ pub struct TrainArgs {
 
 /// The experiment config with the command line's overrides applied.
 pub fn effective_config(args: &TrainArgs) -> Result<ExperimentConfig> {
-    let mut cfg = ExperimentConfig::from_file(&args.config).map_err(anyhow::Error::msg)?;
-    if let Some(s) = args.seed {
-        cfg.train.seed = s;
-        cfg.task.env.seed = s;
-    }
-    if let Some(n) = args.worlds {
-        cfg.task.env.num_worlds = n;
-    }
-    if let Some(i) = args.iterations {
-        cfg.train.iterations = i;
-    }
-    if args.iterations == Some(0) {
-        bail!("--iterations 0: train at least one iteration");
-    }
-    if args.steps == Some(0) {
-        bail!("--steps 0: the budget must be at least one iteration's worth of environment steps");
-    }
-    if let Some(steps) = args.steps {
-        cfg.train.iterations = iterations_for_steps(&cfg, steps);
-    }
-    cfg.validate().map_err(anyhow::Error::msg)?;
-    Ok(cfg)
+    let cfg = ExperimentConfig::from_file(&args.config).map_err(anyhow::Error::msg)?;
+    let over =
+        Overrides { seed: args.seed, worlds: args.worlds, iterations: args.iterations, steps: args.steps };
+    over.apply(cfg).map_err(|e| anyhow::anyhow!("{}: {e:#}", args.config.display()))
 }
 
 pub fn run(args: &TrainArgs) -> Result<()> {

@@ -334,22 +334,8 @@ fn train(
     resume: bool,
     progress: bool,
 ) -> PyResult<PathBuf> {
-    let mut cfg = experiment_config(&config)?;
-    if let Some(s) = seed {
-        cfg.train.seed = s;
-        cfg.task.env.seed = s;
-    }
-    if let Some(n) = num_envs {
-        cfg.task.env.num_worlds = n;
-    }
-    if let Some(i) = iterations {
-        cfg.train.iterations = i;
-    }
-    if let Some(s) = steps {
-        cfg.train.iterations = experiment::run::iterations_for_steps(&cfg, s);
-    }
-    cfg.train.save_interval = cfg.train.save_interval.min(cfg.train.iterations.max(1));
-    cfg.validate().map_err(value_error)?;
+    let over = experiment::run::Overrides { seed, worlds: num_envs, iterations, steps };
+    let cfg = over.apply(experiment_config(&config)?).map_err(|e| value_error(format!("{e:#}")))?;
     let how = if resume {
         experiment::run::Resume::Yes { allow_config_change: false, from_last_good: false }
     } else {
