@@ -134,6 +134,25 @@ class VecEnv(_gym.vector.VectorEnv if _gym else object):
             raise ValueError(f"actions have shape {a.shape}: expected {expected} (worlds, actions)")
         return env.step(a)
 
+    @property
+    def max_episode_length(self) -> int:
+        """Control steps after which an episode times out."""
+        return self._open().max_episode_length
+
+    @property
+    def episode_length_buf(self):
+        """Each world's control steps into its episode, ``[N]``."""
+        return self._open().episode_length_buf
+
+    def set_episode_length_buf(self, steps) -> None:
+        """Sets each world's progress into its episode (rsl_rl's ``init_at_random_ep_len``)."""
+        self._open().set_episode_length_buf([int(s) for s in np.asarray(steps).reshape(-1)])
+
+    def set_commands(self, commands) -> None:
+        """Sets each world's command ``[N, 3]`` (v_x, v_y m/s, yaw rate rad/s); held until the
+        config's ``commands.resampling_time`` or the world's next reset."""
+        self._open().set_commands(np.ascontiguousarray(commands, dtype=np.float64))
+
     def _open(self):
         if self._env is None:
             raise RuntimeError("this VecEnv is closed")

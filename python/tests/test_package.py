@@ -174,6 +174,33 @@ def test_the_vector_env_follows_gymnasium_with_same_step_autoreset(tmp_path):
     env.close()
     with pytest.raises(RuntimeError, match="closed"):
         env.step(np.zeros((4, 12), np.float32))
+
+
+def test_the_vector_env_gives_what_rsl_rl_needs(tmp_path):
+    env = imfloco.VecEnv(tiny_config(tmp_path), num_envs=4, seed=3)
+    # The first reset keeps the worlds the constructor drew; a later one draws anew.
+    drawn = env._env.observations()
+    np.testing.assert_array_equal(env.reset()[0], drawn)
+    assert env.max_episode_length == 10  # 0.2 s of 0.02 s steps
+    # Commands per world, in the observations at once and in the step's info.
+    commands = np.array([[0.5, 0.0, 0.0], [1.0, 0.1, 0.0], [1.5, 0.0, 0.2], [2.0, 0.0, -0.2]])
+    env.set_commands(commands)
+    obs = env._env.observations()
+    assert not np.array_equal(obs, drawn)
+    obs, r, term, trunc, info = env.step(np.zeros((4, 12), np.float32))
+    np.testing.assert_array_equal(info["command"], commands)
+    assert info["base_lin_vel"].shape == (4, 3) and np.isfinite(info["base_ang_vel"]).all()
+    np.testing.assert_allclose(np.hypot(*info["base_lin_vel"][:, :2].T), info["speed"], rtol=0.2, atol=0.05)
+    # Episode progress: set to 7 of 10, every world times out (truncated) 3 steps later.
+    np.testing.assert_array_equal(env.episode_length_buf, [1, 1, 1, 1])
+    env.set_episode_length_buf([7, 7, 7, 7])
+    for k in range(3):
+        obs, r, term, trunc, info = env.step(np.zeros((4, 12), np.float32))
+    assert (trunc | term).all() and trunc[~term].all()
+    with pytest.raises(ValueError, match="must be < the episode length 10"):
+        env.set_episode_length_buf([10, 0, 0, 0])
+    with pytest.raises(ValueError, match=r"commands have shape \[4, 2\]"):
+        env.set_commands(np.zeros((4, 2)))
     # More worlds than memory holds: an error, not the interpreter ending in MuJoCo's allocator.
     with pytest.raises(ValueError, match="GiB available"):
         imfloco.VecEnv(tiny_config(tmp_path), num_envs=10**7, seed=3)

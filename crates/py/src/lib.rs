@@ -164,6 +164,8 @@ fn experiment_config(config: &Path) -> PyResult<learn::runner::ExperimentConfig>
 #[pyclass(module = "imfloco._imfloco", unsendable)]
 struct Env {
     env: task::LocomotionEnv,
+    /// No step or reset since the worlds were drawn: the first `reset` keeps them.
+    fresh: bool,
 }
 
 #[pymethods]
@@ -184,7 +186,7 @@ impl Env {
         }
         let mut env = task::LocomotionEnv::new(task).map_err(value_error)?;
         env.record_final_observations(true);
-        Ok(Self { env })
+        Ok(Self { env, fresh: true })
     }
 
     #[getter]
@@ -234,10 +236,47 @@ impl Env {
         })
     }
 
-    /// Resets every world; returns the observations `[N, num_obs]`.
+    /// Resets every world; returns the observations `[N, num_obs]`. The first reset after
+    /// construction keeps the initial states the constructor drew (no second draw).
     fn reset<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
-        self.env.reset_all();
+        if !std::mem::take(&mut self.fresh) {
+            self.env.reset_all();
+        }
         self.observations(py)
+    }
+
+    /// Control steps after which an episode times out (`env.episode_length_s` / dt).
+    #[getter]
+    fn max_episode_length(&self) -> usize {
+        self.env.max_episode_length()
+    }
+
+    /// Each world's control steps into its episode `[N]`.
+    #[getter]
+    fn episode_length_buf<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        Array1::from_iter(self.env.tasks.iter().map(|t| t.episode_steps as u64)).into_pyarray(py)
+    }
+
+    /// Sets each world's progress into its episode, in control steps `[N]`, each below
+    /// `max_episode_length` (rsl_rl's `init_at_random_ep_len`).
+    fn set_episode_length_buf(&mut self, steps: Vec<usize>) -> PyResult<()> {
+        self.env.set_episode_steps(&steps).map_err(value_error)
+    }
+
+    /// Sets each world's command `[N, 3]` (v_x, v_y in m/s, yaw rate in rad/s, float64), held
+    /// until `commands.resampling_time` or the world's next reset; the observations carry it
+    /// at once.
+    fn set_commands(&mut self, commands: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        let n = self.env.num_envs();
+        if commands.shape() != [n, 3] {
+            return Err(value_error(format!(
+                "commands have shape {:?}: expected [{n}, 3]",
+                commands.shape()
+            )));
+        }
+        let c = commands.as_array();
+        let rows: Vec<[f64; 3]> = (0..n).map(|i| [c[[i, 0]], c[[i, 1]], c[[i, 2]]]).collect();
+        self.env.set_world_commands(&rows).map_err(value_error)
     }
 
     fn observations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
@@ -249,8 +288,11 @@ impl Env {
     /// `(obs, reward, terminated, truncated, info)`; `info` holds `final_obs [N, num_obs]`
     /// (valid where an episode ended), `episode_length` and `episode_<term>` sums (valid there
     /// too), `xi [N, F]` (NaN where not computed), `contact [N, F]`, `power_abs`,
-    /// `power_positive`, `power_signed` [N] (W, the step's mean), `speed [N]` (m/s) and
-    /// `blew_up [N]`.
+    /// `power_positive`, `power_signed` [N] (W, the step's mean), `speed [N]` (m/s),
+    /// `command [N, 3]` (the one the step was rewarded against), `base_lin_vel` and
+    /// `base_ang_vel` `[N, 3]` (the base frame, the step's end, noise-free) and `blew_up [N]`.
+    /// Time-outs are `truncated`, not `terminated`: a learner bootstraps them, as rsl_rl 5.x
+    /// and imfloco's own PPO do, by adding γ·V of the step's start state to the reward.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -267,6 +309,7 @@ impl Env {
         if let Some(i) = a.iter().position(|v| !v.is_finite()) {
             return Err(value_error(format!("actions[{}, {}] is not finite", i / na, i % na)));
         }
+        self.fresh = false;
         let env = &mut self.env;
         py.detach(|| {
             env.step(&a);
@@ -307,6 +350,12 @@ impl Env {
         info.set_item("power_positive", per_world(&|t| t.metrics.power.positive))?;
         info.set_item("power_signed", per_world(&|t| t.metrics.power.signed))?;
         info.set_item("speed", per_world(&|t| t.metrics.speed_xy))?;
+        let per_world3 = |f: &dyn Fn(&task::env::WorldTask) -> [f64; 3]| {
+            Array2::from_shape_fn((n, 3), |(i, k)| f(&tasks[i])[k]).into_pyarray(py)
+        };
+        info.set_item("command", per_world3(&|t| t.metrics.command))?;
+        info.set_item("base_lin_vel", per_world3(&|t| t.metrics.base_lin_vel))?;
+        info.set_item("base_ang_vel", per_world3(&|t| t.metrics.base_ang_vel))?;
         info.set_item("blew_up", Array1::from_iter(tasks.iter().map(|t| t.blew_up)).into_pyarray(py))?;
         Ok((
             self.observations(py),

@@ -269,6 +269,49 @@ impl LocomotionEnv {
         }
     }
 
+    /// Sets each world's command (one per world, v_x, v_y, yaw rate; held until
+    /// `commands.resampling_time` or the world's next reset draws another) and observes again,
+    /// so the observations carry it at once.
+    pub fn set_world_commands(&mut self, commands: &[[f64; 3]]) -> Result<(), String> {
+        if commands.len() != self.tasks.len() {
+            return Err(format!("{} commands for {} worlds", commands.len(), self.tasks.len()));
+        }
+        if let Some(i) = commands.iter().position(|c| c.iter().any(|v| !v.is_finite())) {
+            return Err(format!("command of world {i} is not finite: {:?}", commands[i]));
+        }
+        for (t, c) in self.tasks.iter_mut().zip(commands) {
+            t.command = *c;
+            t.command_clock = 0.0;
+        }
+        let (cfg, layout, terrain, table) = (&self.cfg, &self.layout, self.terrain.as_ref(), &self.table);
+        self.worlds.par_for_each(&mut self.tasks, |_, world, task| {
+            observe(cfg, layout, terrain, table, world, task)
+        });
+        self.gather();
+        Ok(())
+    }
+
+    /// Control steps per episode: a world times out at this many steps (`env.episode_length_s`).
+    pub fn max_episode_length(&self) -> usize {
+        (self.cfg.env.episode_length_s / self.cfg.sim.control_dt() - 1e-9).ceil() as usize
+    }
+
+    /// Sets each world's progress into its episode, in control steps (rsl_rl's
+    /// `init_at_random_ep_len`: episodes then time out at different steps).
+    pub fn set_episode_steps(&mut self, steps: &[usize]) -> Result<(), String> {
+        if steps.len() != self.tasks.len() {
+            return Err(format!("{} episode lengths for {} worlds", steps.len(), self.tasks.len()));
+        }
+        let max = self.max_episode_length();
+        if let Some(i) = steps.iter().position(|s| *s >= max) {
+            return Err(format!("world {i}: episode step {} must be < the episode length {max}", steps[i]));
+        }
+        for (t, s) in self.tasks.iter_mut().zip(steps) {
+            t.episode_steps = *s;
+        }
+        Ok(())
+    }
+
     /// Resets every world and writes the first observations.
     pub fn reset_all(&mut self) {
         let (cfg, layout, terrain, table) = (&self.cfg, &self.layout, self.terrain.as_ref(), &self.table);
@@ -662,6 +705,9 @@ fn step_world(
         base.ang_vel_b.z - task.command[2],
     ];
     m.speed_error = m.speed_xy - task.command[0].hypot(task.command[1]);
+    m.command = task.command;
+    m.base_lin_vel = base.lin_vel_b.into();
+    m.base_ang_vel = base.ang_vel_b.into();
     m.contact.copy_from_slice(&sc.contact);
     m.torque_abs.iter_mut().zip(&sc.torques).for_each(|(a, t)| *a = t.abs());
     m.servo.clone_from(&world.servo);

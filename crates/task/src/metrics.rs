@@ -19,6 +19,11 @@ pub struct StepMetrics {
     pub velocity_error: [f64; 5],
     /// Planar speed error against the commanded planar speed, m/s.
     pub speed_error: f64,
+    /// The command the step was rewarded against (v_x, v_y, yaw rate), and the base's
+    /// measured linear and angular velocity in its own frame at the step's end.
+    pub command: [f64; 3],
+    pub base_lin_vel: [f64; 3],
+    pub base_ang_vel: [f64; 3],
     /// Per foot: in contact with the ground; ξ (NaN when the IMF was not computed).
     pub contact: Vec<bool>,
     pub xi: Vec<f64>,
