@@ -62,8 +62,11 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
 
 #[derive(clap::Args)]
 pub struct ReproduceArgs {
-    #[arg(long, default_value = "flat")]
-    pub terrain: TerrainChoice,
+    /// The settings to study, comma-separated: `flat`, `rough` (`both`: the two), or any name
+    /// with configs `<configs>/<structure>_<name>.toml` (e.g. `flat_dc`: flat ground with the
+    /// servos' torque–speed limit); each one's runs go to `<out>/<name>/`.
+    #[arg(long, default_value = "flat", value_delimiter = ',')]
+    pub terrain: Vec<String>,
     /// Training budget per run, environment control steps.
     #[arg(long, default_value_t = 10_000_000)]
     pub budget: u64,
@@ -127,21 +130,16 @@ fn default_cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum TerrainChoice {
-    Flat,
-    Rough,
-    Both,
-}
-
 fn spec(args: &ReproduceArgs) -> StudySpec {
-    let terrains = match args.terrain {
-        TerrainChoice::Flat => vec!["flat"],
-        TerrainChoice::Rough => vec!["rough"],
-        TerrainChoice::Both => vec!["flat", "rough"],
-    };
+    let terrains = args
+        .terrain
+        .iter()
+        .flat_map(
+            |t| if t == "both" { vec!["flat".to_string(), "rough".to_string()] } else { vec![t.clone()] },
+        )
+        .collect();
     StudySpec {
-        terrains: terrains.into_iter().map(String::from).collect(),
+        terrains,
         structures: args.structures.clone(),
         seeds: args.seeds,
         budget: args.budget,

@@ -598,3 +598,48 @@ fn a_motion_clip_renders_on_the_robot_and_a_foreign_clip_is_refused() {
     let err = String::from_utf8_lossy(&preset.stderr);
     assert!(!preset.status.success() && err.contains("synthetic, dog"), "{err}");
 }
+
+#[test]
+fn a_study_of_any_named_setting_plans_from_its_configs() {
+    let dir = temp_dir("named-setting");
+    let configs = dir.join("configs");
+    std::fs::create_dir_all(&configs).unwrap();
+    let text = std::fs::read_to_string(tiny_config(&dir)).unwrap() + "\n[sim.servo]\nsupply_voltage = 14.8\n";
+    std::fs::write(configs.join("tiny_flat_dc.toml"), text).unwrap();
+    let plan = dir.join("plan.jsonl");
+    let out = imfloco(&[
+        "reproduce",
+        "--terrain",
+        "flat_dc",
+        "--structures",
+        "tiny",
+        "--seeds",
+        "1",
+        "--budget",
+        "32",
+        "--configs",
+        configs.to_str().unwrap(),
+        "--out",
+        dir.join("results").to_str().unwrap(),
+        "--plan",
+        plan.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let job: serde_json::Value =
+        serde_json::from_str(std::fs::read_to_string(&plan).unwrap().lines().next().unwrap()).unwrap();
+    assert_eq!(job["terrain"], "flat_dc");
+    assert!(job["run_dir"].as_str().unwrap().ends_with("results/flat_dc/tiny/seed_1"), "{job}");
+    // A setting without configs is an error naming the file it looked for.
+    let out = imfloco(&[
+        "reproduce",
+        "--terrain",
+        "moon",
+        "--structures",
+        "tiny",
+        "--configs",
+        configs.to_str().unwrap(),
+        "--plan",
+        plan.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("tiny_moon.toml"));
+}
