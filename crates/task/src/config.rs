@@ -385,6 +385,11 @@ pub struct RewardConfig {
     pub scale_by_dt: bool,
     /// σ² of the exponential tracking terms of Table I.
     pub tracking_sigma: f64,
+    /// The AMP task reward's kernel (eq. 15): left out, the paper's exp(−‖e‖); a σ² here,
+    /// legged_gym's `_reward_tracking_lin_vel` / `_ang_vel` exp(−‖e‖² / σ²), which
+    /// AMP_for_hardware inherits (its default 0.25).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub task_tracking_sigma: Option<f64>,
     /// H_desired of the height penalty, m above the ground under the base.
     pub base_height_target: f64,
     /// `thr` of the air-time reward, s.
@@ -431,6 +436,7 @@ impl Default for RewardConfig {
             weights: HAND_CRAFTED_WEIGHTS.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
             scale_by_dt: true,
             tracking_sigma: 0.25,
+            task_tracking_sigma: None,
             base_height_target: 0.33,
             air_time_threshold: 0.5,
             air_time_min_command: 0.1,
@@ -459,6 +465,9 @@ impl RewardConfig {
             }
         }
         imf::check_epsilon(self.imf_epsilon).map_err(|e| format!("rewards.imf_epsilon: {e}"))?;
+        if let Some(s) = self.task_tracking_sigma {
+            positive("rewards.task_tracking_sigma", s)?;
+        }
         positive("rewards.tracking_sigma", self.tracking_sigma)
     }
 }

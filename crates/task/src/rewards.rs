@@ -133,13 +133,21 @@ pub fn stand_still(r: &RewardInputs, c: &RewardConfig) -> f64 {
 }
 
 /// Eq. 15, first part: exp(−‖v̂_xy − v_xy‖).
-pub fn task_lin_vel(r: &RewardInputs, _: &RewardConfig) -> f64 {
-    (-(r.lin_vel_b.x - r.command[0]).hypot(r.lin_vel_b.y - r.command[1])).exp()
+pub fn task_lin_vel(r: &RewardInputs, c: &RewardConfig) -> f64 {
+    task_kernel((r.lin_vel_b.x - r.command[0]).hypot(r.lin_vel_b.y - r.command[1]), c)
+}
+
+/// exp(−‖e‖) (eq. 15), or exp(−‖e‖² / σ²) with `rewards.task_tracking_sigma` (legged_gym).
+fn task_kernel(e: f64, c: &RewardConfig) -> f64 {
+    match c.task_tracking_sigma {
+        None => (-e).exp(),
+        Some(s) => (-e * e / s).exp(),
+    }
 }
 
 /// Eq. 15, second part: exp(−|ω̂_z − ω_z|).
-pub fn task_ang_vel(r: &RewardInputs, _: &RewardConfig) -> f64 {
-    (-(r.ang_vel_b.z - r.command[2]).abs()).exp()
+pub fn task_ang_vel(r: &RewardInputs, c: &RewardConfig) -> f64 {
+    task_kernel((r.ang_vel_b.z - r.command[2]).abs(), c)
 }
 
 /// Eq. 12, averaged over the counted feet: mean −log(1 − ξ).
