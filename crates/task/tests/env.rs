@@ -88,7 +88,8 @@ fn reward_terms_on_hand_set_states() {
     // legged_gym's kernel for the AMP task reward: exp(−0.5² / 0.25) = e⁻¹.
     let squared = task::config::RewardConfig { task_tracking_sigma: Some(0.25), ..c.clone() };
     assert!((rewards::task_lin_vel(&moving, &squared) - (-1.0f64).exp()).abs() < 1e-12);
-    let turning = RewardInputs { ang_vel_b: Vector3::new(0.0, 0.0, 0.7), command: [0.0, 0.0, 0.2], ..s.clone() };
+    let turning =
+        RewardInputs { ang_vel_b: Vector3::new(0.0, 0.0, 0.7), command: [0.0, 0.0, 0.2], ..s.clone() };
     assert!((rewards::task_ang_vel(&turning, &squared) - (-1.0f64).exp()).abs() < 1e-12);
     assert!((rewards::task_ang_vel(&turning, &c) - (-0.5f64).exp()).abs() < 1e-12);
     // A joint 0.2 rad past its soft upper limit.
