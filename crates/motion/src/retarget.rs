@@ -169,7 +169,7 @@ pub fn frame_range(spec: &str, n: usize) -> Result<std::ops::Range<usize>, Strin
         }
     };
     let (a, b) = (num(a, 0)?, num(b, n)?);
-    if a + 2 > b || b > n {
+    if a.saturating_add(2) > b || b > n {
         return Err(format!("--frames {a}..{b}: the clip has frames 0..{n}, and a cut needs at least 2"));
     }
     Ok(a..b)

@@ -289,6 +289,9 @@ fn keypoints_no_dog_made_fail_unless_asked_to_keep_the_clip() {
     let keep = RetargetConfig { max_share_over: 1.0, ..cfg.clone() };
     let (_, report) = retarget(&robot, &frames, &keep, "noise").unwrap();
     assert!(report.frames_over > 30, "{}", report.summary());
+    // A cut's numbers near the integer limit are refused, not wrapped.
+    let err = motion::retarget::frame_range("18446744073709551615..", 40).unwrap_err();
+    assert!(err.contains("the clip has frames 0..40"), "{err}");
     // Settings the IK cannot run with are refused, the field named.
     for (bad, field) in [
         (RetargetConfig { ik_iterations: 0, ..cfg.clone() }, "ik_iterations"),
