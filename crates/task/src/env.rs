@@ -585,6 +585,27 @@ fn contacts<M: sim::mujoco_rs::wrappers::mj_model::traits::ModelType>(
     (undesired_touching.iter().filter(|t| **t).count(), terminal)
 }
 
+/// What every stage of a step reads: the config, the robot's layout, the terrain, the reward
+/// table.
+#[derive(Clone, Copy)]
+struct StepContext<'a> {
+    cfg: &'a TaskConfig,
+    layout: &'a Layout,
+    terrain: Option<&'a Terrain>,
+    table: &'a RewardTable,
+}
+
+/// What the state after the physics says, for the reward and the end of the episode.
+struct StepState {
+    base: BaseState,
+    base_height: f64,
+    undesired_contacts: usize,
+    terminal_contact: bool,
+}
+
+/// One control step of one world (Playground's `step`, IsaacLab's manager order): actions to
+/// servo targets, physics, the state read back, the IMF term and the reward, the metrics, and
+/// the end of the episode.
 fn step_world(
     cfg: &TaskConfig,
     layout: &Layout,
@@ -593,46 +614,66 @@ fn step_world(
     world: &mut World,
     task: &mut WorldTask,
 ) {
+    let ctx = StepContext { cfg, layout, terrain, table };
     let dt = cfg.sim.control_dt();
     task.finished = None;
     task.blew_up = false;
-    let sc = &mut task.scratch;
-    for ((t, &j), a) in sc.targets.iter_mut().zip(&layout.actuated).zip(&task.actions) {
-        *t = layout.default_dof_pos[j] + cfg.observations.action_scale * a;
-    }
+    set_targets(&ctx, task);
     world.maybe_push(&cfg.domain_rand, dt);
-    let power = match world.step_control(&sc.targets, cfg.sim.decimation) {
+    let power = match world.step_control(&task.scratch.targets, cfg.sim.decimation) {
         Ok(p) => p,
-        Err(_) => {
-            // A blow-up: count it (World did), end the episode, and never let it reach the batch.
-            task.blew_up = true;
-            task.terminated = true;
-            task.timeout = false;
-            task.reward = 0.0;
-            task.finished = Some((task.episode_sums.clone(), task.episode_steps));
-            reset_world(cfg, layout, terrain, world, task, false);
-            observe(cfg, layout, terrain, table, world, task);
-            if task.record_final_obs {
-                // No state to end in: the blow-up's episode "ends" in its reset.
-                task.final_obs.copy_from_slice(&task.obs);
-            }
-            return;
-        }
+        Err(_) => return end_blown_up(&ctx, world, task),
     };
     position_stage(cfg, table, world);
     task.episode_steps += 1;
     task.command_clock += dt;
+    let state = read_state(&ctx, world, task);
+    let imf = imf_term(&ctx, world, task);
+    reward(&ctx, &state, imf, task);
+    record_metrics(&state, power, world, task);
+    task.last_actions.copy_from_slice(&task.actions);
+    task.last_dof_vel.copy_from_slice(&task.scratch.dof_vel);
+    end_step(&ctx, &state, world, task);
+}
 
+/// Joint-position targets: the default pose plus `action_scale` times the actions.
+fn set_targets(ctx: &StepContext, task: &mut WorldTask) {
+    let (layout, scale) = (ctx.layout, ctx.cfg.observations.action_scale);
+    for ((t, &j), a) in task.scratch.targets.iter_mut().zip(&layout.actuated).zip(&task.actions) {
+        *t = layout.default_dof_pos[j] + scale * a;
+    }
+}
+
+/// A blow-up: counted (by `World`), the episode ended, and never let into the batch.
+fn end_blown_up(ctx: &StepContext, world: &mut World, task: &mut WorldTask) {
+    task.blew_up = true;
+    task.terminated = true;
+    task.timeout = false;
+    task.reward = 0.0;
+    task.finished = Some((task.episode_sums.clone(), task.episode_steps));
+    reset_world(ctx.cfg, ctx.layout, ctx.terrain, world, task, false);
+    observe(ctx.cfg, ctx.layout, ctx.terrain, ctx.table, world, task);
+    if task.record_final_obs {
+        // No state to end in: the blow-up's episode "ends" in its reset.
+        task.final_obs.copy_from_slice(&task.obs);
+    }
+}
+
+/// The joints, their accelerations, torques, contacts and air times, and the base, after the
+/// physics.
+fn read_state(ctx: &StepContext, world: &World, task: &mut WorldTask) -> StepState {
+    let dt = ctx.cfg.sim.control_dt();
     let data = world.dynamics.data();
     let (qpos, qvel) = (data.qpos(), data.qvel());
     let base = BaseState::from_free_joint(qpos, qvel);
     let sc = &mut task.scratch;
-    sc.read_joints(layout, qpos, qvel);
+    sc.read_joints(ctx.layout, qpos, qvel);
     for ((acc, v), l) in sc.dof_acc.iter_mut().zip(&sc.dof_vel).zip(&task.last_dof_vel) {
         *acc = (v - l) / dt;
     }
     sc.torques.copy_from_slice(data.actuator_force());
-    let (undesired, terminal_contact) = contacts(layout, data, &mut sc.contact, &mut sc.undesired_touching);
+    let (undesired_contacts, terminal_contact) =
+        contacts(ctx.layout, data, &mut sc.contact, &mut sc.undesired_touching);
     for k in 0..sc.contact.len() {
         task.air_time[k] += dt;
         sc.first_contact[k] = sc.contact[k] && !task.last_contact[k];
@@ -642,41 +683,51 @@ fn step_world(
         }
     }
     task.last_contact.copy_from_slice(&sc.contact);
-    let base_height = base.pos.z - ground_height(terrain, base.pos.x, base.pos.y);
+    let base_height = base.pos.z - ground_height(ctx.terrain, base.pos.x, base.pos.y);
+    StepState { base, base_height, undesired_contacts, terminal_contact }
+}
 
-    // IMF of each foot from this world's H and Jacobians (the paper's Section IV).
-    let mut imf_reward = 0.0;
+/// ξ of each foot from this world's H and Jacobians (the paper's Section IV), into the
+/// metrics, and the IMF term's value: r_IMF averaged over the feet `rewards.imf_feet` counts
+/// (summed at touchdowns); 0 where the term and the metric are both off.
+fn imf_term(ctx: &StepContext, world: &mut World, task: &mut WorldTask) -> f64 {
     task.metrics.xi.fill(f64::NAN);
-    if table.uses_imf() || cfg.rewards.imf_metrics {
-        let r = &cfg.rewards;
-        if world.dynamics.feet_imf(r.imf_armature.value(), &mut task.imf).is_ok() {
-            let (mut sum, mut count) = (0.0, 0usize);
-            for (k, f) in task.imf.iter().enumerate() {
-                task.metrics.xi[k] = f.xi;
-                let counts = match r.imf_feet {
-                    ImfFeet::All => true,
-                    ImfFeet::Swing => !sc.contact[k],
-                    ImfFeet::Touchdown => sc.first_contact[k],
-                };
-                if counts {
-                    sum += f.reward(r.imf_epsilon);
-                    count += 1;
-                }
-            }
-            imf_reward = match r.imf_feet {
-                ImfFeet::Touchdown => sum,
-                _ if count > 0 => sum / count as f64,
-                _ => 0.0,
-            };
+    let r = &ctx.cfg.rewards;
+    if !(ctx.table.uses_imf() || r.imf_metrics)
+        || world.dynamics.feet_imf(r.imf_armature.value(), &mut task.imf).is_err()
+    {
+        return 0.0;
+    }
+    let sc = &task.scratch;
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (k, f) in task.imf.iter().enumerate() {
+        task.metrics.xi[k] = f.xi;
+        let counts = match r.imf_feet {
+            ImfFeet::All => true,
+            ImfFeet::Swing => !sc.contact[k],
+            ImfFeet::Touchdown => sc.first_contact[k],
+        };
+        if counts {
+            sum += f.reward(r.imf_epsilon);
+            count += 1;
         }
     }
+    match r.imf_feet {
+        ImfFeet::Touchdown => sum,
+        _ if count > 0 => sum / count as f64,
+        _ => 0.0,
+    }
+}
 
+/// The step's reward from the table's terms, and the episode's sums.
+fn reward(ctx: &StepContext, state: &StepState, imf: f64, task: &mut WorldTask) {
+    let (sc, base, layout) = (&task.scratch, &state.base, ctx.layout);
     let inputs = RewardInputs {
         lin_vel_b: base.lin_vel_b,
         ang_vel_b: base.ang_vel_b,
         gravity_b: base.gravity_b,
         command: task.command,
-        base_height,
+        base_height: state.base_height,
         torques: &sc.torques,
         dof_pos: &sc.dof_pos,
         default_dof_pos: &layout.default_dof_pos,
@@ -684,39 +735,46 @@ fn step_world(
         soft_limits: &layout.soft_limits,
         actions: &task.actions,
         last_actions: &task.last_actions,
-        undesired_contacts: undesired,
+        undesired_contacts: state.undesired_contacts,
         first_contact: &sc.first_contact,
         air_time: &sc.air,
-        imf: imf_reward,
+        imf,
     };
-    task.reward = table.evaluate(&inputs, &cfg.rewards, &mut task.per_term);
+    task.reward = ctx.table.evaluate(&inputs, &ctx.cfg.rewards, &mut task.per_term);
     for (s, v) in task.episode_sums.iter_mut().zip(&task.per_term) {
         *s += v;
     }
+}
 
+/// The step's energy and tracking metrics.
+fn record_metrics(state: &StepState, power: sim::Power, world: &World, task: &mut WorldTask) {
+    let (base, command, sc) = (&state.base, task.command, &task.scratch);
     let m = &mut task.metrics;
     m.power = power;
     m.speed_xy = base.lin_vel_w.x.hypot(base.lin_vel_w.y);
     m.velocity_error = [
-        base.lin_vel_b.x - task.command[0],
-        base.lin_vel_b.y - task.command[1],
+        base.lin_vel_b.x - command[0],
+        base.lin_vel_b.y - command[1],
         base.ang_vel_b.x,
         base.ang_vel_b.y,
-        base.ang_vel_b.z - task.command[2],
+        base.ang_vel_b.z - command[2],
     ];
-    m.speed_error = m.speed_xy - task.command[0].hypot(task.command[1]);
-    m.command = task.command;
+    m.speed_error = m.speed_xy - command[0].hypot(command[1]);
+    m.command = command;
     m.base_lin_vel = base.lin_vel_b.into();
     m.base_ang_vel = base.ang_vel_b.into();
     m.contact.copy_from_slice(&sc.contact);
     m.torque_abs.iter_mut().zip(&sc.torques).for_each(|(a, t)| *a = t.abs());
     m.servo.clone_from(&world.servo);
+}
 
-    task.last_actions.copy_from_slice(&task.actions);
-    task.last_dof_vel.copy_from_slice(&sc.dof_vel);
-
-    task.terminated =
-        (cfg.termination.on_contact && terminal_contact) || base.tilt() > cfg.termination.max_tilt;
+/// Termination and time-out, the command's resampling, the discriminator's states, the reset
+/// of an ended episode (its final observation kept), and the next observation.
+fn end_step(ctx: &StepContext, state: &StepState, world: &mut World, task: &mut WorldTask) {
+    let (cfg, layout, terrain) = (ctx.cfg, ctx.layout, ctx.terrain);
+    let dt = cfg.sim.control_dt();
+    task.terminated = (cfg.termination.on_contact && state.terminal_contact)
+        || state.base.tilt() > cfg.termination.max_tilt;
     task.timeout = task.episode_steps as f64 * dt >= cfg.env.episode_length_s - 1e-9;
     if task.command_clock >= cfg.commands.resampling_time {
         task.command = sample_command(cfg, world);
@@ -731,7 +789,7 @@ fn step_world(
         }
         task.finished = Some((task.episode_sums.clone(), task.episode_steps));
         reset_world(cfg, layout, terrain, world, task, true);
-        position_stage(cfg, table, world);
+        position_stage(cfg, ctx.table, world);
         // amp_state keeps the state reached; amp_now gets the state after the reset.
         std::mem::swap(&mut task.amp_state, &mut task.amp_now);
         write_amp_state(layout, terrain, world, task);
