@@ -140,6 +140,52 @@ pub struct IterationLog {
     pub top_level_share: Option<f64>,
 }
 
+/// What a rollout sums for the log: seconds in the simulation and the inference, rewards,
+/// finished episodes, each term's per-step and per-episode sums, ξ.
+struct RolloutSums {
+    t_sim: f64,
+    t_inf: f64,
+    reward: f64,
+    style: f64,
+    episodes: usize,
+    length: usize,
+    term_sums: Vec<f64>,
+    step_terms: Vec<f64>,
+    xi: (f64, usize),
+}
+
+impl RolloutSums {
+    fn new(terms: usize) -> Self {
+        Self {
+            t_sim: 0.0,
+            t_inf: 0.0,
+            reward: 0.0,
+            style: 0.0,
+            episodes: 0,
+            length: 0,
+            term_sums: vec![0.0; terms],
+            step_terms: vec![0.0; terms],
+            xi: (0.0, 0),
+        }
+    }
+
+    /// Every world's per-term values, finished episodes and ξ after a step.
+    fn add_extras(&mut self, env: &impl TrainEnv) {
+        for w in (0..env.num_envs()).map(|i| env.world_extras(i)) {
+            self.step_terms.iter_mut().zip(w.per_term).for_each(|(a, b)| *a += b);
+            if let Some((sums, len)) = w.finished {
+                self.episodes += 1;
+                self.length += len;
+                self.term_sums.iter_mut().zip(sums).for_each(|(a, b)| *a += b);
+            }
+            for x in w.metrics.xi.iter().filter(|x| x.is_finite()) {
+                self.xi.0 += x;
+                self.xi.1 += 1;
+            }
+        }
+    }
+}
+
 /// Policy, optimiser, discriminator and environment. The environment is read only through
 /// [`TrainEnv`]; `Trainer::new` builds the config's `LocomotionEnv`, `Trainer::with_env` takes
 /// any other.
@@ -207,79 +253,87 @@ impl<E: TrainEnv> Trainer<E> {
         })
     }
 
-    /// One iteration: a rollout and an update.
+    /// One iteration: a rollout and an update (rsl_rl's `OnPolicyRunner.learn` loop body).
     pub fn iteration(&mut self) -> IterationLog {
         let t0 = Instant::now();
+        let sums = self.rollout();
+        let tu = Instant::now();
+        let last = self.env.observations().to_vec();
+        self.ppo.compute_returns(&last);
+        let (stats, disc_stats) = self.update();
+        let t_update = tu.elapsed().as_secs_f64();
+        let steps = (self.env.num_envs() * self.cfg.ppo.steps_per_env) as u64;
+        self.env_steps += steps;
+        self.iteration += 1;
+        self.log(sums, steps, (t0.elapsed().as_secs_f64(), t_update), stats, disc_stats)
+    }
+
+    /// `steps_per_env` steps of every world: actions, the environment's rewards, the style
+    /// reward where AMP is on, and what the log sums.
+    fn rollout(&mut self) -> RolloutSums {
         let envs = self.env.num_envs();
-        let dim = self.env.amp_dim();
-        let dt = self.cfg.task.sim.control_dt();
-        // Eq. 16, or AMP_for_hardware's lerp of style and task (`AmpConfig::task_reward_lerp`).
-        let style_scale = self.cfg.amp.style_factor(self.cfg.task.rewards.scale_by_dt, dt);
-        let env_scale = self.cfg.amp.env_factor() as f32;
-        let (mut t_sim, mut t_inf) = (0.0, 0.0);
-        let (mut reward_sum, mut style_sum) = (0.0, 0.0);
-        let mut episodes = 0usize;
-        let mut length_sum = 0usize;
-        let mut term_sums = vec![0.0; self.env.reward_names().len()];
-        let mut step_terms = vec![0.0; self.env.reward_names().len()];
-        let mut xi = (0.0, 0usize);
+        let mut sums = RolloutSums::new(self.env.reward_names().len());
         for _ in 0..self.cfg.ppo.steps_per_env {
             let ti = Instant::now();
             let obs = self.env.observations().to_vec();
             let actions = self.ppo.act(&obs, envs, &mut self.rng);
             let before = self.disc.as_ref().map(|_| self.env.amp_states_now());
-            t_inf += ti.elapsed().as_secs_f64();
+            sums.t_inf += ti.elapsed().as_secs_f64();
             let ts = Instant::now();
             let step = self.env.step(&actions);
             let (mut rewards, dones, timeouts) =
                 (step.rewards.to_vec(), step.dones.to_vec(), step.timeouts.to_vec());
-            t_sim += ts.elapsed().as_secs_f64();
+            sums.t_sim += ts.elapsed().as_secs_f64();
             let ti = Instant::now();
-            if let (Some((d, replay, _)), Some(before)) = (self.disc.as_mut(), before) {
-                let after = self.env.amp_states();
-                // A blown-up world's step is no transition: no style reward, not replayed.
-                let valid = self.env.amp_transition_valid();
-                let pairs: Vec<f32> = (0..envs)
-                    .flat_map(|e| {
-                        before[e * dim..(e + 1) * dim].iter().chain(&after[e * dim..(e + 1) * dim]).copied()
-                    })
-                    .collect();
-                let style = d.style_reward(&pairs);
-                for ((r, s), ok) in rewards.iter_mut().zip(&style).zip(&valid) {
-                    *r *= env_scale;
-                    if *ok {
-                        let s = f64::from(*s) * style_scale;
-                        *r += s as f32;
-                        style_sum += s;
-                    }
-                }
-                for (pair, ok) in pairs.chunks_exact(2 * dim).zip(&valid) {
-                    if *ok {
-                        replay.insert(pair);
-                    }
-                }
+            if let Some(before) = before {
+                self.add_style_reward(&before, &mut rewards, &mut sums.style);
             }
-            t_inf += ti.elapsed().as_secs_f64();
-            reward_sum += rewards.iter().map(|r| f64::from(*r)).sum::<f64>();
+            sums.t_inf += ti.elapsed().as_secs_f64();
+            sums.reward += rewards.iter().map(|r| f64::from(*r)).sum::<f64>();
             self.ppo.record(&rewards, &dones, &timeouts);
-            for w in (0..envs).map(|i| self.env.world_extras(i)) {
-                step_terms.iter_mut().zip(w.per_term).for_each(|(a, b)| *a += b);
-                if let Some((sums, len)) = w.finished {
-                    episodes += 1;
-                    length_sum += len;
-                    term_sums.iter_mut().zip(sums).for_each(|(a, b)| *a += b);
-                }
-                for x in w.metrics.xi.iter().filter(|x| x.is_finite()) {
-                    xi.0 += x;
-                    xi.1 += 1;
-                }
+            sums.add_extras(&self.env);
+        }
+        sums
+    }
+
+    /// Eq. 16 (or AMP_for_hardware's lerp, `AmpConfig::task_reward_lerp`): each world's
+    /// environment reward scaled and its style reward for the transition `before` → now
+    /// added (and summed into `style_sum`); the transitions go to the replay buffer.
+    fn add_style_reward(&mut self, before: &[f32], rewards: &mut [f32], style_sum: &mut f64) {
+        let Some((d, replay, _)) = self.disc.as_mut() else { return };
+        let (envs, dim) = (self.env.num_envs(), self.env.amp_dim());
+        let dt = self.cfg.task.sim.control_dt();
+        let style_scale = self.cfg.amp.style_factor(self.cfg.task.rewards.scale_by_dt, dt);
+        let env_scale = self.cfg.amp.env_factor() as f32;
+        let after = self.env.amp_states();
+        // A blown-up world's step is no transition: no style reward, not replayed.
+        let valid = self.env.amp_transition_valid();
+        let pairs: Vec<f32> = (0..envs)
+            .flat_map(|e| {
+                before[e * dim..(e + 1) * dim].iter().chain(&after[e * dim..(e + 1) * dim]).copied()
+            })
+            .collect();
+        let style = d.style_reward(&pairs);
+        for ((r, s), ok) in rewards.iter_mut().zip(&style).zip(&valid) {
+            *r *= env_scale;
+            if *ok {
+                let s = f64::from(*s) * style_scale;
+                *r += s as f32;
+                *style_sum += s;
             }
         }
-        let tu = Instant::now();
-        let last = self.env.observations().to_vec();
-        self.ppo.compute_returns(&last);
+        for (pair, ok) in pairs.chunks_exact(2 * dim).zip(&valid) {
+            if *ok {
+                replay.insert(pair);
+            }
+        }
+    }
+
+    /// PPO's update, with the discriminator's steps after the minibatches `[amp]` says.
+    fn update(&mut self) -> (UpdateStats, Option<DiscStats>) {
+        let dt = self.cfg.task.sim.control_dt();
         let mut disc_stats: Option<DiscStats> = None;
-        let minibatch = envs * self.cfg.ppo.steps_per_env / self.cfg.ppo.mini_batches;
+        let minibatch = self.env.num_envs() * self.cfg.ppo.steps_per_env / self.cfg.ppo.mini_batches;
         let batch = self.cfg.amp.disc_batch_size.unwrap_or(minibatch);
         let (amp_cfg, mini_batches) = (&self.cfg.amp, self.cfg.ppo.mini_batches);
         let mut count = 0.0;
@@ -306,38 +360,47 @@ impl<E: TrainEnv> Trainer<E> {
                 *v /= count;
             }
         }
-        let t_update = tu.elapsed().as_secs_f64();
-        let steps = (envs * self.cfg.ppo.steps_per_env) as u64;
-        self.env_steps += steps;
-        self.iteration += 1;
+        (stats, disc_stats)
+    }
+
+    /// The iteration's line of the log.
+    fn log(
+        &mut self,
+        sums: RolloutSums,
+        steps: u64,
+        (wall, t_update): (f64, f64),
+        stats: UpdateStats,
+        disc: Option<DiscStats>,
+    ) -> IterationLog {
         let metrics = self.env.take_metrics();
-        let wall = t0.elapsed().as_secs_f64();
         let names = self.env.reward_names();
+        let episodes = sums.episodes;
+        let per_episode = |s: f64| if episodes > 0 { s / episodes as f64 } else { f64::NAN };
         IterationLog {
             iteration: self.iteration,
             env_steps: self.env_steps,
             wall_s: self.elapsed_before + self.start.elapsed().as_secs_f64(),
             steps_per_s: steps as f64 / wall,
-            time_sim_s: t_sim,
-            time_inference_s: t_inf,
+            time_sim_s: sums.t_sim,
+            time_inference_s: sums.t_inf,
             time_update_s: t_update,
-            mean_reward: reward_sum / steps as f64,
-            mean_style_reward: style_sum / steps as f64,
+            mean_reward: sums.reward / steps as f64,
+            mean_style_reward: sums.style / steps as f64,
             episodes,
-            mean_episode_length: if episodes > 0 { length_sum as f64 / episodes as f64 } else { f64::NAN },
+            mean_episode_length: per_episode(sums.length as f64),
             episode_terms: names
                 .iter()
-                .zip(&term_sums)
-                .map(|(n, s)| (n.to_string(), if episodes > 0 { s / episodes as f64 } else { f64::NAN }))
+                .zip(&sums.term_sums)
+                .map(|(n, s)| (n.to_string(), per_episode(*s)))
                 .collect(),
             step_terms: names
                 .iter()
-                .zip(&step_terms)
+                .zip(&sums.step_terms)
                 .map(|(n, s)| (n.to_string(), s / steps as f64))
                 .collect(),
             ppo: stats,
-            disc: disc_stats,
-            mean_xi: if xi.1 > 0 { xi.0 / xi.1 as f64 } else { f64::NAN },
+            disc,
+            mean_xi: if sums.xi.1 > 0 { sums.xi.0 / sums.xi.1 as f64 } else { f64::NAN },
             cost_of_transport: metrics.cost_of_transport(self.env.mass()),
             mean_speed: metrics.mean_speed(),
             blowups: self.env.blowups(),
