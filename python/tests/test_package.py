@@ -262,5 +262,11 @@ def test_train_evaluate_and_export_over_the_experiment_api(tmp_path):
     again = imfloco.evaluate(tmp_path / "policy.safetensors", worlds=2, speeds=[1.0])
     assert again["results"][0]["cost_of_transport"] == record["results"][0]["cost_of_transport"]
     assert (tmp_path / "policy.onnx").stat().st_size > 1000
+    # The same override rules as `imfloco train` (one path): a budget of 0, or two budgets, refused.
+    with pytest.raises(ValueError, match=r"--steps 0"):
+        imfloco.train(tiny_config(tmp_path), tmp_path / "none", steps=0, progress=False)
+    with pytest.raises(ValueError, match="not both"):
+        imfloco.train(tiny_config(tmp_path), tmp_path / "none", steps=100, iterations=2, progress=False)
+    assert not (tmp_path / "none").exists()
     with pytest.raises(RuntimeError, match="already holds checkpoints"):
         imfloco.train(tiny_config(tmp_path), run, iterations=2, progress=False)
