@@ -545,7 +545,6 @@ pub fn evaluate(
         env.take_metrics();
         env.worlds.worlds.iter_mut().for_each(|w| drop(w.take_touchdowns()));
         let mut impacts = ImpactSums::default();
-        let (mut distance, mut mechanical, mut world_seconds) = (0.0, 0.0, 0.0);
         let na = env.num_actions();
         let nf = env.world_extras(0).metrics.xi.len();
         let mut r = SpeedResult {
@@ -562,10 +561,7 @@ pub fn evaluate(
             let t = env.terrain.as_ref()?;
             let q = env.worlds.worlds[i].dynamics.data().qpos();
             let (level, column) = t.tile_at(q[0], q[1])?;
-            Some((
-                sim::terrain::TILE_TYPE_NAMES.iter().position(|n| *n == t.tile_types[column].name())?,
-                level,
-            ))
+            Some((t.tile_types[column].index(), level))
         };
         let mut on_tile: Vec<Option<(usize, usize)>> = (0..n).map(|i| tile_of(&env, i)).collect();
         let mut last_contact: Vec<Vec<bool>> =
@@ -587,9 +583,6 @@ pub fn evaluate(
                 }
                 phases.add(&m.xi, &m.contact, last);
                 servos.add(&m.servo);
-                distance += m.speed_xy * dt;
-                world_seconds += dt;
-                mechanical += m.power.abs * dt;
                 if let Some((k, level)) = on_tile[i] {
                     tiles.add(k, level, m, fell[i]);
                 }
@@ -616,7 +609,14 @@ pub fn evaluate(
         r.speed_rmse = m.speed_rmse();
         r.electrical = Some(servos.finish(&task.sim.servo, mass, r.mean_speed));
         r.tiles = tiles.finish(mass);
-        r.impacts = Some(impacts.finish(nf, world_seconds, distance, mechanical));
+        // Over the measured world-steps: their time, the distance walked, Σ|τ q̇| dt.
+        let world_seconds = r.steps as f64 * dt;
+        r.impacts = Some(impacts.finish(
+            nf,
+            world_seconds,
+            r.mean_speed * world_seconds,
+            r.power_abs * world_seconds,
+        ));
         r.steps = m.steps as usize;
         r.joint_torque_abs.iter_mut().for_each(|v| *v /= (measure * n) as f64);
         r.mean_xi.iter_mut().zip(&xi_count).for_each(|(v, c)| *v /= (*c).max(1) as f64);

@@ -87,8 +87,13 @@ fn is_zero(v: &usize) -> bool {
 pub const TILE_TYPE_NAMES: [&str; 5] = ["roughness", "slope", "stairs up", "stairs down", "obstacles"];
 
 impl TileType {
-    pub fn name(&self) -> &'static str {
-        TILE_TYPE_NAMES[TILE_TYPES.iter().position(|t| t == self).unwrap_or(0)]
+    /// Its place in `proportions` (and `TILE_TYPE_NAMES`).
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn name(self) -> &'static str {
+        TILE_TYPE_NAMES[self.index()]
     }
 }
 
