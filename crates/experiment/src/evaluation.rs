@@ -30,7 +30,7 @@ pub struct EvalRecord {
     #[serde(default)]
     pub machine: String,
     /// A record written before the servos' model existed, whose checkpoints are gone: its
-    /// shipped final policy evaluated later with the same protocol (`add_electrical`), for
+    /// shipped final policy evaluated later with the same protocol (`study::add_final_policy`), for
     /// the figures `results` lacks. `results` stays as recorded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub final_policy: Option<FinalPolicyEval>,
@@ -58,7 +58,8 @@ impl EvalRecord {
         self.results_with(|s| s.impacts.is_some())
     }
 
-    fn results_with(&self, has: impl Fn(&SpeedResult) -> bool) -> Option<&[SpeedResult]> {
+    /// The results whose every speed satisfies `has`: `results`, or the final policy's.
+    pub fn results_with(&self, has: impl Fn(&SpeedResult) -> bool) -> Option<&[SpeedResult]> {
         let all = |r: &[SpeedResult]| !r.is_empty() && r.iter().all(&has);
         if all(&self.results) {
             return Some(&self.results);

@@ -551,13 +551,11 @@ type TableOf<'a> = Box<dyn Fn(&[PolicyResults]) -> String + 'a>;
 type PairLine<'a> = Box<dyn Fn(&PolicyResults, &PolicyResults) -> String + 'a>;
 
 /// Figures the evaluation measures beyond the recorded ones: per structure whose runs all have
-/// them (`select`: new runs' own results, older runs' final policies), a table and each pair's
+/// them (`EvalRecord::results_with`: new runs' own results, older runs' final policies), a table and each pair's
 /// change with the same statistics as the mechanical CoT.
 struct ExtraFigures<'a> {
-    /// The runs' results that carry the figures.
-    select: fn(&EvalRecord) -> Option<&[SpeedResult]>,
-    /// Whether a record's own results lack them (its figures come from its final policy).
-    lacking: fn(&SpeedResult) -> bool,
+    /// Whether a result carries the figures.
+    has: fn(&SpeedResult) -> bool,
     heading: String,
     table: TableOf<'a>,
     columns: Vec<(String, Column)>,
@@ -579,7 +577,7 @@ fn extra_section(
             .copied()
             .collect();
         let results: Option<Vec<Vec<SpeedResult>>> =
-            runs.iter().map(|r| (extra.select)(&r.record).map(<[SpeedResult]>::to_vec)).collect();
+            runs.iter().map(|r| r.record.results_with(extra.has).map(<[SpeedResult]>::to_vec)).collect();
         Some(PolicyResults {
             name: pretty(s),
             seeds: results?,
@@ -593,7 +591,7 @@ fn extra_section(
     let later: Vec<(&str, f64)> = present
         .iter()
         .flat_map(|s| by_structure[s.as_str()].iter())
-        .filter(|r| r.record.results.iter().any(extra.lacking))
+        .filter(|r| !r.record.results.iter().all(extra.has))
         .filter_map(|r| {
             r.record.final_policy.as_ref().map(|f| (f.machine.as_str(), f.max_relative_difference))
         })
@@ -637,16 +635,14 @@ fn extra_sections(
     joints: &[String],
 ) -> String {
     let electrical = ExtraFigures {
-        select: EvalRecord::electrical_results,
-        lacking: |r| r.electrical.is_none(),
+        has: |r| r.electrical.is_some(),
         heading: "The servos' supply (`sim::servo`: each joint a DC motor from its datasheet, 12 V by default; regeneration not credited), means over seeds:".into(),
         table: Box::new(|all| electrical_table(speeds, all, joints)),
         columns: electrical_columns(speeds),
         per_pair: None,
     };
     let impacts = ExtraFigures {
-        select: EvalRecord::impact_results,
-        lacking: |r| r.impacts.is_none(),
+        has: |r| r.impacts.is_some(),
         heading: "Impacts at touchdown (`sim::impacts`: the kinetic energy a perfectly plastic impact of the foot removes, ½ v⁻ᵀ Λ v⁻ with the joints free and ½ v⁻ᵀ Λ_L v⁻ locked, at the physics step MuJoCo first reports the contact; MuJoCo's normal impulse and kinetic-energy drop over the impact window), means over seeds:".into(),
         table: Box::new(|all| impact_table(speeds, all)),
         columns: impact_columns(speeds),
