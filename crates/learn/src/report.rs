@@ -30,8 +30,9 @@ pub enum Column {
 }
 
 impl Column {
-    /// A Cost of Transport cell (one of a pair's Holm family).
-    pub fn is_cot(&self) -> bool {
+    /// A cell of one speed (a CoT, electrical CoT or impact loss): one of a pair's Holm family,
+    /// with a detectable-effect line; the RMSE cells (means over speeds) are neither.
+    pub fn is_per_speed(&self) -> bool {
         matches!(self, Column::Cot(_) | Column::ElectricalCot(_) | Column::ImpactPerMetre(_))
     }
 }
@@ -182,7 +183,7 @@ pub fn change_on(
     include_flagged: bool,
 ) -> String {
     // The Table II columns: Holm over their CoT cells; a table of one kind: over all of them.
-    let one_kind = cols.iter().all(|(_, c)| c.is_cot());
+    let one_kind = cols.iter().all(|(_, c)| c.is_per_speed());
     let (family, what) = if one_kind { ("row's cells", "change") } else { ("CoT cells", "CoT change") };
     let mut s = String::new();
     let _ = writeln!(
@@ -205,11 +206,11 @@ pub fn change_on(
                 .then(|| (paired_change(&pick(baseline.values(*c)), &pick(with_imf.values(*c))), keep.len()))
         })
         .collect();
-    let is_cot = Column::is_cot;
+    let per_speed = Column::is_per_speed;
     let cot_p: Vec<f64> = cols
         .iter()
         .zip(&changes)
-        .filter(|((_, c), _)| is_cot(c))
+        .filter(|((_, c), _)| per_speed(c))
         .map(|(_, ch)| ch.as_ref().map_or(f64::NAN, |(ch, _)| ch.p_value))
         .collect();
     let mut holm = crate::stats::holm(&cot_p).into_iter();
@@ -217,7 +218,7 @@ pub fn change_on(
         .iter()
         .zip(&changes)
         .map(|((_, c), ch)| {
-            let adjusted = if is_cot(c) { holm.next() } else { None };
+            let adjusted = if per_speed(c) { holm.next() } else { None };
             match ch {
                 None => "– (every seed flagged)".into(),
                 Some((ch, kept)) => {
@@ -235,7 +236,7 @@ pub fn change_on(
     let power: Vec<String> = cols
         .iter()
         .zip(&changes)
-        .filter(|((_, c), _)| is_cot(c))
+        .filter(|((_, c), _)| per_speed(c))
         .filter_map(|((name, _), ch)| {
             let (ch, kept) = ch.as_ref()?;
             let mde = crate::stats::min_detectable_effect(ch.std_percent, *kept, 0.05, 0.8);
