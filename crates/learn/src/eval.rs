@@ -534,7 +534,10 @@ pub fn evaluate(
         let (window, min_air) = (steps(cfg.impact_window_s).max(1), steps(cfg.impact_min_air_s));
         {
             let sim::Worlds { robot, worlds, .. } = &mut env.worlds;
-            worlds.iter_mut().for_each(|w| w.track_impacts(robot, window, min_air));
+            for w in worlds.iter_mut() {
+                w.measure_servos();
+                w.track_impacts(robot, window, min_air);
+            }
         }
         let (settle, measure) = ((cfg.settle_s / dt).round() as usize, (cfg.measure_s / dt).round() as usize);
         let n = env.num_envs();
@@ -610,7 +613,7 @@ pub fn evaluate(
         r.electrical = Some(servos.finish(&task.sim.servo, mass, r.mean_speed));
         r.tiles = tiles.finish(mass);
         // Over the measured world-steps: their time, the distance walked, Σ|τ q̇| dt.
-        let world_seconds = r.steps as f64 * dt;
+        let world_seconds = m.steps as f64 * dt;
         r.impacts = Some(impacts.finish(
             nf,
             world_seconds,

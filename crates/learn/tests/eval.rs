@@ -59,8 +59,19 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
         // would with them locked (Λ ≤ Λ_L).
         let i = r.impacts.as_ref().expect("impact figures");
         assert_eq!(i.touchdowns.len(), 4);
-        if i.touchdowns.iter().sum::<u64>() > 0 {
+        // The rate is per foot and world-second of the measured steps (6 worlds × 0.4 s).
+        let total = i.touchdowns.iter().sum::<u64>() as f64;
+        assert!((i.rate_per_foot - total / (6.0 * 0.4 * 4.0)).abs() < 1e-9, "{i:?}");
+        if total > 0.0 {
             assert!(i.loss_plastic <= i.loss_locked + 1e-12 && i.loss_plastic >= 0.0, "{i:?}");
+            // Per metre: the losses' sum over the distance walked (mean speed × world-seconds),
+            // and over Σ|τ q̇| dt.
+            let sum = i.loss_plastic * total;
+            assert!(
+                (i.loss_per_metre - sum / (r.mean_speed * 6.0 * 0.4)).abs() < 1e-9 * i.loss_per_metre,
+                "{i:?}"
+            );
+            assert!((i.share_of_mechanical - sum / (r.power_abs * 6.0 * 0.4)).abs() < 1e-9, "{i:?}");
         }
     }
     let other = EvalConfig { seed: 4, ..protocol };

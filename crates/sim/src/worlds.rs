@@ -158,8 +158,10 @@ pub struct World {
     actuator: Actuator,
     torque_limit: f64,
     servo_joints: Arc<ServoJoints>,
-    /// The servos over the last control step (`step_control`).
+    /// The servos over the last control step (`step_control`), where measured
+    /// (`measure_servos`: the evaluation's; training does not pay for it).
     pub servo: ServoStep,
+    measure_servos: bool,
     /// Touchdowns, where measured (`track_impacts`).
     impacts: Option<ImpactTracker>,
 }
@@ -189,8 +191,10 @@ impl World {
             }
             let nv = data.qvel().len();
             let p = Power::of(data.qfrc_actuator(), &qvel_before[..nv]);
-            let speeds = self.servo_joints.dofs.iter().map(|&d| qvel_before[d]);
-            self.servo.add(&self.servo_model, data.actuator_force(), speeds);
+            if self.measure_servos {
+                let speeds = self.servo_joints.dofs.iter().map(|&d| qvel_before[d]);
+                self.servo.add(&self.servo_model, data.actuator_force(), speeds);
+            }
             mean.abs += p.abs;
             mean.positive += p.positive;
             mean.signed += p.signed;
@@ -202,6 +206,11 @@ impl World {
         self.servo.finish();
         let n = decimation as f64;
         Ok(Power { abs: mean.abs / n, positive: mean.positive / n, signed: mean.signed / n })
+    }
+
+    /// Measures the servos' electrical side (`self.servo`) at every physics step from now on.
+    pub fn measure_servos(&mut self) {
+        self.measure_servos = true;
     }
 
     /// Measures every touchdown from now on (`crate::impacts`; the evaluation's), over impact
@@ -393,6 +402,7 @@ impl Worlds {
                     torque_limit: sim.torque_limit,
                     servo_joints: servo_joints.clone(),
                     servo: ServoStep::new(servo_joints.dofs.len()),
+                    measure_servos: false,
                     impacts: None,
                     dynamics: Dynamics::with_data(data, &robot),
                     rng,

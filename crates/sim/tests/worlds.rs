@@ -20,6 +20,11 @@ fn saturated_servo_power_matches_the_scripted_motion() {
     let w = &mut worlds.worlds[0];
     let qpos0 = w.dynamics.data().qpos().to_vec();
     w.reset(&qpos0, &[0.0; 7]);
+    // Unmeasured (training), the servos' side costs nothing and stays empty.
+    w.step_control(&[0.0], 10).unwrap();
+    assert_eq!(w.servo.samples, 0);
+    w.reset(&qpos0, &[0.0; 7]);
+    w.measure_servos();
     // The target is far away: the servo saturates at τ = 2 N·m. With I = 0.002 + 0.01 kg m²
     // and explicit Euler, ω_k = k h τ / I, and the power of step k is τ ω_k.
     let (tau, h, inertia) = (2.0, 0.001, 0.012);
