@@ -173,17 +173,9 @@ impl Env {
     #[new]
     #[pyo3(signature = (config, num_envs = None, seed = None))]
     fn new(config: PathBuf, num_envs: Option<usize>, seed: Option<u64>) -> PyResult<Self> {
-        let cfg = experiment_config(&config)?;
-        let mut task = cfg.task;
-        if let Some(n) = num_envs {
-            if n == 0 {
-                return Err(value_error("num_envs must be >= 1"));
-            }
-            task.env.num_worlds = n;
-        }
-        if let Some(s) = seed {
-            task.env.seed = s;
-        }
+        // The one override path (`experiment::run::Overrides`), as `train()` and the CLI.
+        let over = experiment::run::Overrides { seed, worlds: num_envs, ..Default::default() };
+        let task = over.apply(experiment_config(&config)?).map_err(|e| value_error(format!("{e:#}")))?.task;
         let mut env = task::LocomotionEnv::new(task).map_err(value_error)?;
         env.record_final_observations(true);
         Ok(Self { env, fresh: true })
