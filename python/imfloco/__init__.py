@@ -134,6 +134,12 @@ class VecEnv(_gym.vector.VectorEnv if _gym else object):
             raise ValueError(f"actions have shape {a.shape}: expected {expected} (worlds, actions)")
         return env.step(a)
 
+    def critic_observations(self):
+        """The critic's own observations ``[N, D]`` where the config gives it one
+        (``observations.critic``; rsl_rl's ``critic`` observation group, e.g. the base
+        velocities an AMP policy does not see), else ``None``: the critic reads ``obs``."""
+        return self._open().critic_observations()
+
     @property
     def max_episode_length(self) -> int:
         """Control steps after which an episode times out."""

@@ -201,6 +201,18 @@ def test_the_vector_env_gives_what_rsl_rl_needs(tmp_path):
         env.set_episode_length_buf([10, 0, 0, 0])
     with pytest.raises(ValueError, match=r"commands have shape \[4, 2\]"):
         env.set_commands(np.zeros((4, 2)))
+    # No critic observation of its own here; with `observations.critic = "full"` beside the
+    # AMP policy's, the base velocities of the step's end and then the policy's observation.
+    assert env.critic_observations() is None
+    text = tiny_config(tmp_path).read_text()
+    assert "[observations]" not in text
+    (tmp_path / "critic.toml").write_text(text + '\n[observations]\npolicy = "amp"\ncritic = "full"\n')
+    env = imfloco.VecEnv(tmp_path / "critic.toml", num_envs=4, seed=3)
+    obs, r, term, trunc, info = env.step(np.zeros((4, 12), np.float32))
+    critic = env.critic_observations()
+    assert obs.shape == (4, 50) and critic.shape == (4, 56)
+    np.testing.assert_array_equal(critic[:, 6:], obs)
+    np.testing.assert_allclose(critic[:, :3], 2.0 * info["base_lin_vel"], rtol=1e-5, atol=1e-5)
     # More worlds than memory holds: an error, not the interpreter ending in MuJoCo's allocator.
     with pytest.raises(ValueError, match="GiB available"):
         imfloco.VecEnv(tiny_config(tmp_path), num_envs=10**7, seed=3)

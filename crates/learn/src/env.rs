@@ -23,6 +23,16 @@ pub struct WorldExtras<'a> {
 pub trait TrainEnv: VecEnv {
     /// Names of the active reward terms, in the order of `WorldExtras::per_term`.
     fn reward_names(&self) -> Vec<String>;
+    /// The critic's own observations of every world, where it has them (an asymmetric
+    /// actor-critic: rsl_rl's `critic` observation group, legged_gym's
+    /// `get_privileged_observations`); `None`: the critic reads the policy's.
+    fn critic_observations(&self) -> Option<&[f32]> {
+        None
+    }
+    /// Length of one world's `critic_observations`.
+    fn num_critic_obs(&self) -> Option<usize> {
+        self.critic_observations().map(|o| o.len() / self.num_envs().max(1))
+    }
     /// Extras of world `i` after the last step.
     fn world_extras(&self, i: usize) -> WorldExtras<'_>;
     /// Length of one discriminator state.
@@ -54,6 +64,10 @@ pub trait TrainEnv: VecEnv {
 impl TrainEnv for LocomotionEnv {
     fn reward_names(&self) -> Vec<String> {
         LocomotionEnv::reward_names(self).iter().map(|s| s.to_string()).collect()
+    }
+
+    fn critic_observations(&self) -> Option<&[f32]> {
+        LocomotionEnv::critic_observations(self)
     }
 
     fn world_extras(&self, i: usize) -> WorldExtras<'_> {

@@ -123,19 +123,36 @@ pub struct ActorCritic {
     pub log_std: Vec<f32>,
     pub grad_log_std: Vec<f32>,
     pub obs_normalizer: Normalizer,
+    /// The critic's own observation normaliser, where the critic reads an observation of its
+    /// own (an asymmetric actor-critic, `observations.critic`); `None`: it reads the policy's.
+    pub critic_obs_normalizer: Option<Normalizer>,
 }
 
 impl ActorCritic {
-    pub fn new(cfg: &PpoConfig, num_obs: usize, num_actions: usize, rng: &mut ChaCha8Rng) -> Self {
-        let sizes = |hidden: &[usize], out: usize| {
-            std::iter::once(num_obs)
+    /// `num_critic_obs`: the length of the critic's own observation, `None` where it reads the
+    /// policy's.
+    pub fn new(
+        cfg: &PpoConfig,
+        num_obs: usize,
+        num_critic_obs: Option<usize>,
+        num_actions: usize,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
+        let sizes = |input: usize, hidden: &[usize], out: usize| {
+            std::iter::once(input)
                 .chain(hidden.iter().copied())
                 .chain(std::iter::once(out))
                 .collect::<Vec<_>>()
         };
-        let mut actor =
-            Mlp::new(&sizes(&cfg.actor_hidden, num_actions), Activation::Elu, Activation::Identity, rng);
-        let mut critic = Mlp::new(&sizes(&cfg.critic_hidden, 1), Activation::Elu, Activation::Identity, rng);
+        let mut actor = Mlp::new(
+            &sizes(num_obs, &cfg.actor_hidden, num_actions),
+            Activation::Elu,
+            Activation::Identity,
+            rng,
+        );
+        let critic_in = num_critic_obs.unwrap_or(num_obs);
+        let mut critic =
+            Mlp::new(&sizes(critic_in, &cfg.critic_hidden, 1), Activation::Elu, Activation::Identity, rng);
         actor.precision = cfg.precision;
         critic.precision = cfg.precision;
         Self {
@@ -144,6 +161,8 @@ impl ActorCritic {
             log_std: vec![cfg.init_noise_std.ln() as f32; num_actions],
             grad_log_std: vec![0.0; num_actions],
             obs_normalizer: Normalizer { clip: cfg.obs_clip, ..Normalizer::new(num_obs) },
+            critic_obs_normalizer: num_critic_obs
+                .map(|n| Normalizer { clip: cfg.obs_clip, ..Normalizer::new(n) }),
         }
     }
 
@@ -163,11 +182,17 @@ impl ActorCritic {
         let mut all = self.actor_tensors(prefix);
         let after_actor = 2 * self.actor.num_layers();
         all.splice(after_actor..after_actor, self.critic.named_tensors(&format!("{prefix}critic.")));
+        if let Some(n) = &self.critic_obs_normalizer {
+            all.extend(n.named_tensors(&format!("{prefix}{CRITIC_NORMALIZER}")));
+        }
         all
     }
 
     pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
         self.critic.load_tensors(&format!("{prefix}critic."), st)?;
+        if let Some(n) = &mut self.critic_obs_normalizer {
+            n.load_tensors(&format!("{prefix}{CRITIC_NORMALIZER}"), st)?;
+        }
         self.load_actor_tensors(prefix, st)
     }
 
@@ -201,6 +226,9 @@ impl ActorCritic {
     }
 }
 
+/// The tensor-name stem of the critic's own observation normaliser.
+pub const CRITIC_NORMALIZER: &str = "critic_obs_normalizer.";
+
 /// Standard normal draws by Box–Muller.
 pub fn standard_normal(rng: &mut impl Rng) -> f64 {
     let u1: f64 = rng.gen_range(f64::EPSILON..1.0);
@@ -215,6 +243,9 @@ pub struct Rollout {
     pub num_obs: usize,
     pub num_actions: usize,
     pub obs: Vec<f32>,
+    /// The critic's normalised observations (empty where it reads `obs`), `num_critic_obs` wide.
+    pub critic_obs: Vec<f32>,
+    pub num_critic_obs: usize,
     pub actions: Vec<f32>,
     pub rewards: Vec<f32>,
     pub dones: Vec<bool>,
@@ -230,6 +261,7 @@ impl Rollout {
         *self = Self { envs, num_obs, num_actions, ..std::mem::take(self) };
         for v in [
             &mut self.obs,
+            &mut self.critic_obs,
             &mut self.actions,
             &mut self.rewards,
             &mut self.values,
@@ -309,11 +341,24 @@ pub struct Ppo {
     /// log σ while the rollout was collected (σ changes only in updates): the "old" policy's.
     rollout_log_std: Vec<f64>,
     normalized_obs: Vec<f32>,
+    normalized_critic_obs: Vec<f32>,
 }
 
 impl Ppo {
     pub fn new(cfg: PpoConfig, num_obs: usize, num_actions: usize, rng: &mut ChaCha8Rng) -> Self {
-        let policy = ActorCritic::new(&cfg, num_obs, num_actions, rng);
+        Self::with_critic_obs(cfg, num_obs, None, num_actions, rng)
+    }
+
+    /// PPO whose critic reads an observation of its own, `num_critic_obs` long (`None`: the
+    /// policy's): AMP_for_hardware's and rsl_rl's privileged critic observation.
+    pub fn with_critic_obs(
+        cfg: PpoConfig,
+        num_obs: usize,
+        num_critic_obs: Option<usize>,
+        num_actions: usize,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
+        let policy = ActorCritic::new(&cfg, num_obs, num_critic_obs, num_actions, rng);
         let lr = cfg.learning_rate;
         Self {
             cfg,
@@ -323,18 +368,32 @@ impl Ppo {
             rollout: Rollout::default(),
             rollout_log_std: Vec::new(),
             normalized_obs: Vec::new(),
+            normalized_critic_obs: Vec::new(),
         }
     }
 
     /// Samples actions for `obs` (raw), records the transition's first half, returns actions.
-    pub fn act(&mut self, obs: &[f32], envs: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    /// `critic_obs`: the critic's own raw observations, where it has its own normaliser.
+    pub fn act(
+        &mut self,
+        obs: &[f32],
+        critic_obs: Option<&[f32]>,
+        envs: usize,
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<f32> {
         let na = self.policy.num_actions();
         if self.cfg.normalize_observations {
             self.policy.obs_normalizer.update(obs);
         }
         self.normalized_obs = self.policy.obs_normalizer.normalize(obs);
         let mu = self.policy.actor.forward(&self.normalized_obs, envs).to_vec();
-        let values = self.policy.critic.forward(&self.normalized_obs, envs).to_vec();
+        self.normalized_critic_obs = self.critic_input(critic_obs, true);
+        let x = if self.normalized_critic_obs.is_empty() {
+            &self.normalized_obs
+        } else {
+            &self.normalized_critic_obs
+        };
+        let values = self.policy.critic.forward(x, envs).to_vec();
         let mut actions = vec![0.0f32; envs * na];
         for (k, a) in actions.iter_mut().enumerate() {
             let sd = self.policy.log_std[k % na].exp();
@@ -344,9 +403,11 @@ impl Ppo {
         if r.obs.is_empty() {
             r.envs = envs;
             r.num_obs = obs.len() / envs;
+            r.num_critic_obs = self.normalized_critic_obs.len() / envs;
             r.num_actions = na;
         }
         r.obs.extend_from_slice(&self.normalized_obs);
+        r.critic_obs.extend_from_slice(&self.normalized_critic_obs);
         r.actions.extend_from_slice(&actions);
         for e in 0..envs {
             r.log_probs.push(gaussian_log_prob(
@@ -376,10 +437,29 @@ impl Ppo {
         }
     }
 
-    /// Returns and advantages (normalised over the whole batch) from the values of `last_obs`.
-    pub fn compute_returns(&mut self, last_obs: &[f32]) {
+    /// The critic's normalised input for its own raw observations (folded into its
+    /// normaliser where `update` and `normalize_observations`); empty where the critic reads
+    /// the policy's observation.
+    fn critic_input(&mut self, critic_obs: Option<&[f32]>, update: bool) -> Vec<f32> {
+        match (&mut self.policy.critic_obs_normalizer, critic_obs) {
+            (Some(n), Some(raw)) => {
+                if update && self.cfg.normalize_observations {
+                    n.update(raw);
+                }
+                n.normalize(raw)
+            }
+            (None, None) => Vec::new(),
+            (Some(_), None) => panic!("the critic reads an observation of its own; none was given"),
+            (None, Some(_)) => panic!("a critic observation was given to a critic that reads the policy's"),
+        }
+    }
+
+    /// Returns and advantages (normalised over the whole batch) from the values of `last_obs`
+    /// (and the critic's own `last_critic_obs`, where it has one).
+    pub fn compute_returns(&mut self, last_obs: &[f32], last_critic_obs: Option<&[f32]>) {
         let envs = self.rollout.envs;
-        let x = self.policy.obs_normalizer.normalize(last_obs);
+        let own = self.critic_input(last_critic_obs, false);
+        let x = if own.is_empty() { self.policy.obs_normalizer.normalize(last_obs) } else { own };
         let last_values = self.policy.critic.forward(&x, envs).to_vec();
         let r = &mut self.rollout;
         let (mut adv, ret) =
@@ -450,6 +530,7 @@ impl Ppo {
             rows.iter().flat_map(|&i| src[i * w..(i + 1) * w].iter().copied()).collect()
         };
         let obs = gather(&r.obs, no);
+        let critic_obs = (!r.critic_obs.is_empty()).then(|| gather(&r.critic_obs, r.num_critic_obs));
         let actions = gather(&r.actions, na);
         let old_mu = gather(&r.mu, na);
         let pick = |src: &[f32]| -> Vec<f32> { rows.iter().map(|&i| src[i]).collect() };
@@ -511,7 +592,7 @@ impl Ppo {
         }
 
         // Value loss, clipped around the rollout's values.
-        let values = p.critic.forward(&obs, b).to_vec();
+        let values = p.critic.forward(critic_obs.as_deref().unwrap_or(&obs), b).to_vec();
         let mut d_v = vec![0.0f32; b];
         let mut value_loss = 0.0;
         for i in 0..b {

@@ -226,7 +226,13 @@ impl<E: TrainEnv> Trainer<E> {
             crate::blas::precision_available(cfg.amp.precision).map_err(|e| format!("amp.{e}"))?;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.train.seed);
-        let ppo = Ppo::new(cfg.ppo.clone(), env.num_obs(), env.num_actions(), &mut rng);
+        let ppo = Ppo::with_critic_obs(
+            cfg.ppo.clone(),
+            env.num_obs(),
+            env.num_critic_obs(),
+            env.num_actions(),
+            &mut rng,
+        );
         let disc = if cfg.amp.enabled {
             let lib = MotionLibrary::load(&cfg.amp.motions, &env.joint_names(), &env.foot_names())?;
             let d = Discriminator::with_kept(
@@ -259,7 +265,8 @@ impl<E: TrainEnv> Trainer<E> {
         let sums = self.rollout();
         let tu = Instant::now();
         let last = self.env.observations().to_vec();
-        self.ppo.compute_returns(&last);
+        let last_critic = self.env.critic_observations().map(<[f32]>::to_vec);
+        self.ppo.compute_returns(&last, last_critic.as_deref());
         let (stats, disc_stats) = self.update();
         let t_update = tu.elapsed().as_secs_f64();
         let steps = (self.env.num_envs() * self.cfg.ppo.steps_per_env) as u64;
@@ -276,7 +283,8 @@ impl<E: TrainEnv> Trainer<E> {
         for _ in 0..self.cfg.ppo.steps_per_env {
             let ti = Instant::now();
             let obs = self.env.observations().to_vec();
-            let actions = self.ppo.act(&obs, envs, &mut self.rng);
+            let critic_obs = self.env.critic_observations().map(<[f32]>::to_vec);
+            let actions = self.ppo.act(&obs, critic_obs.as_deref(), envs, &mut self.rng);
             let before = self.disc.as_ref().map(|_| self.env.amp_states_now());
             sums.t_inf += ti.elapsed().as_secs_f64();
             let ts = Instant::now();
@@ -536,8 +544,9 @@ pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, ExperimentCo
         st.tensor(name).map(|t| t.shape()[0]).map_err(|_| err(format!("tensor '{name}' is missing")))
     };
     let (num_obs, num_actions) = (dim("policy.obs_normalizer.mean")?, dim("policy.log_std")?);
+    let num_critic_obs = dim(&format!("policy.{}mean", crate::ppo::CRITIC_NORMALIZER)).ok();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut policy = crate::ppo::ActorCritic::new(&cfg.ppo, num_obs, num_actions, &mut rng);
+    let mut policy = crate::ppo::ActorCritic::new(&cfg.ppo, num_obs, num_critic_obs, num_actions, &mut rng);
     if let Err(e) = crate::blas::precision_available(cfg.ppo.precision) {
         // A bf16-trained policy on a machine without oneMKL's bf16 GEMM: its actor runs in f32.
         eprintln!("{}: ppo.{e}; the policy runs with f32 products here", path.display());

@@ -27,9 +27,13 @@ fn gae_matches_a_hand_computed_sequence() {
 }
 
 /// Each episode draws a target t ∈ U(−1, 1), shown as the observation; the reward is
-/// −(a − t)² for 8 steps, then a time-out.
+/// −(a − t)² for 8 steps, then a time-out. With `bonus`, each episode also draws b = ±1 (from
+/// a stream of its own), paid every step whatever the action and shown to no policy: the
+/// critic's observation `[t, b]` has it.
 struct TargetEnv {
     targets: Vec<f32>,
+    bonus: Option<(Vec<f32>, ChaCha8Rng)>,
+    critic_obs: Vec<f32>,
     steps: Vec<usize>,
     rng: ChaCha8Rng,
     obs: Vec<f32>,
@@ -44,6 +48,8 @@ impl TargetEnv {
         let targets: Vec<f32> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();
         Self {
             obs: targets.clone(),
+            bonus: None,
+            critic_obs: Vec::new(),
             targets,
             steps: vec![0; n],
             rng,
@@ -51,6 +57,17 @@ impl TargetEnv {
             dones: vec![false; n],
             timeouts: vec![false; n],
         }
+    }
+}
+
+impl TargetEnv {
+    fn with_bonus(n: usize, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xb0_0b);
+        let bonus: Vec<f32> = (0..n).map(|_| if rng.r#gen::<bool>() { 1.0 } else { -1.0 }).collect();
+        let mut env = Self::new(n, seed);
+        env.critic_obs = env.targets.iter().zip(&bonus).flat_map(|(t, b)| [*t, *b]).collect();
+        env.bonus = Some((bonus, rng));
+        env
     }
 }
 
@@ -79,6 +96,15 @@ impl VecEnv for TargetEnv {
             }
         }
         self.obs.copy_from_slice(&self.targets);
+        if let Some((bonus, rng)) = &mut self.bonus {
+            for e in 0..self.targets.len() {
+                self.rewards[e] += bonus[e];
+                if self.dones[e] {
+                    bonus[e] = if rng.r#gen::<bool>() { 1.0 } else { -1.0 };
+                }
+            }
+            self.critic_obs = self.targets.iter().zip(bonus.iter()).flat_map(|(t, b)| [*t, *b]).collect();
+        }
         Step { obs: &self.obs, rewards: &self.rewards, dones: &self.dones, timeouts: &self.timeouts }
     }
 }
@@ -100,14 +126,14 @@ fn ppo_learns_to_reach_the_target() {
         let mut total = 0.0;
         for _ in 0..8 {
             let obs = env.observations().to_vec();
-            let actions = ppo.act(&obs, 64, &mut rng);
+            let actions = ppo.act(&obs, None, 64, &mut rng);
             let s = env.step(&actions);
             total += s.rewards.iter().map(|r| f64::from(*r)).sum::<f64>();
             let (r, d, t) = (s.rewards.to_vec(), s.dones.to_vec(), s.timeouts.to_vec());
             ppo.record(&r, &d, &t);
         }
         let obs = env.observations().to_vec();
-        ppo.compute_returns(&obs);
+        ppo.compute_returns(&obs, None);
         ppo.update(&mut rng, |_, _| {});
         last = total / (8.0 * 64.0);
         first.get_or_insert(last);
@@ -123,4 +149,42 @@ fn ppo_learns_to_reach_the_target() {
     let mut policy = ppo.policy.clone();
     let a = policy.act_inference(&[0.5, -0.5], 2);
     assert!((a[0] - 0.5).abs() < 0.15 && (a[1] + 0.5).abs() < 0.15, "{a:?}");
+}
+
+/// An asymmetric actor-critic (AMP_for_hardware's `num_privileged_obs`, rsl_rl's `critic`
+/// observation group): a critic that reads the episode's bonus predicts the return, one that
+/// reads only the policy's observation cannot — its value loss stays near the bonus's
+/// variance.
+#[test]
+fn a_critic_with_its_own_observation_predicts_what_the_policy_cannot_see() {
+    let value_loss = |privileged: bool| {
+        let cfg = PpoConfig {
+            actor_hidden: vec![32, 32],
+            critic_hidden: vec![32, 32],
+            steps_per_env: 8,
+            gamma: 0.5,
+            ..Default::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut env = TargetEnv::with_bonus(64, 3);
+        let mut ppo = Ppo::with_critic_obs(cfg, 1, privileged.then_some(2), 1, &mut rng);
+        let critic = |env: &TargetEnv| privileged.then(|| env.critic_obs.clone());
+        let mut losses = Vec::new();
+        for _ in 0..60 {
+            for _ in 0..8 {
+                let (obs, c) = (env.observations().to_vec(), critic(&env));
+                let actions = ppo.act(&obs, c.as_deref(), 64, &mut rng);
+                let s = env.step(&actions);
+                let (r, d, t) = (s.rewards.to_vec(), s.dones.to_vec(), s.timeouts.to_vec());
+                ppo.record(&r, &d, &t);
+            }
+            let (obs, c) = (env.observations().to_vec(), critic(&env));
+            ppo.compute_returns(&obs, c.as_deref());
+            losses.push(ppo.update(&mut rng, |_, _| {}).value_loss);
+        }
+        losses[50..].iter().sum::<f64>() / 10.0
+    };
+    let (blind, seeing) = (value_loss(false), value_loss(true));
+    eprintln!("value loss: critic without the bonus {blind:.4}, with it {seeing:.4}");
+    assert!(seeing < 0.25 * blind, "value loss {seeing} with the bonus against {blind} without");
 }

@@ -60,10 +60,37 @@ fn checkpoint_and_resume_give_the_same_next_actions() {
     let n = task::VecEnv::num_envs(&a.env);
     assert_eq!(a.ppo.policy.act_inference(&obs, n), b.ppo.policy.act_inference(&obs, n));
     // The learner's random stream continues where it was: the same sampled actions.
-    let (sa, sb) = (a.ppo.act(&obs, n, &mut a.rng), b.ppo.act(&obs, n, &mut b.rng));
+    let (sa, sb) = (a.ppo.act(&obs, None, n, &mut a.rng), b.ppo.act(&obs, None, n, &mut b.rng));
     assert_eq!(sa, sb);
     assert_eq!(a.ppo.adam.named_tensors(""), b.ppo.adam.named_tensors(""));
     assert_eq!(a.ppo.adam.t, b.ppo.adam.t);
+    let _ = std::fs::remove_file(path);
+}
+
+/// An AMP policy beside a critic that sees the base velocities (`observations.critic`,
+/// AMP_for_hardware's privileged observation): the critic and its own normaliser are in the
+/// checkpoint, resume gives the same values, and the policy loads for evaluation.
+#[test]
+fn a_critic_with_its_own_observation_resumes_exactly() {
+    let mut cfg = tiny("amp_flat");
+    cfg.task.observations.critic = Some(task::config::PolicyObservation::Full);
+    let mut a = Trainer::new(cfg.clone()).unwrap();
+    a.iteration();
+    a.iteration();
+    let path = temp("critic");
+    a.save_checkpoint(&path).unwrap();
+    let mut b = Trainer::resume(cfg, &path).unwrap();
+    let (na, nb) = (&a.ppo.policy.critic_obs_normalizer, &b.ppo.policy.critic_obs_normalizer);
+    assert_eq!(na.as_ref().map(|n| n.dim()), Some(56));
+    assert_eq!(na, nb);
+    assert!(na.as_ref().unwrap().count > 0.0, "the critic's normaliser saw no observation");
+    let n = task::VecEnv::num_envs(&a.env);
+    let x = na.as_ref().unwrap().normalize(learn::env::TrainEnv::critic_observations(&a.env).unwrap());
+    assert_eq!(a.ppo.policy.critic.forward(&x, n).to_vec(), b.ppo.policy.critic.forward(&x, n).to_vec());
+    let (mut policy, _) = load_policy(&path).unwrap();
+    let obs = task::VecEnv::observations(&a.env).to_vec();
+    assert_eq!(obs.len(), n * 50);
+    assert_eq!(policy.act_inference(&obs, n), a.ppo.policy.act_inference(&obs, n));
     let _ = std::fs::remove_file(path);
 }
 

@@ -276,6 +276,14 @@ impl Env {
         Array2::from_shape_vec((n, d), self.env.observations().to_vec()).expect("n × d").into_pyarray(py)
     }
 
+    /// The critic's own observations `[N, num_critic_obs]` where the config gives it one
+    /// (`observations.critic`: rsl_rl's `critic` observation group, noise-free), else `None`.
+    fn critic_observations<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f32>>> {
+        let (n, d) = (self.env.num_envs(), self.env.num_critic_obs());
+        let rows = self.env.critic_observations()?.to_vec();
+        Some(Array2::from_shape_vec((n, d), rows).expect("n × d").into_pyarray(py))
+    }
+
     /// One control step of every world with `actions [N, num_actions]` (float32). Returns
     /// `(obs, reward, terminated, truncated, info)`; `info` holds `final_obs [N, num_obs]`
     /// (valid where an episode ended), `episode_length` and `episode_<term>` sums (valid there

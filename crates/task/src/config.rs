@@ -242,6 +242,12 @@ pub enum PolicyObservation {
 #[serde(default, deny_unknown_fields)]
 pub struct ObservationConfig {
     pub policy: PolicyObservation,
+    /// The critic's observation where it differs from the policy's (an asymmetric actor-critic):
+    /// AMP_for_hardware's `num_privileged_obs = 48` (the base velocities and the 42 of the AMP
+    /// policy, `a1_amp_config.py`), rsl_rl's and IsaacLab's `critic` observation group.
+    /// Written without noise (a training-time quantity only; no deployed policy reads it).
+    /// None (the default): the critic reads the policy's observation.
+    pub critic: Option<PolicyObservation>,
     pub lin_vel_scale: f64,
     pub ang_vel_scale: f64,
     pub dof_pos_scale: f64,
@@ -263,6 +269,7 @@ impl Default for ObservationConfig {
     fn default() -> Self {
         Self {
             policy: PolicyObservation::Full,
+            critic: None,
             lin_vel_scale: 2.0,
             ang_vel_scale: 0.25,
             dof_pos_scale: 1.0,
@@ -280,6 +287,11 @@ impl Default for ObservationConfig {
 }
 
 impl ObservationConfig {
+    /// The critic's own observation, where it differs from the policy's.
+    pub fn separate_critic(&self) -> Option<PolicyObservation> {
+        self.critic.filter(|c| *c != self.policy)
+    }
+
     /// Scales and the action clip are finite and > 0, noise amplitudes finite and >= 0.
     pub fn validate(&self) -> Result<(), String> {
         for (name, v) in [

@@ -98,6 +98,8 @@ pub struct WorldTask {
     /// where `record_final_obs` is on: a Gymnasium `final_obs`).
     pub final_obs: Vec<f32>,
     record_final_obs: bool,
+    /// The critic's observation (`observations.critic`; empty where the critic reads `obs`).
+    pub critic_obs: Vec<f32>,
     /// Discriminator state the last step reached (before any reset): its transition's s_{t+1}.
     pub amp_state: Vec<f32>,
     /// Discriminator state now (after a reset): the next transition's s_t.
@@ -129,8 +131,10 @@ pub struct LocomotionEnv {
     table: RewardTable,
     pub tasks: Vec<WorldTask>,
     obs_dim: usize,
+    critic_dim: usize,
     amp_dim: usize,
     obs: Vec<f32>,
+    critic_obs: Vec<f32>,
     amp: Vec<f32>,
     rewards: Vec<f32>,
     dones: Vec<bool>,
@@ -158,6 +162,8 @@ impl LocomotionEnv {
         let worlds = Worlds::new(robot, n, cfg.sim.clone(), cfg.domain_rand.clone(), cfg.env.seed)?;
         let (nj, na, nf) = (layout.qpos_adr.len(), layout.actuated.len(), layout.foot_bodies.len());
         let obs_dim = observations::policy_dim(cfg.observations.policy, nj, na);
+        let critic_dim =
+            cfg.observations.separate_critic().map_or(0, |kind| observations::policy_dim(kind, nj, na));
         let amp_dim = observations::amp_state_dim(nj, nf);
         let levels = cfg.terrain.levels;
         let columns = cfg.terrain.columns;
@@ -180,6 +186,7 @@ impl LocomotionEnv {
                 obs: vec![0.0; obs_dim],
                 final_obs: vec![0.0; obs_dim],
                 record_final_obs: false,
+                critic_obs: vec![0.0; critic_dim],
                 amp_state: vec![0.0; amp_dim],
                 amp_now: vec![0.0; amp_dim],
                 reward: 0.0,
@@ -206,8 +213,10 @@ impl LocomotionEnv {
             table,
             tasks,
             obs_dim,
+            critic_dim,
             amp_dim,
             obs: vec![0.0; n * obs_dim],
+            critic_obs: vec![0.0; n * critic_dim],
             amp: vec![0.0; n * amp_dim],
             rewards: vec![0.0; n],
             dones: vec![false; n],
@@ -312,6 +321,19 @@ impl LocomotionEnv {
         Ok(())
     }
 
+    /// Length of the critic's observation: `observations.critic`'s, or the policy's where the
+    /// critic reads that.
+    pub fn num_critic_obs(&self) -> usize {
+        if self.critic_dim == 0 { self.obs_dim } else { self.critic_dim }
+    }
+
+    /// The critic's observations of every world, row-major (the privileged observation of
+    /// legged_gym's `get_privileged_observations`); `None` where the critic reads the
+    /// policy's.
+    pub fn critic_observations(&self) -> Option<&[f32]> {
+        (self.critic_dim > 0).then_some(self.critic_obs.as_slice())
+    }
+
     /// Resets every world and writes the first observations.
     pub fn reset_all(&mut self) {
         let (cfg, layout, terrain, table) = (&self.cfg, &self.layout, self.terrain.as_ref(), &self.table);
@@ -325,6 +347,7 @@ impl LocomotionEnv {
     fn gather(&mut self) {
         for (i, t) in self.tasks.iter().enumerate() {
             self.obs[i * self.obs_dim..(i + 1) * self.obs_dim].copy_from_slice(&t.obs);
+            self.critic_obs[i * self.critic_dim..(i + 1) * self.critic_dim].copy_from_slice(&t.critic_obs);
             self.amp[i * self.amp_dim..(i + 1) * self.amp_dim].copy_from_slice(&t.amp_state);
             self.rewards[i] = t.reward as f32;
             self.dones[i] = t.terminated || t.timeout;
@@ -850,15 +873,33 @@ fn write_policy_obs(cfg: &TaskConfig, layout: &Layout, world: &mut World, task: 
     let rng = &mut world.rng;
     let mut draw = || rng.gen_range(-1.0..=1.0);
     let noise: observations::Noise = if cfg.observations.noise { Some(&mut draw) } else { None };
+    let o = &cfg.observations;
+    let (q0, last) = (&layout.default_dof_pos, &task.last_actions);
     observations::policy_observation(
-        &cfg.observations,
+        o,
+        o.policy,
         &base,
         &task.command,
         &sc.dof_pos,
-        &layout.default_dof_pos,
+        q0,
         &sc.dof_vel,
-        &task.last_actions,
+        last,
         noise,
         &mut task.obs,
     );
+    if let Some(kind) = o.separate_critic() {
+        let out = &mut task.critic_obs;
+        observations::policy_observation(
+            o,
+            kind,
+            &base,
+            &task.command,
+            &sc.dof_pos,
+            q0,
+            &sc.dof_vel,
+            last,
+            None,
+            out,
+        );
+    }
 }

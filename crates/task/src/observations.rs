@@ -53,11 +53,13 @@ pub use motion::amp_state_dim;
 /// Uniform noise in ±1, drawn per entry; `None` adds none.
 pub type Noise<'a> = Option<&'a mut dyn FnMut() -> f64>;
 
-/// Writes the policy observation:
-/// `[v_b, ω_b,] g_b, command, θ − θ_default, θ̇, a_{t−1}`, each scaled, with optional noise.
+/// Writes the policy observation of `kind` (the policy's `cfg.policy`, or the critic's
+/// `cfg.critic`): `[v_b, ω_b,] g_b, command, θ − θ_default, θ̇, a_{t−1}`, each scaled, with
+/// optional noise.
 #[allow(clippy::too_many_arguments)]
 pub fn policy_observation(
     cfg: &ObservationConfig,
+    kind: PolicyObservation,
     base: &BaseState,
     command: &[f64; 3],
     dof_pos: &[f64],
@@ -73,7 +75,7 @@ pub fn policy_observation(
         out[k] = ((v + n) * scale) as f32;
         k += 1;
     };
-    if cfg.policy == PolicyObservation::Full {
+    if kind == PolicyObservation::Full {
         for v in base.lin_vel_b.iter() {
             put(*v, cfg.lin_vel_scale, cfg.noise_lin_vel, &mut noise);
         }

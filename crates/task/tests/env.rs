@@ -172,7 +172,18 @@ fn observation_dimensions_and_layout() {
     let cfg = task::config::ObservationConfig::default();
     let (q, q0, qd, a) = ([0.5; 16], [0.25; 16], [2.0; 16], [0.1; 12]);
     let mut obs = vec![0.0f32; 56];
-    task::observations::policy_observation(&cfg, &base, &[1.0, 0.0, 0.5], &q, &q0, &qd, &a, None, &mut obs);
+    task::observations::policy_observation(
+        &cfg,
+        cfg.policy,
+        &base,
+        &[1.0, 0.0, 0.5],
+        &q,
+        &q0,
+        &qd,
+        &a,
+        None,
+        &mut obs,
+    );
     let close =
         |i: usize, v: f64| assert!((f64::from(obs[i]) - v).abs() < 1e-6, "obs[{i}] = {} not {v}", obs[i]);
     // Yawed by +90°, a world-x velocity is −y in the base frame.
@@ -185,6 +196,45 @@ fn observation_dimensions_and_layout() {
     close(12, 0.25);
     close(28, 0.1);
     close(44, 0.1);
+}
+
+/// The critic's own observation (`observations.critic = "full"` beside the AMP policy's):
+/// the base velocities of the state, then the policy's 50 numbers, noise-free where the
+/// policy's are noisy; a critic of the policy's kind has none of its own.
+#[test]
+fn a_critic_observation_of_its_own_holds_the_base_velocities() {
+    let mut cfg = config(3);
+    cfg.observations.policy = PolicyObservation::Amp;
+    cfg.observations.critic = Some(PolicyObservation::Full);
+    let mut env = LocomotionEnv::new(cfg.clone()).unwrap();
+    assert_eq!((env.num_obs(), env.num_critic_obs()), (50, 56));
+    let actions: Vec<f32> = (0..3 * 12).map(|k| ((k as f32) * 0.61).sin() * 0.4).collect();
+    for _ in 0..20 {
+        env.step(&actions);
+    }
+    let critic = env.critic_observations().unwrap().to_vec();
+    for (i, w) in env.worlds.worlds.iter().enumerate() {
+        let d = w.dynamics.data();
+        let base = task::observations::BaseState::from_free_joint(d.qpos(), d.qvel());
+        let row = &critic[i * 56..(i + 1) * 56];
+        for k in 0..3 {
+            assert!((f64::from(row[k]) - 2.0 * base.lin_vel_b[k]).abs() < 1e-5, "world {i} v[{k}]");
+            assert!((f64::from(row[3 + k]) - 0.25 * base.ang_vel_b[k]).abs() < 1e-5, "world {i} ω[{k}]");
+        }
+        assert_eq!(&row[6..], &env.observations()[i * 50..(i + 1) * 50], "world {i}");
+    }
+    // With noise, the policy's observation is noisy and the critic's is not.
+    let mut noisy = cfg.clone();
+    noisy.observations.noise = true;
+    let mut env = LocomotionEnv::new(noisy).unwrap();
+    env.step(&actions);
+    let (obs, critic) = (env.observations().to_vec(), env.critic_observations().unwrap().to_vec());
+    let gravity_gap = (0..3).map(|k| (obs[k] - critic[6 + k]).abs()).fold(0.0f32, f32::max);
+    assert!(gravity_gap > 1e-4, "the policy's g_b has no noise: {gravity_gap}");
+    cfg.observations.critic = Some(PolicyObservation::Amp);
+    let env = LocomotionEnv::new(cfg).unwrap();
+    assert!(env.critic_observations().is_none());
+    assert_eq!(env.num_critic_obs(), 50);
 }
 
 #[test]
