@@ -1,12 +1,12 @@
-//! Evaluation runs: the paper's protocol (`learn::eval`) on a checkpoint or a shipped policy,
+//! Evaluation runs: the paper's protocol (`experiment::protocol`) on a checkpoint or a shipped policy,
 //! written as `eval.json`, `eval.md` and plots; a run's figures averaged over its last
 //! checkpoints; the actor exported as ONNX or as a weights-only policy file.
 
 use crate::plot::{Series, panels};
+use crate::protocol::{EvalConfig, SpeedResult, average_results, evaluate};
+use crate::report::{PolicyResults, electrical_table, impact_table, power_table, table, tile_table};
 use crate::run::checkpoints;
 use anyhow::{Context, Result, bail};
-use learn::eval::{EvalConfig, SpeedResult, average_results, evaluate};
-use learn::report::{PolicyResults, electrical_table, impact_table, power_table, table, tile_table};
 use learn::runner::load_policy;
 use serde::{Deserialize, Serialize};
 use sim::TerrainKind;

@@ -1,12 +1,17 @@
 //! imfloco's experiment API — what the command line and the Python package both call:
 //! - [`run`]: a training run's folder, checkpoints and resume;
-//! - [`evaluation`]: the paper's evaluation protocol on checkpoints and shipped policies;
+//! - [`protocol`]: the paper's evaluation protocol (worlds, speeds, windows, falls) on a policy;
+//! - [`evaluation`]: that protocol on checkpoints and shipped policies, written as records;
+//! - [`stats`] and [`report`]: the paired statistics and the report's tables;
 //! - [`study`]: the paper's study (structures × terrains × seeds) as a plan of independent
 //!   jobs, each runnable on any machine, and the report joined from whatever runs finished.
 
 pub mod evaluation;
 pub mod plot;
+pub mod protocol;
+pub mod report;
 pub mod run;
+pub mod stats;
 pub mod study;
 
 /// The CPU's model name from `/proc/cpuinfo`.

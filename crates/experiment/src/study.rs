@@ -9,13 +9,13 @@
 
 use crate::evaluation::{EvalRecord, FinalPolicyEval, eval_run, evaluate_policy, plots, write_record};
 use crate::plot::{Series, panels};
-use crate::run::{Overrides, Resume, latest_checkpoint, train};
-use anyhow::{Context, Result, bail};
-use learn::eval::{EvalConfig, SpeedResult};
-use learn::report::{
+use crate::protocol::{EvalConfig, SpeedResult};
+use crate::report::{
     Column, PolicyResults, change, change_on, electrical_columns, electrical_table, impact_columns,
     impact_cot_correlation, impact_table, power_table, table, tile_table,
 };
+use crate::run::{Overrides, Resume, latest_checkpoint, train};
+use anyhow::{Context, Result, bail};
 use learn::runner::ExperimentConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -665,7 +665,7 @@ fn xi_table(speeds: &[f64], all: &[PolicyResults]) -> String {
                 (0..feet)
                     .map(|f| {
                         let v: Vec<f64> = p.seeds.iter().map(|sd| sd[k].mean_xi[f]).collect();
-                        format!("{:.3}", learn::stats::mean(&v))
+                        format!("{:.3}", crate::stats::mean(&v))
                     })
                     .collect::<Vec<_>>()
                     .join(" / ")
@@ -696,7 +696,7 @@ fn phase_table(speeds: &[f64], all: &[PolicyResults]) -> String {
     for p in all {
         for (k, v) in speeds.iter().enumerate() {
             let m = |f: &dyn Fn(&SpeedResult) -> f64| {
-                learn::stats::mean(&p.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>())
+                crate::stats::mean(&p.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>())
             };
             let cells: Vec<String> = (0..nf)
                 .map(|f| {

@@ -1,8 +1,8 @@
 //! The study as a plan of jobs, and the report joined from finished runs.
 
 use experiment::evaluation::EvalRecord;
+use experiment::protocol::{EvalConfig, SpeedResult};
 use experiment::study::{self, Job, StudySpec};
-use learn::eval::{EvalConfig, SpeedResult};
 use std::path::{Path, PathBuf};
 
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");

@@ -3,8 +3,8 @@
 
 use anyhow::{Result, bail};
 use experiment::evaluation::eval_checkpoint;
+use experiment::protocol::EvalConfig;
 use experiment::study::{self, Job, StudySpec};
-use learn::eval::EvalConfig;
 use sim::TerrainKind;
 use std::path::{Path, PathBuf};
 

@@ -5,11 +5,8 @@
 pub mod amp;
 pub mod blas;
 pub mod env;
-pub mod eval;
 pub mod nn;
 pub mod normalizer;
 pub mod onnx;
 pub mod ppo;
-pub mod report;
 pub mod runner;
-pub mod stats;

@@ -409,7 +409,7 @@ fn evaluate(
     if worlds == 0 || speeds.is_empty() {
         return Err(value_error("worlds must be >= 1 and speeds not empty"));
     }
-    let protocol = learn::eval::EvalConfig { worlds, speeds, seed, ..Default::default() };
+    let protocol = experiment::protocol::EvalConfig { worlds, speeds, seed, ..Default::default() };
     let record = py
         .detach(|| match &out {
             Some(dir) => experiment::evaluation::eval_checkpoint(&checkpoint, None, &protocol, dir),

@@ -1,7 +1,7 @@
 //! Tables of evaluation results, shaped like the paper's Table II, and the IMF-vs-baseline
 //! comparison with its spread over seeds.
 
-use crate::eval::SpeedResult;
+use crate::protocol::SpeedResult;
 use std::fmt::Write as _;
 
 /// One policy's results: a name (e.g. "Hand-crafted w/ IMF") and, per seed, one result per speed.
@@ -305,9 +305,9 @@ pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[St
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
-            let all: Vec<&crate::eval::Electrical> =
+            let all: Vec<&crate::protocol::Electrical> =
                 p.seeds.iter().filter_map(|sd| sd[k].electrical.as_ref()).collect();
-            let m = |f: &dyn Fn(&crate::eval::Electrical) -> f64| {
+            let m = |f: &dyn Fn(&crate::protocol::Electrical) -> f64| {
                 mean(&all.iter().map(|e| f(e)).collect::<Vec<_>>())
             };
             let nj = all.iter().map(|e| e.outside_envelope.len()).min().unwrap_or(0);
@@ -358,7 +358,7 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
             for kind in sim::terrain::TILE_TYPE_NAMES {
                 let cells: Vec<String> = (0..levels)
                     .map(|level| {
-                        let of: Vec<&crate::eval::TileResult> = p
+                        let of: Vec<&crate::protocol::TileResult> = p
                             .seeds
                             .iter()
                             .filter_map(|sd| {
@@ -368,7 +368,7 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
                         if of.is_empty() {
                             return "–".into();
                         }
-                        let m = |f: &dyn Fn(&crate::eval::TileResult) -> f64| {
+                        let m = |f: &dyn Fn(&crate::protocol::TileResult) -> f64| {
                             mean(&of.iter().map(|t| f(t)).collect::<Vec<_>>())
                         };
                         let falls: usize = of.iter().map(|t| t.falls).sum();
@@ -400,9 +400,9 @@ pub fn impact_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
-            let all: Vec<&crate::eval::Impacts> =
+            let all: Vec<&crate::protocol::Impacts> =
                 p.seeds.iter().filter_map(|sd| sd[k].impacts.as_ref()).collect();
-            let m = |f: &dyn Fn(&crate::eval::Impacts) -> f64| {
+            let m = |f: &dyn Fn(&crate::protocol::Impacts) -> f64| {
                 mean(&all.iter().map(|e| f(e)).collect::<Vec<_>>())
             };
             let _ = writeln!(

@@ -1,7 +1,7 @@
 //! The evaluation protocol and the report tables.
 
-use learn::eval::{EvalConfig, SpeedResult, average_results, evaluate};
-use learn::report::{PolicyResults, change, power_table, table};
+use experiment::protocol::{EvalConfig, SpeedResult, average_results, evaluate};
+use experiment::report::{PolicyResults, change, power_table, table};
 use learn::runner::{ExperimentConfig, Trainer};
 use std::path::PathBuf;
 
@@ -35,7 +35,7 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
     let a = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
     let b = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
     // Compared as JSON: a gait phase that never occurred in the short window is NaN in both.
-    let json = |r: &Vec<learn::eval::SpeedResult>| serde_json::to_string(r).unwrap();
+    let json = |r: &Vec<experiment::protocol::SpeedResult>| serde_json::to_string(r).unwrap();
     assert_eq!(json(&a), json(&b), "same checkpoint and seed, same results");
     for r in &a {
         assert_eq!(r.steps, 6 * 20);

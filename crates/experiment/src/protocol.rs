@@ -3,8 +3,8 @@
 //! fixed window is measured — Cost of Transport with the measured speed, velocity RMSE per
 //! axis, the three power variants, per-joint mean |τ|, traces of power and ξ.
 
-use crate::env::TrainEnv;
-use crate::ppo::ActorCritic;
+use learn::env::TrainEnv;
+use learn::ppo::ActorCritic;
 use serde::{Deserialize, Serialize};
 use task::metrics::{MetricsAccumulator, Power};
 use task::{LocomotionEnv, TaskConfig, VecEnv};

@@ -1,6 +1,6 @@
 //! The comparison statistics on synthetic data with known answers.
 
-use learn::stats::{
+use experiment::stats::{
     bootstrap_mean_ci, mean, paired_change, probability_of_improvement, std, student_t_cdf,
     student_t_quantile, t_mean_ci,
 };
@@ -15,7 +15,7 @@ fn normal(rng: &mut ChaCha8Rng, mu: f64, sigma: f64) -> f64 {
 
 #[test]
 fn pearson_of_known_pairs() {
-    use learn::stats::pearson;
+    use experiment::stats::pearson;
     // y = 2x + 1 exactly: r = 1; reversed: −1; x = (1, 2, 3, 4), y = (2, 1, 4, 3): r = 0.6.
     assert!((pearson(&[1.0, 2.0, 3.0, 4.0], &[3.0, 5.0, 7.0, 9.0]) - 1.0).abs() < 1e-12);
     assert!((pearson(&[1.0, 2.0, 3.0, 4.0], &[9.0, 7.0, 5.0, 3.0]) + 1.0).abs() < 1e-12);
@@ -150,30 +150,30 @@ fn at_five_seeds_the_t_interval_covers_95_percent_and_the_bootstrap_does_not() {
 #[test]
 fn the_paired_t_test_matches_r() {
     // R: t.test(1:5)$p.value = 0.01324 (t = 4.2426, df = 4).
-    let p = learn::stats::paired_t_p_value(&[1.0, 2.0, 3.0, 4.0, 5.0]);
+    let p = experiment::stats::paired_t_p_value(&[1.0, 2.0, 3.0, 4.0, 5.0]);
     assert!((p - 0.013_24).abs() < 5e-5, "{p}");
     // Symmetric in sign; no spread, no test.
-    assert_eq!(p, learn::stats::paired_t_p_value(&[-1.0, -2.0, -3.0, -4.0, -5.0]));
-    assert!(learn::stats::paired_t_p_value(&[2.0, 2.0, 2.0]).is_nan());
-    assert!(learn::stats::paired_t_p_value(&[2.0]).is_nan());
+    assert_eq!(p, experiment::stats::paired_t_p_value(&[-1.0, -2.0, -3.0, -4.0, -5.0]));
+    assert!(experiment::stats::paired_t_p_value(&[2.0, 2.0, 2.0]).is_nan());
+    assert!(experiment::stats::paired_t_p_value(&[2.0]).is_nan());
 }
 
 #[test]
 fn holm_steps_down_and_stays_monotone() {
     // Sorted 0.01, 0.03, 0.04 → × 3, 2, 1 = 0.03, 0.06, 0.04 → non-decreasing 0.03, 0.06, 0.06.
-    let adj = learn::stats::holm(&[0.01, 0.04, 0.03]);
+    let adj = experiment::stats::holm(&[0.01, 0.04, 0.03]);
     for (a, b) in adj.iter().zip([0.03, 0.06, 0.06]) {
         assert!((a - b).abs() < 1e-15, "{adj:?}");
     }
-    assert_eq!(learn::stats::holm(&[0.6, 0.5]), vec![1.0, 1.0]);
-    let with_nan = learn::stats::holm(&[0.02, f64::NAN]);
+    assert_eq!(experiment::stats::holm(&[0.6, 0.5]), vec![1.0, 1.0]);
+    let with_nan = experiment::stats::holm(&[0.02, f64::NAN]);
     assert_eq!(with_nan[0], 0.02);
     assert!(with_nan[1].is_nan());
 }
 
 #[test]
 fn t_test_power_matches_r_and_its_limits() {
-    use learn::stats::{normal_cdf, t_test_power};
+    use experiment::stats::{normal_cdf, t_test_power};
     // R: power.t.test(n = 10, delta = 1, sd = 1, type = "one.sample")$power = 0.8030962.
     assert!((t_test_power(1.0, 10, 0.05) - 0.803_096_2).abs() < 2e-4, "{}", t_test_power(1.0, 10, 0.05));
     // No effect: the test's level.
@@ -187,7 +187,7 @@ fn t_test_power_matches_r_and_its_limits() {
 
 #[test]
 fn detectable_effect_and_seeds_needed_invert_the_power() {
-    use learn::stats::{min_detectable_effect, seeds_needed, t_test_power};
+    use experiment::stats::{min_detectable_effect, seeds_needed, t_test_power};
     let mde = min_detectable_effect(5.0, 5, 0.05, 0.8);
     assert!((t_test_power(mde / 5.0, 5, 0.05) - 0.8).abs() < 1e-6, "{mde}");
     // Five seeds detect about 1.6 sd (the t quantiles' sum 2.78 + 0.94 over √5 ≈ 1.66 sd).
