@@ -5,9 +5,10 @@
   batched in Rust over threads;
 - :func:`imf` — the same for a robot model (MJCF or URDF) in given configurations;
 - :class:`VecEnv` — the husky locomotion environment as a ``gymnasium.vector.VectorEnv``;
-- :func:`train`, :func:`evaluate`, :func:`export_onnx` — the experiment API the ``imfloco``
-  command line uses;
-- :mod:`imfloco.ray_study` — the study's plan on a Ray cluster.
+- :func:`train`, :func:`evaluate`, :func:`policy_actions`, :func:`export_onnx` — the experiment
+  API the ``imfloco`` command line uses;
+- :mod:`imfloco.ray_study` — the study's plan on a Ray cluster;
+- :mod:`imfloco.rsl_rl` — rsl_rl's PPO on the same environment (``pip install "./python[rsl_rl]"``).
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ import numpy as np
 
 from . import _imfloco
 
-__all__ = ["imf_from_matrices", "imf", "VecEnv", "train", "evaluate", "export_onnx", "DEFAULT_EPSILON"]
+__all__ = ["imf_from_matrices", "imf", "VecEnv", "train", "evaluate", "policy_actions", "export_onnx",
+           "DEFAULT_EPSILON"]
 
 DEFAULT_EPSILON: float = _imfloco.DEFAULT_EPSILON
 
@@ -184,6 +186,13 @@ def evaluate(checkpoint: str | PathLike, *, worlds: int = 100, speeds: Sequence[
     text = _imfloco.evaluate(str(checkpoint), int(worlds), [float(s) for s in speeds], int(seed),
                              None if out is None else str(out))
     return json.loads(text)
+
+
+def policy_actions(policy: str | PathLike, obs) -> np.ndarray:
+    """The deterministic actions ``[N, num_actions]`` of a checkpoint or ``policy.safetensors``
+    for raw observations ``[N, num_obs]`` (its observation normaliser applied): what the
+    deployed policy does."""
+    return _imfloco.policy_actions(str(policy), np.ascontiguousarray(obs, dtype=np.float32))
 
 
 def export_onnx(checkpoint: str | PathLike, out: str | PathLike) -> None:

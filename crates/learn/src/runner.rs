@@ -574,12 +574,47 @@ pub fn save_policy(checkpoint: &Path, out: &Path) -> Result<(), String> {
     let bytes = std::fs::read(checkpoint).map_err(|e| err(e.to_string()))?;
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
     let old = header.metadata().clone().unwrap_or_default();
-    let mut meta: HashMap<String, String> = ["iteration", "env_steps", "wall_s"]
+    let meta: HashMap<String, String> = ["iteration", "env_steps", "wall_s"]
         .iter()
         .filter_map(|k| Some((k.to_string(), old.get(*k)?.clone())))
         .collect();
-    meta.insert("format".into(), POLICY_FORMAT.into());
-    meta.insert("config".into(), cfg.to_toml());
-    let bytes = write_tensors(&policy.actor_tensors("policy."), Some(meta))?;
+    write_policy(&policy, &cfg, meta, out)
+}
+
+/// Writes `policy`'s deployable part (actor, log σ, observation normaliser) with `cfg` and the
+/// `counters` (`iteration`, `env_steps`, `wall_s`, where known) as a weights-only policy file
+/// (`POLICY_FORMAT`), atomically.
+pub fn write_policy(
+    policy: &crate::ppo::ActorCritic,
+    cfg: &ExperimentConfig,
+    mut counters: HashMap<String, String>,
+    out: &Path,
+) -> Result<(), String> {
+    counters.insert("format".into(), POLICY_FORMAT.into());
+    counters.insert("config".into(), cfg.to_toml());
+    let bytes = write_tensors(&policy.actor_tensors("policy."), Some(counters))?;
     sim::write_atomic(out, bytes)
+}
+
+/// A policy of `cfg`'s actor from named tensors — `ActorCritic::actor_tensors`' names without
+/// the `policy.` prefix (`actor.0.weight` [out, in], …, `log_std`, `obs_normalizer.mean` /
+/// `var` / `count`) — e.g. another learner's actor converted (`imfloco.rsl_rl.save_policy`).
+/// Every tensor's shape is checked against `cfg.ppo.actor_hidden`; the critic is left
+/// untrained.
+pub fn policy_from_tensors(
+    cfg: &ExperimentConfig,
+    tensors: &[Tensor],
+) -> Result<crate::ppo::ActorCritic, String> {
+    let named: Vec<Tensor> =
+        tensors.iter().map(|t| Tensor { name: format!("policy.{}", t.name), ..t.clone() }).collect();
+    let bytes = write_tensors(&named, None)?;
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| e.to_string())?;
+    let dim = |name: &str| {
+        st.tensor(name).map(|t| t.shape()[0]).map_err(|_| format!("tensor '{}' is missing", &name[7..]))
+    };
+    let (num_obs, num_actions) = (dim("policy.obs_normalizer.mean")?, dim("policy.log_std")?);
+    let mut policy =
+        crate::ppo::ActorCritic::new(&cfg.ppo, num_obs, None, num_actions, &mut ChaCha8Rng::seed_from_u64(0));
+    policy.load_actor_tensors("policy.", &st)?;
+    Ok(policy)
 }

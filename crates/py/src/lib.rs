@@ -429,6 +429,81 @@ fn export_onnx(checkpoint: PathBuf, out: PathBuf) -> PyResult<()> {
     experiment::evaluation::export_onnx(&checkpoint, &out).map(|_| ()).map_err(runtime_error)
 }
 
+/// The effective configuration of a config file (every default filled in, paths resolved
+/// against the file), as TOML: `imfloco train --print-config`.
+#[pyfunction]
+#[pyo3(signature = (config, num_envs = None, seed = None))]
+fn effective_config(config: PathBuf, num_envs: Option<usize>, seed: Option<u64>) -> PyResult<String> {
+    let over = experiment::run::Overrides { seed, worlds: num_envs, ..Default::default() };
+    Ok(over.apply(experiment_config(&config)?).map_err(|e| value_error(format!("{e:#}")))?.to_toml())
+}
+
+/// Writes a weights-only policy file (`imfloco eval` and `export` read it) from another
+/// learner's actor, given as arrays named as imfloco's (`actor.<2k>.weight` [out, in],
+/// `actor.<2k>.bias`, `log_std`, `obs_normalizer.mean` / `var` / `count`), trained on
+/// `config`'s environment; `obs_clip` replaces `ppo.obs_clip` (a learner that does not clip
+/// its normalised observations: a large value). Shapes are checked against the config's
+/// `ppo.actor_hidden`.
+#[pyfunction]
+#[pyo3(signature = (config, tensors, out, obs_clip = None, iteration = None, env_steps = None))]
+fn write_policy(
+    config: PathBuf,
+    tensors: std::collections::HashMap<String, numpy::PyReadonlyArrayDyn<'_, f64>>,
+    out: PathBuf,
+    obs_clip: Option<f64>,
+    iteration: Option<u64>,
+    env_steps: Option<u64>,
+) -> PyResult<()> {
+    let mut cfg = experiment_config(&config)?;
+    if let Some(clip) = obs_clip {
+        cfg.ppo.obs_clip = clip;
+    }
+    cfg.validate().map_err(value_error)?;
+    let named: Vec<learn::nn::Tensor> = tensors
+        .iter()
+        .map(|(name, a)| {
+            let (shape, data) = (a.shape().to_vec(), a.as_array().iter().copied().collect::<Vec<f64>>());
+            if name.starts_with("obs_normalizer.") {
+                learn::nn::Tensor::f64(name.clone(), shape, &data)
+            } else {
+                learn::nn::Tensor::f32(
+                    name.clone(),
+                    shape,
+                    &data.iter().map(|v| *v as f32).collect::<Vec<_>>(),
+                )
+            }
+        })
+        .collect();
+    let policy = learn::runner::policy_from_tensors(&cfg, &named).map_err(value_error)?;
+    let counters = [("iteration", iteration), ("env_steps", env_steps)]
+        .into_iter()
+        .filter_map(|(k, v)| Some((k.to_string(), v?.to_string())))
+        .collect();
+    learn::runner::write_policy(&policy, &cfg, counters, &out).map_err(runtime_error)
+}
+
+/// The deterministic actions (the Gaussian's mean) of a checkpoint or policy file for raw
+/// observations `[N, num_obs]` (float32): what the deployed policy does.
+#[pyfunction]
+fn policy_actions<'py>(
+    py: Python<'py>,
+    policy: PathBuf,
+    obs: PyReadonlyArray2<'py, f32>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let (mut p, _) = learn::runner::load_policy(&policy).map_err(value_error)?;
+    let (n, d) = (obs.shape()[0], obs.shape()[1]);
+    if d != p.obs_normalizer.dim() {
+        return Err(value_error(format!(
+            "{}: observations have {d} columns; the policy takes {}",
+            policy.display(),
+            p.obs_normalizer.dim()
+        )));
+    }
+    let x = obs.as_array().iter().copied().collect::<Vec<f32>>();
+    let a = p.act_inference(&x, n);
+    Ok(Array2::from_shape_vec((n, p.num_actions()), a).expect("n × actions").into_pyarray(py))
+}
+
 #[pymodule]
 fn _imfloco(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(imf_from_matrices, m)?)?;
@@ -436,6 +511,9 @@ fn _imfloco(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(export_onnx, m)?)?;
+    m.add_function(wrap_pyfunction!(effective_config, m)?)?;
+    m.add_function(wrap_pyfunction!(write_policy, m)?)?;
+    m.add_function(wrap_pyfunction!(policy_actions, m)?)?;
     m.add_class::<Env>()?;
     m.add("DEFAULT_EPSILON", imf::DEFAULT_EPSILON)?;
     Ok(())
