@@ -5,6 +5,7 @@ CleanRL-style PPO loop on it, and training / evaluation / export over the experi
 import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -282,3 +283,14 @@ def test_train_evaluate_and_export_over_the_experiment_api(tmp_path):
     assert not (tmp_path / "none").exists()
     with pytest.raises(RuntimeError, match="already holds checkpoints"):
         imfloco.train(tiny_config(tmp_path), run, iterations=2, progress=False)
+
+
+def test_an_impossible_gemm_backend_is_an_error_in_python_too(tmp_path):
+    """`IMFLOCO_GEMM` naming no backend is refused where training starts (the choice is made
+    once per process, so in a fresh interpreter)."""
+    code = (f"import imfloco; imfloco.train({str(tiny_config(tmp_path))!r}, {str(tmp_path / 'run')!r}, "
+            "iterations=1, progress=False)")
+    env = {**os.environ, "IMFLOCO_GEMM": "bogus"}
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert r.returncode != 0 and 'IMFLOCO_GEMM="bogus"' in r.stderr, r.stderr[-2000:]
+    assert not list((tmp_path / "run").glob("checkpoints/*.safetensors"))

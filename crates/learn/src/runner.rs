@@ -221,6 +221,9 @@ impl<E: TrainEnv> Trainer<E> {
     /// A trainer for `cfg` on `env` (whose task `cfg.task` should describe).
     pub fn with_env(cfg: ExperimentConfig, env: E) -> Result<Self, String> {
         cfg.validate()?;
+        // `IMFLOCO_GEMM` asking for a backend that cannot be had: refused here, where every
+        // training (command line, study, Python) starts, not only in the command line.
+        crate::blas::check()?;
         crate::blas::precision_available(cfg.ppo.precision).map_err(|e| format!("ppo.{e}"))?;
         if cfg.amp.enabled {
             crate::blas::precision_available(cfg.amp.precision).map_err(|e| format!("amp.{e}"))?;
@@ -533,6 +536,7 @@ pub fn check_checkpoint(path: &Path) -> Result<(), String> {
 /// The policy of a checkpoint and the configuration it was trained with.
 pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, ExperimentConfig), String> {
     let err = |e: String| format!("{}: {e}", path.display());
+    crate::blas::check()?;
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
     let meta = header.metadata().clone().unwrap_or_default();
