@@ -575,7 +575,7 @@ pub const CHECKSUM_KEY: &str = "content_fnv1a64";
 /// FNV-1a (64 bit) over every tensor's name and bytes, in name order: detects a file damaged
 /// after it was written (not tampering).
 fn content_checksum<'a>(named: impl Iterator<Item = (&'a str, &'a [u8])>) -> String {
-    let mut h = task::deployment::Fnv1a64::default();
+    let mut h = util::Fnv1a64::default();
     for (name, bytes) in named {
         h.update(name.as_bytes());
         h.update(bytes);
@@ -591,7 +591,7 @@ fn file_checksum(metadata: &std::collections::HashMap<String, String>) -> String
     let mut entries: Vec<(&String, &String)> =
         metadata.iter().filter(|(k, _)| *k != FILE_CHECKSUM_KEY).collect();
     entries.sort();
-    let mut h = task::deployment::Fnv1a64::default();
+    let mut h = util::Fnv1a64::default();
     for (k, v) in entries {
         h.update(k.as_bytes());
         h.update(&[0]);

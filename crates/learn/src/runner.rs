@@ -440,7 +440,7 @@ impl<E: TrainEnv> Trainer<E> {
         meta.insert("rng".into(), rng_state(&self.rng));
         meta.insert("config".into(), self.cfg.to_toml());
         let bytes = write_tensors(&tensors, Some(meta))?;
-        sim::write_atomic(path, bytes)
+        util::write_atomic(path, bytes)
     }
 
     /// Loads a checkpoint's networks, normalisers, optimiser state, counters and random
@@ -597,7 +597,7 @@ pub fn write_policy(
     counters.insert("format".into(), POLICY_FORMAT.into());
     counters.insert("config".into(), cfg.to_toml());
     let bytes = write_tensors(&policy.actor_tensors("policy."), Some(counters))?;
-    sim::write_atomic(out, bytes)
+    util::write_atomic(out, bytes)
 }
 
 /// A policy of `cfg`'s actor from named tensors — `ActorCritic::actor_tensors`' names without

@@ -18,23 +18,9 @@ pub use servo::{Actuator, ServoConfig, ServoPower, ServoStep};
 pub use terrain::{Terrain, TerrainConfig, TerrainKind};
 pub use worlds::{Blowup, DomainRandConfig, Power, SimConfig, World, Worlds};
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-/// Writes `bytes` to `path` atomically: into `path` with `.partial` appended to its extension,
-/// then renamed, so a reader never sees half a file; a failed write (a full disk) leaves no
-/// partial file behind. The error names the path.
-pub fn write_atomic(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), String> {
-    let ext = path.extension().map_or("partial".to_string(), |e| format!("{}.partial", e.to_string_lossy()));
-    let tmp = path.with_extension(ext);
-    std::fs::write(&tmp, bytes).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        format!("cannot write {}: {e}", tmp.display())
-    })?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        format!("cannot write {}: {e}", path.display())
-    })
-}
+pub use util::write_atomic;
 
 /// Errors of the simulation layer; each names what it is about.
 #[derive(Debug, thiserror::Error)]

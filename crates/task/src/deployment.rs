@@ -5,36 +5,7 @@
 
 use crate::config::{PolicyObservation, TaskConfig};
 
-/// FNV-1a, 64 bit: a content hash that identifies a file (the robot model a policy was
-/// trained on, a checkpoint's tensors) and detects damage, not tampering.
-#[derive(Debug, Clone, Copy)]
-pub struct Fnv1a64(u64);
-
-impl Default for Fnv1a64 {
-    fn default() -> Self {
-        Self(0xcbf2_9ce4_8422_2325)
-    }
-}
-
-impl Fnv1a64 {
-    pub fn update(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            self.0 ^= u64::from(*b);
-            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    }
-
-    pub fn hex(&self) -> String {
-        format!("{:016x}", self.0)
-    }
-}
-
-/// The FNV-1a hash of `bytes`, hex.
-pub fn fnv1a64_hex(bytes: &[u8]) -> String {
-    let mut h = Fnv1a64::default();
-    h.update(bytes);
-    h.hex()
-}
+pub use util::{Fnv1a64, fnv1a64_hex};
 
 fn join<T: ToString>(v: impl IntoIterator<Item = T>) -> String {
     v.into_iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",")
