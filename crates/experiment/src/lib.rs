@@ -1,4 +1,9 @@
-//! imfloco's experiment API — what the command line and the Python package both call:
+//! imfloco's experiment API and its composition root — what the command line and the Python
+//! package both call, and the one place where the task meets the learner:
+//! - [`config`]: an experiment's configuration (the task's sections and the learner's);
+//! - [`env`]: the locomotion environment as the learner's environment, the reference motion as
+//!   its expert source;
+//! - [`trainer`]: the trainer of a config, resume, a checkpoint's policy and config;
 //! - [`run`]: a training run's folder, checkpoints and resume;
 //! - [`protocol`]: the paper's evaluation protocol (worlds, speeds, windows, falls) on a policy;
 //! - [`evaluation`]: that protocol on checkpoints and shipped policies, written as records;
@@ -6,6 +11,8 @@
 //! - [`study`]: the paper's study (structures × terrains × seeds) as a plan of independent
 //!   jobs, each runnable on any machine, and the report joined from whatever runs finished.
 
+pub mod config;
+pub mod env;
 pub mod evaluation;
 pub mod plot;
 pub mod protocol;
@@ -13,6 +20,7 @@ pub mod report;
 pub mod run;
 pub mod stats;
 pub mod study;
+pub mod trainer;
 
 /// The CPU's model name from `/proc/cpuinfo`.
 pub fn cpu_name() -> String {

@@ -3,11 +3,10 @@
 //! fixed window is measured — Cost of Transport with the measured speed, velocity RMSE per
 //! axis, the three power variants, per-joint mean |τ|, traces of power and ξ.
 
-use learn::env::TrainEnv;
 use learn::ppo::ActorCritic;
 use serde::{Deserialize, Serialize};
 use task::metrics::{MetricsAccumulator, Power};
-use task::{LocomotionEnv, TaskConfig, VecEnv};
+use task::{LocomotionEnv, TaskConfig};
 
 /// Protocol settings; `Default` is the paper's: 100 worlds at 1.0, 1.5 and 2.0 m/s.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -549,7 +548,7 @@ pub fn evaluate(
         env.worlds.worlds.iter_mut().for_each(|w| drop(w.take_touchdowns()));
         let mut impacts = ImpactSums::default();
         let na = env.num_actions();
-        let nf = env.world_extras(0).metrics.xi.len();
+        let nf = env.tasks[0].metrics.xi.len();
         let mut r = SpeedResult {
             speed,
             joint_torque_abs: vec![0.0; na],
@@ -567,17 +566,15 @@ pub fn evaluate(
             Some((t.tile_types[column].index(), level))
         };
         let mut on_tile: Vec<Option<(usize, usize)>> = (0..n).map(|i| tile_of(&env, i)).collect();
-        let mut last_contact: Vec<Vec<bool>> =
-            (0..n).map(|i| env.world_extras(i).metrics.contact.clone()).collect();
+        let mut last_contact: Vec<Vec<bool>> = (0..n).map(|i| env.tasks[i].metrics.contact.clone()).collect();
         for _ in 0..measure {
             let actions = policy.act_inference(env.observations(), n);
-            let step = env.step(&actions);
-            r.falls += step.dones.iter().filter(|d| **d).count();
-            let fell: Vec<bool> =
-                step.dones.iter().zip(step.timeouts.iter()).map(|(d, t)| *d && !*t).collect();
+            env.step(&actions);
+            r.falls += env.dones().iter().filter(|d| **d).count();
+            let fell: Vec<bool> = env.dones().iter().zip(env.timeouts()).map(|(d, t)| *d && !*t).collect();
             let mut p = 0.0;
             for (i, last) in last_contact.iter_mut().enumerate() {
-                let m = env.world_extras(i).metrics;
+                let m = &env.tasks[i].metrics;
                 p += m.power.abs;
                 r.joint_torque_abs.iter_mut().zip(&m.torque_abs).for_each(|(a, b)| *a += b);
                 for (k, x) in m.xi.iter().enumerate().filter(|(_, x)| x.is_finite()) {
@@ -596,7 +593,7 @@ pub fn evaluate(
             for w in env.worlds.worlds.iter_mut() {
                 w.take_touchdowns().iter().for_each(|t| impacts.add(t));
             }
-            r.xi_trace.push(env.world_extras(0).metrics.xi.clone());
+            r.xi_trace.push(env.tasks[0].metrics.xi.clone());
         }
         let m: MetricsAccumulator = env.take_metrics();
         let mass = env.mass();

@@ -2,10 +2,12 @@
 //! `training.png`, and `checkpoints/iter_NNNNNN.safetensors` written atomically every
 //! `train.save_interval` iterations; resume from the newest (or newest sound) checkpoint.
 
+use crate::config::ExperimentConfig;
 use crate::plot::{Series, panels};
+use crate::trainer;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use learn::runner::{ExperimentConfig, IterationLog, Trainer};
+use learn::runner::IterationLog;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -220,7 +222,7 @@ pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) 
                 }
             }
             eprintln!("resuming from {}", ckpt.display());
-            let t = Trainer::resume(cfg.clone(), &ckpt).map_err(anyhow::Error::msg)?;
+            let t = trainer::resume(cfg.clone(), &ckpt).map_err(anyhow::Error::msg)?;
             truncate_log(&log_path, t.iteration)?;
             t
         }
@@ -234,7 +236,7 @@ pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) 
             refuse_finished(out, &log_path, cfg.train.save_interval)?;
             // Rows of an attempt that died before its first checkpoint are not this run's.
             truncate_log(&log_path, 0)?;
-            Trainer::new(cfg.clone()).map_err(anyhow::Error::msg)?
+            trainer::new(cfg.clone()).map_err(anyhow::Error::msg)?
         }
     };
     std::fs::write(&config_path, cfg.to_toml()).context("cannot write config.toml")?;

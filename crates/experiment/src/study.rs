@@ -7,6 +7,7 @@
 //! `policy.safetensors` (its final actor, weights only). Local `reproduce`, a Ray driver, a
 //! SLURM array or GNU parallel all run the same plan lines, so they cannot drift.
 
+use crate::config::ExperimentConfig;
 use crate::evaluation::{EvalRecord, FinalPolicyEval, eval_run, evaluate_policy, plots, write_record};
 use crate::plot::{Series, panels};
 use crate::protocol::{EvalConfig, SpeedResult};
@@ -16,7 +17,6 @@ use crate::report::{
 };
 use crate::run::{Overrides, Resume, latest_checkpoint, train};
 use anyhow::{Context, Result, bail};
-use learn::runner::ExperimentConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

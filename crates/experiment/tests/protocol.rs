@@ -1,13 +1,14 @@
 //! The evaluation protocol and the report tables.
 
+use experiment::config::ExperimentConfig;
 use experiment::protocol::{EvalConfig, SpeedResult, average_results, evaluate};
 use experiment::report::{PolicyResults, change, power_table, table};
-use learn::runner::{ExperimentConfig, Trainer};
+use experiment::trainer;
 use std::path::PathBuf;
 
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
 
-fn tiny_trainer() -> Trainer {
+fn tiny_trainer() -> trainer::Trainer {
     let text = std::fs::read_to_string(format!("{ROOT}/configs/hand_crafted_imf_flat.toml")).unwrap();
     let mut cfg = ExperimentConfig::from_toml(&text).unwrap();
     cfg.task.robot.model = PathBuf::from(format!("{ROOT}/models/husky/husky.xml"));
@@ -16,7 +17,7 @@ fn tiny_trainer() -> Trainer {
     cfg.ppo.steps_per_env = 4;
     cfg.ppo.actor_hidden = vec![32, 32];
     cfg.ppo.critic_hidden = vec![32, 32];
-    Trainer::new(cfg).unwrap()
+    trainer::new(cfg).unwrap()
 }
 
 #[test]
@@ -31,7 +32,7 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
         seed: 3,
         ..Default::default()
     };
-    let task = t.cfg.task.clone();
+    let task = t.env.cfg.clone();
     let a = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
     let b = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
     // Compared as JSON: a gait phase that never occurred in the short window is NaN in both.
@@ -190,7 +191,7 @@ fn flagged_cells_are_marked_and_left_out_of_the_change() {
 fn rough_evaluation_covers_every_level_and_type_and_is_deterministic() {
     let mut t = tiny_trainer();
     t.iteration();
-    let mut task = t.cfg.task.clone();
+    let mut task = t.env.cfg.clone();
     task.terrain.kind = sim::TerrainKind::Rough;
     let protocol =
         EvalConfig { worlds: 50, speeds: vec![1.0], settle_s: 0.1, measure_s: 0.3, ..Default::default() };

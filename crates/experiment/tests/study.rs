@@ -220,7 +220,8 @@ fn a_job_command_is_one_shell_word_per_field_whatever_the_path() {
 fn one_override_path_for_the_cli_the_study_and_python() {
     use experiment::run::Overrides;
     let dir = temp_dir("overrides");
-    let cfg = learn::runner::ExperimentConfig::from_file(&tiny_configs(&dir).join("tiny_flat.toml")).unwrap();
+    let cfg =
+        experiment::config::ExperimentConfig::from_file(&tiny_configs(&dir).join("tiny_flat.toml")).unwrap();
     let over = Overrides { seed: Some(7), worlds: Some(3), iterations: None, steps: Some(100) };
     let c = over.apply(cfg.clone()).unwrap();
     assert_eq!((c.train.seed, c.task.env.seed, c.task.env.num_worlds), (7, 7, 3));

@@ -161,7 +161,6 @@ struct EnvRun {
 
 impl EnvRun {
     fn new(cfg: task::TaskConfig) -> Result<Self> {
-        use task::VecEnv;
         let mut env = task::LocomotionEnv::new(cfg).map_err(anyhow::Error::msg)?;
         let actions = vec![0.0f32; env.num_envs() * env.num_actions()];
         for _ in 0..10 {
@@ -171,7 +170,6 @@ impl EnvRun {
     }
 
     fn rate(&mut self, steps: usize) -> f64 {
-        use task::VecEnv;
         let start = Instant::now();
         for _ in 0..steps {
             self.env.step(&self.actions);
@@ -396,11 +394,11 @@ pub fn learn(configs: &[PathBuf], worlds: usize, peer: Option<&Path>, precision:
 /// One training iteration of `config` at `worlds` worlds (every network's products at
 /// `precision`): the mean of 3 after a warm-up; returns the mean iteration's seconds.
 fn iteration_split(config: &Path, worlds: usize, precision: Precision) -> Result<f64> {
-    let mut cfg = learn::runner::ExperimentConfig::from_file(config).map_err(anyhow::Error::msg)?;
+    let mut cfg = experiment::config::ExperimentConfig::from_file(config).map_err(anyhow::Error::msg)?;
     cfg.task.env.num_worlds = worlds;
     cfg.ppo.precision = precision;
     cfg.amp.precision = precision;
-    let mut trainer = learn::runner::Trainer::new(cfg).map_err(anyhow::Error::msg)?;
+    let mut trainer = experiment::trainer::new(cfg).map_err(anyhow::Error::msg)?;
     trainer.iteration();
     let mut rows = Vec::new();
     for _ in 0..3 {

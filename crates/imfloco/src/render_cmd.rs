@@ -4,12 +4,12 @@
 //! libegl-mesa0 and libgl1-mesa-dri).
 
 use anyhow::{Context, Result, anyhow, bail};
-use learn::runner::load_policy;
+use experiment::trainer::load_policy;
 use sim::TerrainKind;
 use sim::mujoco_rs::prelude::*;
 use sim::mujoco_rs::renderer::{MjRenderer, png};
 use std::path::{Path, PathBuf};
-use task::{LocomotionEnv, VecEnv};
+use task::LocomotionEnv;
 
 #[derive(clap::Args)]
 #[group(id = "what", required = true, args = ["checkpoint", "motion"])]

@@ -1,8 +1,8 @@
 //! `imfloco train`: the command line over `experiment::run::train`.
 
 use anyhow::Result;
+use experiment::config::ExperimentConfig;
 use experiment::run::{Overrides, Resume, train};
-use learn::runner::ExperimentConfig;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]

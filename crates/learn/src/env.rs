@@ -1,11 +1,32 @@
-//! What the trainer needs of an environment — `task::VecEnv` (observations, actions, rewards,
-//! dones, time-outs) plus the extras of a step, rsl_rl's seam (`VecEnv.step` returning
-//! `extras` with episode sums and time-outs, AMP-for-hardware's `get_amp_observations`): the
-//! per-term rewards and finished episodes of each world, ξ, the discriminator's state pairs,
-//! and the energy metrics. The trainer reads the environment through this trait only.
+//! What the trainer needs of an environment, owned by the learner as rsl_rl owns its `VecEnv`:
+//! [`VecEnv`] (observations, actions, rewards, dones, time-outs) and [`TrainEnv`], the extras
+//! of a step as plain numbers — rsl_rl's `extras` (episode sums, time-outs), AMP-for-hardware's
+//! `get_amp_observations` (the discriminator's state pairs), ξ and the energy of the log — and
+//! [`ExpertSource`], where AMP's reference transitions come from. No environment is imported
+//! here: `experiment::env` adapts the locomotion environment to these traits.
 
-use task::metrics::{MetricsAccumulator, StepMetrics};
-use task::{LocomotionEnv, VecEnv};
+use rand_chacha::ChaCha8Rng;
+
+/// What one step of a vectorised environment returns (rsl_rl's `VecEnv.step`).
+#[derive(Debug, Clone, Copy)]
+pub struct Step<'a> {
+    /// Observations after the step (after resets), `num_envs × num_obs`.
+    pub obs: &'a [f32],
+    pub rewards: &'a [f32],
+    /// The episode ended: terminated or timed out.
+    pub dones: &'a [bool],
+    /// The episode ended by its time limit only: bootstrap the value there.
+    pub timeouts: &'a [bool],
+}
+
+/// A vectorised environment: `num_envs` worlds stepped together.
+pub trait VecEnv {
+    fn num_envs(&self) -> usize;
+    fn num_obs(&self) -> usize;
+    fn num_actions(&self) -> usize;
+    fn observations(&self) -> &[f32];
+    fn step(&mut self, actions: &[f32]) -> Step<'_>;
+}
 
 /// One world's extras after a step.
 #[derive(Debug, Clone, Copy)]
@@ -14,9 +35,17 @@ pub struct WorldExtras<'a> {
     pub per_term: &'a [f64],
     /// Where this step ended an episode: each term's sum over it, and its length in steps.
     pub finished: Option<(&'a [f64], usize)>,
-    /// The step's energy and tracking metrics, contacts, torques and ξ per foot (NaN where
-    /// not computed).
-    pub metrics: &'a StepMetrics,
+    /// ξ per foot at this step (NaN where not computed).
+    pub xi: &'a [f64],
+}
+
+/// The energy of the steps since the last [`TrainEnv::take_energy`], for the log.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct EnergyLog {
+    /// Σ|τ q̇| / (m g v) over those steps (NaN at zero speed).
+    pub cost_of_transport: f64,
+    /// Mean planar base speed, m/s.
+    pub mean_speed: f64,
 }
 
 /// An environment a [`crate::runner::Trainer`] can train on.
@@ -35,6 +64,12 @@ pub trait TrainEnv: VecEnv {
     }
     /// Extras of world `i` after the last step.
     fn world_extras(&self, i: usize) -> WorldExtras<'_>;
+    /// Control period, s.
+    fn control_dt(&self) -> f64;
+    /// Whether the environment's reward weights are multiplied by the control period
+    /// (legged_gym's convention; AMP's style reward is put on the same scale or not,
+    /// `AmpConfig::style_scale`).
+    fn rewards_scaled_by_dt(&self) -> bool;
     /// Length of one discriminator state.
     fn amp_dim(&self) -> usize;
     /// The discriminator state of every world now: the next transition's s_t.
@@ -43,16 +78,13 @@ pub trait TrainEnv: VecEnv {
     fn amp_states(&self) -> &[f32];
     /// Per world: whether the last step was a transition of one episode (not a blow-up).
     fn amp_transition_valid(&self) -> Vec<bool>;
-    /// The energy and tracking metrics since the last call.
-    fn take_metrics(&mut self) -> MetricsAccumulator;
-    /// Total mass, kg (for the Cost of Transport).
-    fn mass(&self) -> f64;
+    /// The energy since the last call.
+    fn take_energy(&mut self) -> EnergyLog;
     /// Physics blow-ups so far.
     fn blowups(&self) -> u64;
-    /// The robot's joint and foot names (the reference motion's columns must match them).
-    fn joint_names(&self) -> Vec<String>;
-    fn foot_names(&self) -> Vec<String>;
-    /// Indices (into `joint_names`) of the joints no actuator drives.
+    /// Number of joints in the discriminator's state (its θ and θ̇ blocks).
+    fn num_joints(&self) -> usize;
+    /// Indices (of those joints) no actuator drives.
     fn passive_joints(&self) -> Vec<usize>;
     /// On rough ground: the worlds' mean curriculum level and the share of worlds on the top
     /// level (legged_gym's `terrain_levels`); `None` on flat ground.
@@ -61,68 +93,9 @@ pub trait TrainEnv: VecEnv {
     }
 }
 
-impl TrainEnv for LocomotionEnv {
-    fn reward_names(&self) -> Vec<String> {
-        LocomotionEnv::reward_names(self).iter().map(|s| s.to_string()).collect()
-    }
-
-    fn critic_observations(&self) -> Option<&[f32]> {
-        LocomotionEnv::critic_observations(self)
-    }
-
-    fn world_extras(&self, i: usize) -> WorldExtras<'_> {
-        let t = &self.tasks[i];
-        WorldExtras {
-            per_term: &t.per_term,
-            finished: t.finished.as_ref().map(|(sums, len)| (sums.as_slice(), *len)),
-            metrics: &t.metrics,
-        }
-    }
-
-    fn amp_dim(&self) -> usize {
-        LocomotionEnv::amp_dim(self)
-    }
-
-    fn amp_states_now(&self) -> Vec<f32> {
-        LocomotionEnv::amp_states_now(self)
-    }
-
-    fn amp_states(&self) -> &[f32] {
-        LocomotionEnv::amp_states(self)
-    }
-
-    fn amp_transition_valid(&self) -> Vec<bool> {
-        LocomotionEnv::amp_transition_valid(self)
-    }
-
-    fn take_metrics(&mut self) -> MetricsAccumulator {
-        LocomotionEnv::take_metrics(self)
-    }
-
-    fn mass(&self) -> f64 {
-        LocomotionEnv::mass(self)
-    }
-
-    fn blowups(&self) -> u64 {
-        self.worlds.blowups()
-    }
-
-    fn joint_names(&self) -> Vec<String> {
-        self.worlds.robot.joints.iter().map(|j| j.name.clone()).collect()
-    }
-
-    fn foot_names(&self) -> Vec<String> {
-        self.worlds.robot.feet.iter().map(|f| f.name.clone()).collect()
-    }
-
-    fn passive_joints(&self) -> Vec<usize> {
-        self.worlds.robot.joints.iter().enumerate().filter(|(_, j)| !j.actuated).map(|(i, _)| i).collect()
-    }
-
-    fn terrain_levels(&self) -> Option<(f64, f64)> {
-        let top = self.terrain.as_ref()?.config.levels - 1;
-        let n = self.tasks.len().max(1) as f64;
-        let mean = self.tasks.iter().map(|t| t.level as f64).sum::<f64>() / n;
-        Some((mean, self.tasks.iter().filter(|t| t.level == top).count() as f64 / n))
-    }
+/// Where AMP's reference transitions come from (the reference motion's sampler).
+pub trait ExpertSource {
+    /// Writes `n` expert state pairs `[s_t, s_{t+dt}]` (each `2 × amp_dim` numbers) into `out`,
+    /// replacing what it held.
+    fn sample_pairs(&mut self, n: usize, dt: f64, rng: &mut ChaCha8Rng, out: &mut Vec<f32>);
 }

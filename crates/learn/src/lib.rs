@@ -1,6 +1,7 @@
 //! Learning for imfloco: the MLP engine, PPO (rsl_rl's), and AMP's discriminator — the trainer
-//! sees its environment through `env::TrainEnv` (`task::VecEnv` plus a step's extras) only;
-//! nothing here touches MuJoCo.
+//! sees its environment through its own traits (`env::VecEnv`, `env::TrainEnv`,
+//! `env::ExpertSource`) only, as rsl_rl does; this crate imports no environment, simulator or
+//! motion (`experiment` wires them to it).
 
 pub mod amp;
 pub mod blas;

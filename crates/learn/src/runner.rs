@@ -4,17 +4,15 @@
 //! checkpoints that hold everything needed to resume.
 
 use crate::amp::{AmpConfig, DiscStats, Discriminator, ReplayBuffer};
-use crate::env::TrainEnv;
+use crate::env::{ExpertSource, TrainEnv};
 use crate::nn::{Tensor, write_tensors};
 use crate::ppo::{Ppo, PpoConfig, UpdateStats};
-use motion::MotionLibrary;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::time::Instant;
-use task::{LocomotionEnv, TaskConfig};
 
 /// How long to train and how often to save.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,40 +32,48 @@ impl Default for TrainConfig {
     }
 }
 
-/// One experiment: the task sections plus `[ppo]`, `[amp]` and `[train]`.
+/// The learner's sections of an experiment's config: `[ppo]`, `[amp]` and `[train]` (the
+/// task's sections are the environment's, `experiment::config::ExperimentConfig`).
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct ExperimentConfig {
-    pub task: TaskConfig,
+pub struct LearnConfig {
     pub ppo: PpoConfig,
     pub amp: AmpConfig,
     pub train: TrainConfig,
 }
 
-impl ExperimentConfig {
-    /// Parses TOML: `[ppo]`, `[amp]`, `[train]` here, every other section the task's.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+impl LearnConfig {
+    /// Takes `[ppo]`, `[amp]` and `[train]` out of a parsed config (absent: the defaults),
+    /// leaving the other sections; each error names its section.
+    pub fn take_from(table: &mut toml::Table) -> Result<Self, String> {
         let mut take =
             |key: &str| table.remove(key).unwrap_or_else(|| toml::Value::Table(Default::default()));
         let ppo: PpoConfig = take("ppo").try_into().map_err(|e: toml::de::Error| format!("[ppo]: {e}"))?;
         let amp: AmpConfig = take("amp").try_into().map_err(|e: toml::de::Error| format!("[amp]: {e}"))?;
         let train: TrainConfig =
             take("train").try_into().map_err(|e: toml::de::Error| format!("[train]: {e}"))?;
-        let task: TaskConfig =
-            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| e.to_string())?;
-        let cfg = Self { task, ppo, amp, train };
-        cfg.validate()?;
-        Ok(cfg)
+        Ok(Self { ppo, amp, train })
     }
 
-    pub fn from_file(path: &Path) -> Result<Self, String> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
+    /// The learner's sections of a whole config's TOML (the others ignored).
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+        Self::take_from(&mut table)
     }
 
-    pub fn validate(&self) -> Result<(), String> {
-        self.task.validate()?;
+    /// Adds `[ppo]`, `[amp]` and `[train]` to a config's table.
+    pub fn put_into(&self, table: &mut toml::Table) {
+        for (key, value) in [
+            ("ppo", toml::Value::try_from(&self.ppo)),
+            ("amp", toml::Value::try_from(&self.amp)),
+            ("train", toml::Value::try_from(&self.train)),
+        ] {
+            table.insert(key.into(), value.expect("serialisable"));
+        }
+    }
+
+    /// Each section's own rules, and `ppo.mini_batches` against the samples of an iteration
+    /// of `num_worlds` worlds.
+    pub fn validate(&self, num_worlds: usize) -> Result<(), String> {
         self.ppo.validate()?;
         if self.train.save_interval == 0 {
             return Err("train.save_interval must be >= 1".into());
@@ -80,28 +86,14 @@ impl ExperimentConfig {
         if self.train.iterations == 0 {
             return Err("train.iterations must be >= 1".into());
         }
-        let samples = self.task.env.num_worlds * self.ppo.steps_per_env;
+        let samples = num_worlds * self.ppo.steps_per_env;
         if self.ppo.mini_batches > samples {
             return Err(format!(
-                "ppo.mini_batches = {} exceeds the {samples} samples of an iteration (env.num_worlds {} × ppo.steps_per_env {})",
-                self.ppo.mini_batches, self.task.env.num_worlds, self.ppo.steps_per_env
+                "ppo.mini_batches = {} exceeds the {samples} samples of an iteration (env.num_worlds {num_worlds} × ppo.steps_per_env {})",
+                self.ppo.mini_batches, self.ppo.steps_per_env
             ));
         }
         Ok(())
-    }
-
-    /// The full effective configuration as TOML.
-    pub fn to_toml(&self) -> String {
-        let mut table: toml::Table =
-            toml::from_str(&self.task.to_toml()).expect("the task config round-trips");
-        for (key, value) in [
-            ("ppo", toml::Value::try_from(&self.ppo)),
-            ("amp", toml::Value::try_from(&self.amp)),
-            ("train", toml::Value::try_from(&self.train)),
-        ] {
-            table.insert(key.into(), value.expect("serialisable"));
-        }
-        toml::to_string_pretty(&table).expect("serialisable")
     }
 }
 
@@ -178,7 +170,7 @@ impl RolloutSums {
                 self.length += len;
                 self.term_sums.iter_mut().zip(sums).for_each(|(a, b)| *a += b);
             }
-            for x in w.metrics.xi.iter().filter(|x| x.is_finite()) {
+            for x in w.xi.iter().filter(|x| x.is_finite()) {
                 self.xi.0 += x;
                 self.xi.1 += 1;
             }
@@ -187,13 +179,16 @@ impl RolloutSums {
 }
 
 /// Policy, optimiser, discriminator and environment. The environment is read only through
-/// [`TrainEnv`]; `Trainer::new` builds the config's `LocomotionEnv`, `Trainer::with_env` takes
-/// any other.
-pub struct Trainer<E = LocomotionEnv> {
-    pub cfg: ExperimentConfig,
+/// [`TrainEnv`], the reference motion through [`ExpertSource`]; `experiment::trainer` builds
+/// the trainer of a config on the locomotion environment.
+pub struct Trainer<E> {
+    pub cfg: LearnConfig,
+    /// The whole experiment's config as TOML, written into every checkpoint (the caller's:
+    /// the learner reads only its own sections back).
+    pub config_toml: String,
     pub env: E,
     pub ppo: Ppo,
-    pub disc: Option<(Discriminator, ReplayBuffer, MotionLibrary)>,
+    pub disc: Option<(Discriminator, ReplayBuffer, Box<dyn ExpertSource>)>,
     pub rng: ChaCha8Rng,
     pub iteration: usize,
     pub env_steps: u64,
@@ -201,26 +196,16 @@ pub struct Trainer<E = LocomotionEnv> {
     elapsed_before: f64,
 }
 
-impl Trainer {
-    /// A trainer on the config's own environment.
-    pub fn new(cfg: ExperimentConfig) -> Result<Self, String> {
-        cfg.validate()?;
-        let env = LocomotionEnv::new(cfg.task.clone())?;
-        Self::with_env(cfg, env)
-    }
-
-    /// A trainer for `cfg` continuing from a checkpoint: the worlds start fresh episodes.
-    pub fn resume(cfg: ExperimentConfig, path: &Path) -> Result<Self, String> {
-        let mut t = Self::new(cfg)?;
-        t.load_checkpoint(path)?;
-        Ok(t)
-    }
-}
-
 impl<E: TrainEnv> Trainer<E> {
-    /// A trainer for `cfg` on `env` (whose task `cfg.task` should describe).
-    pub fn with_env(cfg: ExperimentConfig, env: E) -> Result<Self, String> {
-        cfg.validate()?;
+    /// A trainer for `cfg` on `env`; `experts` is AMP's reference motion (needed where
+    /// `cfg.amp.enabled`); `config_toml` the experiment's config for the checkpoints.
+    pub fn with_env(
+        cfg: LearnConfig,
+        config_toml: String,
+        env: E,
+        experts: Option<Box<dyn ExpertSource>>,
+    ) -> Result<Self, String> {
+        cfg.validate(env.num_envs())?;
         // `IMFLOCO_GEMM` asking for a backend that cannot be had: refused here, where every
         // training (command line, study, Python) starts, not only in the command line.
         crate::blas::check()?;
@@ -236,21 +221,23 @@ impl<E: TrainEnv> Trainer<E> {
             env.num_actions(),
             &mut rng,
         );
-        let disc = if cfg.amp.enabled {
-            let lib = MotionLibrary::load(&cfg.amp.motions, &env.joint_names(), &env.foot_names())?;
-            let d = Discriminator::with_kept(
-                cfg.amp.clone(),
-                env.amp_dim(),
-                disc_entries(&cfg.amp, &env),
-                &mut rng,
-            );
-            let replay = ReplayBuffer::new(2 * env.amp_dim(), cfg.amp.replay_capacity);
-            Some((d, replay, lib))
-        } else {
-            None
+        let disc = match (cfg.amp.enabled, experts) {
+            (false, _) => None,
+            (true, None) => return Err("amp.enabled: AMP needs a source of reference transitions".into()),
+            (true, Some(experts)) => {
+                let d = Discriminator::with_kept(
+                    cfg.amp.clone(),
+                    env.amp_dim(),
+                    disc_entries(&cfg.amp, &env),
+                    &mut rng,
+                );
+                let replay = ReplayBuffer::new(2 * env.amp_dim(), cfg.amp.replay_capacity);
+                Some((d, replay, experts))
+            }
         };
         Ok(Self {
             cfg,
+            config_toml,
             env,
             ppo,
             disc,
@@ -313,8 +300,8 @@ impl<E: TrainEnv> Trainer<E> {
     fn add_style_reward(&mut self, before: &[f32], rewards: &mut [f32], style_sum: &mut f64) {
         let Some((d, replay, _)) = self.disc.as_mut() else { return };
         let (envs, dim) = (self.env.num_envs(), self.env.amp_dim());
-        let dt = self.cfg.task.sim.control_dt();
-        let style_scale = self.cfg.amp.style_factor(self.cfg.task.rewards.scale_by_dt, dt);
+        let dt = self.env.control_dt();
+        let style_scale = self.cfg.amp.style_factor(self.env.rewards_scaled_by_dt(), dt);
         let env_scale = self.cfg.amp.env_factor() as f32;
         let after = self.env.amp_states();
         // A blown-up world's step is no transition: no style reward, not replayed.
@@ -342,7 +329,7 @@ impl<E: TrainEnv> Trainer<E> {
 
     /// PPO's update, with the discriminator's steps after the minibatches `[amp]` says.
     fn update(&mut self) -> (UpdateStats, Option<DiscStats>) {
-        let dt = self.cfg.task.sim.control_dt();
+        let dt = self.env.control_dt();
         let mut disc_stats: Option<DiscStats> = None;
         let minibatch = self.env.num_envs() * self.cfg.ppo.steps_per_env / self.cfg.ppo.mini_batches;
         let batch = self.cfg.amp.disc_batch_size.unwrap_or(minibatch);
@@ -383,7 +370,7 @@ impl<E: TrainEnv> Trainer<E> {
         stats: UpdateStats,
         disc: Option<DiscStats>,
     ) -> IterationLog {
-        let metrics = self.env.take_metrics();
+        let energy = self.env.take_energy();
         let names = self.env.reward_names();
         let episodes = sums.episodes;
         let per_episode = |s: f64| if episodes > 0 { s / episodes as f64 } else { f64::NAN };
@@ -412,8 +399,8 @@ impl<E: TrainEnv> Trainer<E> {
             ppo: stats,
             disc,
             mean_xi: if sums.xi.1 > 0 { sums.xi.0 / sums.xi.1 as f64 } else { f64::NAN },
-            cost_of_transport: metrics.cost_of_transport(self.env.mass()),
-            mean_speed: metrics.mean_speed(),
+            cost_of_transport: energy.cost_of_transport,
+            mean_speed: energy.mean_speed,
             blowups: self.env.blowups(),
             terrain_level: self.env.terrain_levels().map(|l| l.0),
             top_level_share: self.env.terrain_levels().map(|l| l.1),
@@ -438,7 +425,7 @@ impl<E: TrainEnv> Trainer<E> {
         meta.insert("learning_rate".into(), self.ppo.learning_rate.to_string());
         meta.insert("adam_t".into(), self.ppo.adam.t.to_string());
         meta.insert("rng".into(), rng_state(&self.rng));
-        meta.insert("config".into(), self.cfg.to_toml());
+        meta.insert("config".into(), self.config_toml.clone());
         let bytes = write_tensors(&tensors, Some(meta))?;
         util::write_atomic(path, bytes)
     }
@@ -477,7 +464,7 @@ impl<E: TrainEnv> Trainer<E> {
 /// The entries of the discriminator state (`motion::write_amp_state`: θ, θ̇, feet, v_b, ω_b,
 /// z_b) that D sees: all, or all but the passive joints' θ and θ̇ (`amp.exclude_passive_joints`).
 fn disc_entries(amp: &AmpConfig, env: &impl TrainEnv) -> Vec<usize> {
-    let (dim, joints) = (env.amp_dim(), env.joint_names().len());
+    let (dim, joints) = (env.amp_dim(), env.num_joints());
     let passive = if amp.exclude_passive_joints { env.passive_joints() } else { Vec::new() };
     (0..dim).filter(|&i| !(i < 2 * joints && passive.contains(&(i % joints)))).collect()
 }
@@ -533,15 +520,16 @@ pub fn check_checkpoint(path: &Path) -> Result<(), String> {
     Ok(())
 }
 
-/// The policy of a checkpoint and the configuration it was trained with.
-pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, ExperimentConfig), String> {
+/// The policy of a checkpoint and the configuration it was trained with, as TOML (the
+/// learner reads its `[ppo]`; `experiment::trainer::load_policy` parses the whole).
+pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, String), String> {
     let err = |e: String| format!("{}: {e}", path.display());
     crate::blas::check()?;
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
     let meta = header.metadata().clone().unwrap_or_default();
     let config = meta.get("config").ok_or_else(|| err("not an imfloco checkpoint (no config)".into()))?;
-    let cfg = ExperimentConfig::from_toml(config).map_err(|e| err(format!("its config: {e}")))?;
+    let cfg = LearnConfig::from_toml(config).map_err(|e| err(format!("its config: {e}")))?;
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
     warn_partial(crate::nn::verify_checksum(&st, &meta).map_err(err)?, path);
     let dim = |name: &str| {
@@ -562,7 +550,7 @@ pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, ExperimentCo
     } else {
         policy.load_tensors("policy.", &st).map_err(err)?;
     }
-    Ok((policy, cfg))
+    Ok((policy, config.clone()))
 }
 
 /// The `format` of a weights-only policy file (`save_policy`).
@@ -574,7 +562,7 @@ pub const POLICY_FORMAT: &str = "imfloco policy 1";
 /// `load_policy` reads it like a checkpoint; `Trainer::resume` does not.
 pub fn save_policy(checkpoint: &Path, out: &Path) -> Result<(), String> {
     let err = |e: String| format!("{}: {e}", checkpoint.display());
-    let (policy, cfg) = load_policy(checkpoint)?;
+    let (policy, config_toml) = load_policy(checkpoint)?;
     let bytes = std::fs::read(checkpoint).map_err(|e| err(e.to_string()))?;
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
     let old = header.metadata().clone().unwrap_or_default();
@@ -582,20 +570,20 @@ pub fn save_policy(checkpoint: &Path, out: &Path) -> Result<(), String> {
         .iter()
         .filter_map(|k| Some((k.to_string(), old.get(*k)?.clone())))
         .collect();
-    write_policy(&policy, &cfg, meta, out)
+    write_policy(&policy, &config_toml, meta, out)
 }
 
-/// Writes `policy`'s deployable part (actor, log σ, observation normaliser) with `cfg` and the
-/// `counters` (`iteration`, `env_steps`, `wall_s`, where known) as a weights-only policy file
-/// (`POLICY_FORMAT`), atomically.
+/// Writes `policy`'s deployable part (actor, log σ, observation normaliser) with the config
+/// it was trained with (TOML) and the `counters` (`iteration`, `env_steps`, `wall_s`, where
+/// known) as a weights-only policy file (`POLICY_FORMAT`), atomically.
 pub fn write_policy(
     policy: &crate::ppo::ActorCritic,
-    cfg: &ExperimentConfig,
+    config_toml: &str,
     mut counters: HashMap<String, String>,
     out: &Path,
 ) -> Result<(), String> {
     counters.insert("format".into(), POLICY_FORMAT.into());
-    counters.insert("config".into(), cfg.to_toml());
+    counters.insert("config".into(), config_toml.to_string());
     let bytes = write_tensors(&policy.actor_tensors("policy."), Some(counters))?;
     util::write_atomic(out, bytes)
 }
@@ -603,12 +591,8 @@ pub fn write_policy(
 /// A policy of `cfg`'s actor from named tensors — `ActorCritic::actor_tensors`' names without
 /// the `policy.` prefix (`actor.0.weight` [out, in], …, `log_std`, `obs_normalizer.mean` /
 /// `var` / `count`) — e.g. another learner's actor converted (`imfloco.rsl_rl.save_policy`).
-/// Every tensor's shape is checked against `cfg.ppo.actor_hidden`; the critic is left
-/// untrained.
-pub fn policy_from_tensors(
-    cfg: &ExperimentConfig,
-    tensors: &[Tensor],
-) -> Result<crate::ppo::ActorCritic, String> {
+/// Every tensor's shape is checked against `ppo.actor_hidden`; the critic is left untrained.
+pub fn policy_from_tensors(ppo: &PpoConfig, tensors: &[Tensor]) -> Result<crate::ppo::ActorCritic, String> {
     let named: Vec<Tensor> =
         tensors.iter().map(|t| Tensor { name: format!("policy.{}", t.name), ..t.clone() }).collect();
     let bytes = write_tensors(&named, None)?;
@@ -618,7 +602,7 @@ pub fn policy_from_tensors(
     };
     let (num_obs, num_actions) = (dim("policy.obs_normalizer.mean")?, dim("policy.log_std")?);
     let mut policy =
-        crate::ppo::ActorCritic::new(&cfg.ppo, num_obs, None, num_actions, &mut ChaCha8Rng::seed_from_u64(0));
+        crate::ppo::ActorCritic::new(ppo, num_obs, None, num_actions, &mut ChaCha8Rng::seed_from_u64(0));
     policy.load_actor_tensors("policy.", &st)?;
     Ok(policy)
 }

@@ -1,10 +1,10 @@
 //! PPO: GAE by hand, and learning a small control task.
 #![allow(clippy::needless_range_loop)] // finite differences walk parameters by index
 
+use learn::env::{Step, VecEnv};
 use learn::ppo::{Ppo, PpoConfig, gae};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use task::{Step, VecEnv};
 
 #[test]
 fn gae_matches_a_hand_computed_sequence() {

@@ -13,7 +13,6 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
-use task::VecEnv;
 
 /// `(feet, xi, reward)` of `imf_of_model`.
 type FeetImf<'py> = (Vec<String>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
@@ -151,8 +150,8 @@ fn resolve(path: &Path, config: &Path) -> PathBuf {
     if candidate.exists() { candidate } else { path.to_path_buf() }
 }
 
-fn experiment_config(config: &Path) -> PyResult<learn::runner::ExperimentConfig> {
-    let mut cfg = learn::runner::ExperimentConfig::from_file(config).map_err(value_error)?;
+fn experiment_config(config: &Path) -> PyResult<experiment::config::ExperimentConfig> {
+    let mut cfg = experiment::config::ExperimentConfig::from_file(config).map_err(value_error)?;
     cfg.task.robot.model = resolve(&cfg.task.robot.model, config);
     cfg.amp.motions = cfg.amp.motions.iter().map(|m| resolve(m, config)).collect();
     Ok(cfg)
@@ -474,12 +473,12 @@ fn write_policy(
             }
         })
         .collect();
-    let policy = learn::runner::policy_from_tensors(&cfg, &named).map_err(value_error)?;
+    let policy = learn::runner::policy_from_tensors(&cfg.ppo, &named).map_err(value_error)?;
     let counters = [("iteration", iteration), ("env_steps", env_steps)]
         .into_iter()
         .filter_map(|(k, v)| Some((k.to_string(), v?.to_string())))
         .collect();
-    learn::runner::write_policy(&policy, &cfg, counters, &out).map_err(runtime_error)
+    learn::runner::write_policy(&policy, &cfg.to_toml(), counters, &out).map_err(runtime_error)
 }
 
 /// The deterministic actions (the Gaussian's mean) of a checkpoint or policy file for raw

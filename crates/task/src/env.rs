@@ -5,7 +5,6 @@ use crate::config::{ImfFeet, TaskConfig};
 use crate::metrics::{MetricsAccumulator, StepMetrics};
 use crate::observations::{self, BaseState};
 use crate::rewards::{RewardInputs, RewardTable};
-use crate::{Step, VecEnv};
 use imf::FootImf;
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
@@ -355,8 +354,42 @@ impl LocomotionEnv {
         }
     }
 
-    /// One control step of every world.
-    pub fn step_worlds(&mut self, actions: &[f32]) {
+    pub fn num_envs(&self) -> usize {
+        self.tasks.len()
+    }
+
+    /// Length of one world's policy observation.
+    pub fn num_obs(&self) -> usize {
+        self.obs_dim
+    }
+
+    pub fn num_actions(&self) -> usize {
+        self.layout.actuated.len()
+    }
+
+    /// Every world's policy observation, row-major (after the last step's resets).
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// Every world's reward of the last step.
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+
+    /// Where the last step ended an episode (terminated or timed out).
+    pub fn dones(&self) -> &[bool] {
+        &self.dones
+    }
+
+    /// Where the last step ended an episode by its time limit only.
+    pub fn timeouts(&self) -> &[bool] {
+        &self.timeouts
+    }
+
+    /// One control step of every world with `actions` (`num_envs × num_actions`, clipped to
+    /// `observations.clip_actions`).
+    pub fn step(&mut self, actions: &[f32]) {
         let na = self.layout.actuated.len();
         assert_eq!(actions.len(), self.tasks.len() * na, "actions: expected {} × {na}", self.tasks.len());
         for (t, a) in self.tasks.iter_mut().zip(actions.chunks_exact(na)) {
@@ -381,25 +414,6 @@ impl LocomotionEnv {
             }
         }
         self.gather();
-    }
-}
-
-impl VecEnv for LocomotionEnv {
-    fn num_envs(&self) -> usize {
-        self.tasks.len()
-    }
-    fn num_obs(&self) -> usize {
-        self.obs_dim
-    }
-    fn num_actions(&self) -> usize {
-        self.layout.actuated.len()
-    }
-    fn observations(&self) -> &[f32] {
-        &self.obs
-    }
-    fn step(&mut self, actions: &[f32]) -> Step<'_> {
-        self.step_worlds(actions);
-        Step { obs: &self.obs, rewards: &self.rewards, dones: &self.dones, timeouts: &self.timeouts }
     }
 }
 

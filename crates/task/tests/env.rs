@@ -1,10 +1,24 @@
 //! The locomotion environment on hand-set states.
 
 use nalgebra::{UnitQuaternion, Vector3};
+use task::LocomotionEnv;
 use task::config::{PolicyObservation, RewardConfig, TaskConfig};
 use task::metrics::{MetricsAccumulator, Power, StepMetrics, cost_of_transport};
 use task::rewards::{self, RewardInputs, RewardTable};
-use task::{LocomotionEnv, VecEnv};
+
+/// The last step's results of an environment.
+struct Step<'a> {
+    obs: &'a [f32],
+    rewards: &'a [f32],
+    dones: &'a [bool],
+    timeouts: &'a [bool],
+}
+
+impl<'a> Step<'a> {
+    fn of(env: &'a LocomotionEnv) -> Self {
+        Self { obs: env.observations(), rewards: env.rewards(), dones: env.dones(), timeouts: env.timeouts() }
+    }
+}
 
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
 
@@ -263,7 +277,8 @@ fn standing_still_on_a_zero_command_tracks_it() {
     env.set_commands([0.0; 3]);
     let zeros = vec![0.0f32; 4 * 12];
     for _ in 0..100 {
-        let s = env.step(&zeros);
+        env.step(&zeros);
+        let s = Step::of(&env);
         assert!(s.dones.iter().all(|d| !d), "a standing robot fell");
     }
     let k = env.reward_names().iter().position(|n| *n == "tracking_lin_vel").unwrap();
@@ -307,13 +322,15 @@ fn a_world_with_a_nan_state_is_reset_and_counted() {
     let mut env = LocomotionEnv::new(config(3)).unwrap();
     env.worlds.worlds[1].dynamics.data_mut().qvel_mut()[8] = f64::NAN;
     let zeros = vec![0.0f32; 3 * 12];
-    let s = env.step(&zeros);
+    env.step(&zeros);
+    let s = Step::of(&env);
     assert!(s.dones[1] && !s.timeouts[1]);
     assert!(!s.dones[0] && !s.dones[2]);
     assert!(s.obs.iter().all(|v| v.is_finite()) && s.rewards.iter().all(|v| v.is_finite()));
     assert_eq!(env.worlds.blowups(), 1);
     assert_eq!(env.worlds.worlds[1].blowups, 1);
-    let s = env.step(&zeros);
+    env.step(&zeros);
+    let s = Step::of(&env);
     assert!(!s.dones[1], "the reset world runs on");
 }
 
@@ -391,7 +408,8 @@ fn episodes_time_out_apart_from_terminations() {
     let mut env = LocomotionEnv::new(cfg).unwrap();
     let zeros = vec![0.0f32; 2 * 12];
     for k in 1..=5 {
-        let s = env.step(&zeros);
+        env.step(&zeros);
+        let s = Step::of(&env);
         assert_eq!(s.timeouts.to_vec(), vec![k == 5; 2]);
         assert_eq!(s.dones, s.timeouts);
     }
@@ -528,7 +546,8 @@ fn amp_transitions_are_consecutive_states_of_one_episode() {
     let mut resets = 0;
     for _ in 0..12 {
         let before = env.amp_states_now();
-        let step = env.step(&actions);
+        env.step(&actions);
+        let step = Step::of(&env);
         let done = step.dones.to_vec();
         let after = env.amp_states().to_vec();
         for w in 0..3 {

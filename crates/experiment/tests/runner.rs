@@ -1,7 +1,8 @@
 //! The training loop on the real environment, at a tiny budget: checkpoints resume exactly,
 //! AMP runs end to end, and the ONNX export computes the same actions.
 
-use learn::runner::{ExperimentConfig, Trainer, load_policy};
+use experiment::config::ExperimentConfig;
+use experiment::trainer::{self, load_policy};
 use std::path::PathBuf;
 use tract_onnx::prelude::*;
 
@@ -48,16 +49,16 @@ fn all_eight_paper_configs_parse() {
 #[test]
 fn checkpoint_and_resume_give_the_same_next_actions() {
     let cfg = tiny("hand_crafted_imf_flat");
-    let mut a = Trainer::new(cfg.clone()).unwrap();
+    let mut a = trainer::new(cfg.clone()).unwrap();
     a.iteration();
     a.iteration();
     let path = temp("resume");
     a.save_checkpoint(&path).unwrap();
-    let mut b = Trainer::resume(cfg, &path).unwrap();
+    let mut b = trainer::resume(cfg, &path).unwrap();
     assert_eq!(b.iteration, 2);
     assert_eq!(b.ppo.learning_rate, a.ppo.learning_rate);
-    let obs = task::VecEnv::observations(&a.env).to_vec();
-    let n = task::VecEnv::num_envs(&a.env);
+    let obs = learn::env::VecEnv::observations(&a.env).to_vec();
+    let n = learn::env::VecEnv::num_envs(&a.env);
     assert_eq!(a.ppo.policy.act_inference(&obs, n), b.ppo.policy.act_inference(&obs, n));
     // The learner's random stream continues where it was: the same sampled actions.
     let (sa, sb) = (a.ppo.act(&obs, None, n, &mut a.rng), b.ppo.act(&obs, None, n, &mut b.rng));
@@ -74,21 +75,21 @@ fn checkpoint_and_resume_give_the_same_next_actions() {
 fn a_critic_with_its_own_observation_resumes_exactly() {
     let mut cfg = tiny("amp_flat");
     cfg.task.observations.critic = Some(task::config::PolicyObservation::Full);
-    let mut a = Trainer::new(cfg.clone()).unwrap();
+    let mut a = trainer::new(cfg.clone()).unwrap();
     a.iteration();
     a.iteration();
     let path = temp("critic");
     a.save_checkpoint(&path).unwrap();
-    let mut b = Trainer::resume(cfg, &path).unwrap();
+    let mut b = trainer::resume(cfg, &path).unwrap();
     let (na, nb) = (&a.ppo.policy.critic_obs_normalizer, &b.ppo.policy.critic_obs_normalizer);
     assert_eq!(na.as_ref().map(|n| n.dim()), Some(56));
     assert_eq!(na, nb);
     assert!(na.as_ref().unwrap().count > 0.0, "the critic's normaliser saw no observation");
-    let n = task::VecEnv::num_envs(&a.env);
+    let n = learn::env::VecEnv::num_envs(&a.env);
     let x = na.as_ref().unwrap().normalize(learn::env::TrainEnv::critic_observations(&a.env).unwrap());
     assert_eq!(a.ppo.policy.critic.forward(&x, n).to_vec(), b.ppo.policy.critic.forward(&x, n).to_vec());
     let (mut policy, _) = load_policy(&path).unwrap();
-    let obs = task::VecEnv::observations(&a.env).to_vec();
+    let obs = learn::env::VecEnv::observations(&a.env).to_vec();
     assert_eq!(obs.len(), n * 50);
     assert_eq!(policy.act_inference(&obs, n), a.ppo.policy.act_inference(&obs, n));
     let _ = std::fs::remove_file(path);
@@ -96,7 +97,7 @@ fn a_critic_with_its_own_observation_resumes_exactly() {
 
 #[test]
 fn amp_training_runs_end_to_end_with_the_reference_motions() {
-    let mut t = Trainer::new(tiny("amp_imf_flat")).unwrap();
+    let mut t = trainer::new(tiny("amp_imf_flat")).unwrap();
     let log = t.iteration();
     let d = log.disc.expect("the discriminator was trained");
     assert!(d.d_expert.is_finite() && d.d_policy.is_finite() && d.grad_penalty >= 0.0);
@@ -104,7 +105,7 @@ fn amp_training_runs_end_to_end_with_the_reference_motions() {
     assert!(log.mean_xi > 0.0 && log.mean_xi < 1.0, "the IMF term ran: mean ξ {}", log.mean_xi);
     let path = temp("amp");
     t.save_checkpoint(&path).unwrap();
-    let r = Trainer::resume(tiny("amp_imf_flat"), &path).unwrap();
+    let r = trainer::resume(tiny("amp_imf_flat"), &path).unwrap();
     let (a, b) = (&t.disc.as_ref().unwrap().0, &r.disc.as_ref().unwrap().0);
     assert_eq!(a.net.weights, b.net.weights);
     assert_eq!(a.normalizer, b.normalizer);
@@ -118,7 +119,7 @@ fn the_style_scale_and_the_reward_mix_act_as_configured() {
         let mut cfg = tiny("amp_imf_flat");
         cfg.amp.style_scale = scale;
         cfg.amp.task_reward_lerp = lerp;
-        Trainer::new(cfg).unwrap().iteration()
+        trainer::new(cfg).unwrap().iteration()
     };
     let dt = tiny("amp_imf_flat").task.sim.control_dt();
     // The first rollout's states do not depend on the reward: the style reward differs by dt only.
@@ -141,7 +142,7 @@ fn the_discriminators_share_is_the_configured_one() {
         let mut cfg = tiny("amp_flat");
         cfg.amp.disc_batch_size = batch;
         cfg.amp.disc_epochs = epochs;
-        let mut t = Trainer::new(cfg).unwrap();
+        let mut t = trainer::new(cfg).unwrap();
         t.iteration();
         t.disc.unwrap().0.net.weights
     };
@@ -154,7 +155,7 @@ fn the_discriminators_share_is_the_configured_one() {
 
 #[test]
 fn onnx_export_matches_the_policy() {
-    let mut t = Trainer::new(tiny("hand_crafted_flat")).unwrap();
+    let mut t = trainer::new(tiny("hand_crafted_flat")).unwrap();
     t.iteration();
     let path = temp("onnx");
     t.save_checkpoint(&path).unwrap();
@@ -200,7 +201,7 @@ fn onnx_export_matches_the_policy() {
 #[test]
 fn a_weights_only_policy_acts_as_its_checkpoint_and_cannot_be_resumed() {
     let cfg = tiny("hand_crafted_flat");
-    let mut t = Trainer::new(cfg.clone()).unwrap();
+    let mut t = trainer::new(cfg.clone()).unwrap();
     t.iteration();
     let (ckpt, policy) = (temp("full"), temp("policy"));
     t.save_checkpoint(&ckpt).unwrap();
@@ -208,15 +209,15 @@ fn a_weights_only_policy_acts_as_its_checkpoint_and_cannot_be_resumed() {
     let (mut from_ckpt, _) = load_policy(&ckpt).unwrap();
     let (mut from_policy, policy_cfg) = load_policy(&policy).unwrap();
     assert_eq!(policy_cfg, cfg);
-    let obs = task::VecEnv::observations(&t.env).to_vec();
-    let n = task::VecEnv::num_envs(&t.env);
+    let obs = learn::env::VecEnv::observations(&t.env).to_vec();
+    let n = learn::env::VecEnv::num_envs(&t.env);
     assert_eq!(from_ckpt.act_inference(&obs, n), from_policy.act_inference(&obs, n));
     // Weights only: no critic, no optimiser state, smaller than the checkpoint.
     let bytes = std::fs::read(&policy).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     assert!(st.names().iter().all(|n| !n.contains("critic") && !n.contains("adam")), "{:?}", st.names());
     assert!(bytes.len() * 3 < std::fs::metadata(&ckpt).unwrap().len() as usize);
-    assert!(Trainer::resume(cfg, &policy).is_err());
+    assert!(trainer::resume(cfg, &policy).is_err());
     let _ = (std::fs::remove_file(ckpt), std::fs::remove_file(policy));
 }
 
@@ -224,7 +225,7 @@ fn a_weights_only_policy_acts_as_its_checkpoint_and_cannot_be_resumed() {
 fn the_discriminator_can_leave_the_passive_joints_out() {
     let mut cfg = tiny("amp_flat");
     cfg.amp.exclude_passive_joints = true;
-    let mut t = Trainer::new(cfg).unwrap();
+    let mut t = trainer::new(cfg).unwrap();
     // The husky's state: 16 θ, 16 θ̇, 12 feet, 6 velocities, height = 51; 4 passive joints.
     let d = &mut t.disc.as_mut().unwrap().0;
     assert_eq!(d.state_dim(), 51);
@@ -248,18 +249,18 @@ fn the_log_gives_the_curriculum_level_on_rough_ground_only() {
     let mut cfg = tiny("hand_crafted_rough");
     cfg.task.terrain.columns = 2;
     cfg.task.env.max_initial_level = 1;
-    let mut t = Trainer::new(cfg).unwrap();
+    let mut t = trainer::new(cfg).unwrap();
     let log = t.iteration();
     // 8 worlds spread over levels 0 and 1 at the start (level = ⌊i / columns⌋ mod 2): mean 0.5.
     assert_eq!(log.terrain_level, Some(0.5));
     assert_eq!(log.top_level_share, Some(0.0));
-    let flat = Trainer::new(tiny("hand_crafted_flat")).unwrap().iteration();
+    let flat = trainer::new(tiny("hand_crafted_flat")).unwrap().iteration();
     assert_eq!((flat.terrain_level, flat.top_level_share), (None, None));
 }
 
 #[test]
 fn an_edited_header_is_refused_and_an_old_file_loads_with_a_warning() {
-    let mut t = Trainer::new(tiny("hand_crafted_flat")).unwrap();
+    let mut t = trainer::new(tiny("hand_crafted_flat")).unwrap();
     t.iteration();
     let (ckpt, policy) = (temp("header"), temp("header-policy"));
     t.save_checkpoint(&ckpt).unwrap();

@@ -1,0 +1,55 @@
+//! One experiment's configuration: the task's sections (the environment's, `task::TaskConfig`)
+//! and the learner's `[ppo]`, `[amp]` and `[train]` (`learn::runner::LearnConfig`), read from
+//! one TOML file.
+
+use learn::amp::AmpConfig;
+use learn::ppo::PpoConfig;
+use learn::runner::{LearnConfig, TrainConfig};
+use std::path::Path;
+use task::TaskConfig;
+
+/// One experiment: the task sections plus `[ppo]`, `[amp]` and `[train]`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ExperimentConfig {
+    pub task: TaskConfig,
+    pub ppo: PpoConfig,
+    pub amp: AmpConfig,
+    pub train: TrainConfig,
+}
+
+impl ExperimentConfig {
+    /// Parses TOML: `[ppo]`, `[amp]`, `[train]` the learner's, every other section the task's.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+        let LearnConfig { ppo, amp, train } = LearnConfig::take_from(&mut table)?;
+        let task: TaskConfig =
+            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| e.to_string())?;
+        let cfg = Self { task, ppo, amp, train };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn from_file(path: &Path) -> Result<Self, String> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        self.task.validate()?;
+        self.learn().validate(self.task.env.num_worlds)
+    }
+
+    /// The learner's sections.
+    pub fn learn(&self) -> LearnConfig {
+        LearnConfig { ppo: self.ppo.clone(), amp: self.amp.clone(), train: self.train.clone() }
+    }
+
+    /// The full effective configuration as TOML.
+    pub fn to_toml(&self) -> String {
+        let mut table: toml::Table =
+            toml::from_str(&self.task.to_toml()).expect("the task config round-trips");
+        self.learn().put_into(&mut table);
+        toml::to_string_pretty(&table).expect("serialisable")
+    }
+}
