@@ -85,9 +85,7 @@ pub fn export_onnx(checkpoint: &Path, out: &Path) -> Result<Vec<usize>> {
 
 fn checkpoint_meta(path: &Path) -> (u64, f64) {
     let read = || -> Option<(u64, f64)> {
-        let bytes = std::fs::read(path).ok()?;
-        let (_, h) = safetensors::SafeTensors::read_metadata(&bytes).ok()?;
-        let m = h.metadata().clone()?;
+        let m = learn::runner::TensorFile::open(path).ok()?.meta;
         Some((m.get("env_steps")?.parse().ok()?, m.get("wall_s")?.parse().ok()?))
     };
     read().unwrap_or((0, f64::NAN))

@@ -434,13 +434,10 @@ impl<E: TrainEnv> Trainer<E> {
     /// stream into this trainer (whose config must have the checkpoint's sizes).
     pub fn load_checkpoint(&mut self, path: &Path) -> Result<(), String> {
         let t = self;
-        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let err = |e: String| format!("{}: {e}", path.display());
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
-        let meta = header.metadata().clone().unwrap_or_default();
-        let get = |k: &str| meta.get(k).cloned().ok_or_else(|| err(format!("metadata '{k}' is missing")));
-        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
-        warn_partial(crate::nn::verify_checksum(&st, &meta).map_err(err)?, path);
+        let file = TensorFile::open(path)?;
+        file.warn_if_partial();
+        let (st, err) = (file.tensors()?, |e: String| format!("{}: {e}", path.display()));
+        let get = |k: &str| file.get(k).map(str::to_string);
         t.ppo.policy.load_tensors("policy.", &st).map_err(err)?;
         let adam_t = get("adam_t")?.parse().map_err(|_| err("bad adam_t".into()))?;
         let sizes = t.ppo.policy.param_sizes();
@@ -488,10 +485,50 @@ fn rng_from_state(s: &str) -> Result<ChaCha8Rng, String> {
     Ok(rng)
 }
 
-/// Says so on stderr when a file's checksums do not cover its header.
-fn warn_partial(integrity: crate::nn::Integrity, path: &Path) {
-    if let Some(w) = integrity.warning(path) {
-        eprintln!("{w}");
+/// A checkpoint or policy file, read and its integrity checked: the one place files of
+/// tensors are opened (resume, evaluation, export, the last sound checkpoint).
+pub struct TensorFile {
+    path: std::path::PathBuf,
+    bytes: Vec<u8>,
+    /// The header's metadata (config, counters, checksums).
+    pub meta: HashMap<String, String>,
+    /// How much of the file its checksums cover.
+    pub integrity: crate::nn::Integrity,
+}
+
+impl TensorFile {
+    /// Reads `path` and checks its checksums (damage is an error naming the path; how much
+    /// they cover is `integrity`).
+    pub fn open(path: &Path) -> Result<Self, String> {
+        let err = |e: String| format!("{}: {e}", path.display());
+        let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
+        let integrity = crate::nn::verify_checksum(&st, &meta).map_err(err)?;
+        Ok(Self { path: path.to_path_buf(), bytes, meta, integrity })
+    }
+
+    /// Says so on stderr where the checksums do not cover the header that is about to be
+    /// acted on (its config, its counters).
+    pub fn warn_if_partial(&self) {
+        if let Some(w) = self.integrity.warning(&self.path) {
+            eprintln!("{w}");
+        }
+    }
+
+    /// The file's tensors.
+    pub fn tensors(&self) -> Result<safetensors::SafeTensors<'_>, String> {
+        safetensors::SafeTensors::deserialize(&self.bytes)
+            .map_err(|e| format!("{}: {e}", self.path.display()))
+    }
+
+    /// A metadata entry; missing, an error naming it and the file.
+    pub fn get(&self, key: &str) -> Result<&str, String> {
+        self.meta
+            .get(key)
+            .map(String::as_str)
+            .ok_or_else(|| format!("{}: metadata '{key}' is missing", self.path.display()))
     }
 }
 
@@ -499,11 +536,9 @@ fn warn_partial(integrity: crate::nn::Integrity, path: &Path) {
 /// tensor is finite. The error names the path and what is wrong.
 pub fn check_checkpoint(path: &Path) -> Result<(), String> {
     let err = |e: String| format!("{}: {e}", path.display());
-    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
-    let meta = header.metadata().clone().unwrap_or_default();
-    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
-    warn_partial(crate::nn::verify_checksum(&st, &meta).map_err(err)?, path);
+    let file = TensorFile::open(path)?;
+    file.warn_if_partial();
+    let st = file.tensors()?;
     for name in st.names() {
         let t = st.tensor(name).map_err(|e| err(e.to_string()))?;
         let n: usize = t.shape().iter().product();
@@ -525,13 +560,12 @@ pub fn check_checkpoint(path: &Path) -> Result<(), String> {
 pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, String), String> {
     let err = |e: String| format!("{}: {e}", path.display());
     crate::blas::check()?;
-    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
-    let meta = header.metadata().clone().unwrap_or_default();
-    let config = meta.get("config").ok_or_else(|| err("not an imfloco checkpoint (no config)".into()))?;
+    let file = TensorFile::open(path)?;
+    file.warn_if_partial();
+    let config =
+        file.meta.get("config").ok_or_else(|| err("not an imfloco checkpoint (no config)".into()))?;
     let cfg = LearnConfig::from_toml(config).map_err(|e| err(format!("its config: {e}")))?;
-    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
-    warn_partial(crate::nn::verify_checksum(&st, &meta).map_err(err)?, path);
+    let st = file.tensors()?;
     let dim = |name: &str| {
         st.tensor(name).map(|t| t.shape()[0]).map_err(|_| err(format!("tensor '{name}' is missing")))
     };
@@ -545,7 +579,7 @@ pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, String), Str
         policy.actor.precision = crate::blas::Precision::F32;
         policy.critic.precision = crate::blas::Precision::F32;
     }
-    if meta.get("format").map(String::as_str) == Some(POLICY_FORMAT) {
+    if file.meta.get("format").map(String::as_str) == Some(POLICY_FORMAT) {
         policy.load_actor_tensors("policy.", &st).map_err(err)?;
     } else {
         policy.load_tensors("policy.", &st).map_err(err)?;
@@ -561,11 +595,8 @@ pub const POLICY_FORMAT: &str = "imfloco policy 1";
 /// safetensors file (atomically), without critic, discriminator or optimiser state.
 /// `load_policy` reads it like a checkpoint; `Trainer::resume` does not.
 pub fn save_policy(checkpoint: &Path, out: &Path) -> Result<(), String> {
-    let err = |e: String| format!("{}: {e}", checkpoint.display());
     let (policy, config_toml) = load_policy(checkpoint)?;
-    let bytes = std::fs::read(checkpoint).map_err(|e| err(e.to_string()))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
-    let old = header.metadata().clone().unwrap_or_default();
+    let old = TensorFile::open(checkpoint)?.meta;
     let meta: HashMap<String, String> = ["iteration", "env_steps", "wall_s"]
         .iter()
         .filter_map(|k| Some((k.to_string(), old.get(*k)?.clone())))
