@@ -178,13 +178,15 @@ def train(config: str | PathLike, out: str | PathLike, *, steps: int | None = No
     return Path(_imfloco.train(str(config), str(out), steps, iterations, seed, num_envs, resume, progress))
 
 
-def evaluate(checkpoint: str | PathLike, *, worlds: int = 100, speeds: Sequence[float] = (1.0, 1.5, 2.0),
-             seed: int = 1, out: str | PathLike | None = None) -> dict:
+def evaluate(checkpoint: str | PathLike, *, worlds: int | None = None, speeds: Sequence[float] | None = None,
+             seed: int | None = None, out: str | PathLike | None = None) -> dict:
     """The paper's evaluation protocol (``imfloco eval``) on a checkpoint or
-    ``policy.safetensors``: CoT per speed, velocity RMSE, power, ξ. Returns the record
+    ``policy.safetensors``: CoT per speed, velocity RMSE, power, ξ. ``worlds``, ``speeds`` and
+    ``seed`` default to the protocol's (100 worlds; 1, 1.5, 2 m/s; seed 1). Returns the record
     (``eval.json``'s content); with ``out`` also writes it, ``eval.md`` and plots there."""
-    text = _imfloco.evaluate(str(checkpoint), int(worlds), [float(s) for s in speeds], int(seed),
-                             None if out is None else str(out))
+    text = _imfloco.evaluate(str(checkpoint), None if worlds is None else int(worlds),
+                             None if speeds is None else [float(s) for s in speeds],
+                             None if seed is None else int(seed), None if out is None else str(out))
     return json.loads(text)
 
 

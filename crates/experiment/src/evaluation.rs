@@ -73,6 +73,32 @@ pub fn record_json(record: &EvalRecord) -> Result<String> {
     Ok(serde_json::to_string_pretty(record)?)
 }
 
+/// `imfloco export` and `imfloco.export_onnx`: the actor of `checkpoint` by `out`'s extension —
+/// `.onnx` (with its observation normaliser and deployment metadata) or `.safetensors` (a
+/// weights-only policy file) — refusing to write onto its input or another extension. Returns
+/// a line saying what was written.
+pub fn export(checkpoint: &Path, out: &Path) -> Result<String> {
+    let same =
+        |a: &Path, b: &Path| a.canonicalize().ok().zip(b.canonicalize().ok()).is_some_and(|(a, b)| a == b);
+    if same(checkpoint, out) {
+        bail!("--out {}: is the checkpoint being exported; choose another file", out.display());
+    }
+    match out.extension().and_then(|e| e.to_str()).unwrap_or("") {
+        "safetensors" => {
+            learn::runner::save_policy(checkpoint, out).map_err(anyhow::Error::msg)?;
+            Ok(format!("{}: actor, log σ and observation normaliser, weights only", out.display()))
+        }
+        "onnx" => {
+            let sizes = export_onnx(checkpoint, out)?;
+            Ok(format!("{}: actor {sizes:?} with its observation normaliser", out.display()))
+        }
+        ext => bail!(
+            "--out {}: export writes ONNX (.onnx) or a weights-only policy (.safetensors), not '.{ext}'",
+            out.display()
+        ),
+    }
+}
+
 /// Writes the actor of `checkpoint` with its observation normaliser as ONNX (atomically);
 /// returns the actor's layer sizes.
 pub fn export_onnx(checkpoint: &Path, out: &Path) -> Result<Vec<usize>> {

@@ -16,11 +16,12 @@ pub struct EvalArgs {
     /// Terrain to evaluate on (default: the one the policy trained on).
     #[arg(long)]
     pub terrain: Option<TerrainKind>,
-    #[arg(long, value_delimiter = ',', default_values_t = [1.0, 1.5, 2.0])]
+    /// Commanded speeds, m/s (default: the protocol's, `EvalConfig::default`).
+    #[arg(long, value_delimiter = ',', default_values_t = EvalConfig::default().speeds)]
     pub speeds: Vec<f64>,
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = EvalConfig::default().worlds)]
     pub worlds: usize,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = EvalConfig::default().seed)]
     pub seed: u64,
     /// Output folder; default: next to the checkpoint, eval_<terrain>.
     #[arg(long)]
@@ -80,7 +81,7 @@ pub struct ReproduceArgs {
     /// Worlds in training (default: the configs').
     #[arg(long)]
     pub worlds: Option<usize>,
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = EvalConfig::default().worlds)]
     pub eval_worlds: usize,
     /// Keep cells whose measured speed is more than 20 % off the command (or with falls) in the
     /// IMF-vs-baseline change (left out by default).
@@ -229,7 +230,7 @@ pub struct JobArgs {
     pub config_hash: String,
     #[arg(long)]
     pub worlds: Option<usize>,
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = EvalConfig::default().worlds)]
     pub eval_worlds: usize,
     #[arg(long, default_value_t = EvalConfig::default().last_checkpoints)]
     pub last_checkpoints: usize,

@@ -149,26 +149,7 @@ enum BenchWhat {
 }
 
 fn export(checkpoint: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
-    let same = |a: &std::path::Path, b: &std::path::Path| {
-        a.canonicalize().ok().zip(b.canonicalize().ok()).is_some_and(|(a, b)| a == b)
-    };
-    if same(checkpoint, out) {
-        anyhow::bail!("--out {}: is the checkpoint being exported; choose another file", out.display());
-    }
-    let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("");
-    if ext != "onnx" && ext != "safetensors" {
-        anyhow::bail!(
-            "--out {}: export writes ONNX (.onnx) or a weights-only policy (.safetensors), not '.{ext}'",
-            out.display()
-        );
-    }
-    if ext == "safetensors" {
-        learn::runner::save_policy(checkpoint, out).map_err(anyhow::Error::msg)?;
-        eprintln!("{}: actor, log σ and observation normaliser, weights only", out.display());
-        return Ok(());
-    }
-    let sizes = experiment::evaluation::export_onnx(checkpoint, out)?;
-    eprintln!("{}: actor {sizes:?} with its observation normaliser", out.display());
+    eprintln!("{}", experiment::evaluation::export(checkpoint, out)?);
     Ok(())
 }
 

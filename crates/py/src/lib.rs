@@ -396,19 +396,23 @@ fn train(
 /// (`experiment::evaluation`): returns the record as JSON text, and with `out` writes
 /// `eval.json`, `eval.md` and the plots there.
 #[pyfunction]
-#[pyo3(signature = (checkpoint, worlds = 100, speeds = vec![1.0, 1.5, 2.0], seed = 1, out = None))]
+#[pyo3(signature = (checkpoint, worlds = None, speeds = None, seed = None, out = None))]
 fn evaluate(
     py: Python<'_>,
     checkpoint: PathBuf,
-    worlds: usize,
-    speeds: Vec<f64>,
-    seed: u64,
+    worlds: Option<usize>,
+    speeds: Option<Vec<f64>>,
+    seed: Option<u64>,
     out: Option<PathBuf>,
 ) -> PyResult<String> {
+    // Unset: the protocol's own defaults (`EvalConfig::default`), as the command line's.
+    let d = experiment::protocol::EvalConfig::default();
+    let (worlds, speeds, seed) =
+        (worlds.unwrap_or(d.worlds), speeds.unwrap_or(d.speeds.clone()), seed.unwrap_or(d.seed));
     if worlds == 0 || speeds.is_empty() {
         return Err(value_error("worlds must be >= 1 and speeds not empty"));
     }
-    let protocol = experiment::protocol::EvalConfig { worlds, speeds, seed, ..Default::default() };
+    let protocol = experiment::protocol::EvalConfig { worlds, speeds, seed, ..d };
     let record = py
         .detach(|| match &out {
             Some(dir) => experiment::evaluation::eval_checkpoint(&checkpoint, None, &protocol, dir),
@@ -422,10 +426,7 @@ fn evaluate(
 /// `.safetensors` path, weights only).
 #[pyfunction]
 fn export_onnx(checkpoint: PathBuf, out: PathBuf) -> PyResult<()> {
-    if out.extension().is_some_and(|e| e == "safetensors") {
-        return learn::runner::save_policy(&checkpoint, &out).map_err(runtime_error);
-    }
-    experiment::evaluation::export_onnx(&checkpoint, &out).map(|_| ()).map_err(runtime_error)
+    experiment::evaluation::export(&checkpoint, &out).map(|_| ()).map_err(runtime_error)
 }
 
 /// The effective configuration of a config file (every default filled in, paths resolved
