@@ -308,6 +308,57 @@ pub fn gae(
     (advantages, returns)
 }
 
+/// The mean over rows of KL(N(μ_old, σ_old²) ‖ N(μ, σ²)), summed over action dimensions
+/// (rsl_rl's adaptive schedule's measure); `mu` rows of `log_std.len()` actions.
+pub fn mean_gaussian_kl(old_mu: &[f32], old_log_std: &[f64], mu: &[f32], log_std: &[f64]) -> f64 {
+    let na = log_std.len();
+    let b = mu.len() / na;
+    let mut kl = 0.0;
+    for i in 0..b {
+        for j in 0..na {
+            let (s_new, s_old) = (log_std[j].exp(), old_log_std[j].exp());
+            let dm = f64::from(old_mu[i * na + j] - mu[i * na + j]);
+            kl += (s_new / s_old).ln() + (s_old * s_old + dm * dm) / (2.0 * s_new * s_new) - 0.5;
+        }
+    }
+    kl / b as f64
+}
+
+/// rsl_rl's value loss over a minibatch: the mean of (V − R)², or with `clip` the mean of
+/// max((V − R)², (V_clip − R)²), V_clip = V_old + clamp(V − V_old, ±clip); and its gradient
+/// with respect to each V, times `coef` (the loss's weight).
+pub fn value_loss(
+    values: &[f32],
+    old: &[f32],
+    returns: &[f32],
+    clip: Option<f64>,
+    coef: f64,
+) -> (f64, Vec<f32>) {
+    let b = values.len();
+    let scale = coef / b as f64;
+    let mut loss = 0.0;
+    let grad = (0..b)
+        .map(|i| {
+            let (v, v_old, target) = (f64::from(values[i]), f64::from(old[i]), f64::from(returns[i]));
+            let Some(eps) = clip else {
+                loss += (v - target).powi(2);
+                return (2.0 * (v - target) * scale) as f32;
+            };
+            let v_clip = v_old + (v - v_old).clamp(-eps, eps);
+            let (l1, l2) = ((v - target).powi(2), (v_clip - target).powi(2));
+            loss += l1.max(l2);
+            (if l1 >= l2 {
+                2.0 * (v - target) * scale
+            } else if (v - v_old).abs() < eps {
+                2.0 * (v_clip - target) * scale
+            } else {
+                0.0
+            }) as f32
+        })
+        .collect();
+    (loss / b as f64, grad)
+}
+
 /// Log-density of `a` under N(μ, σ²) per row, summed over action dimensions.
 pub fn gaussian_log_prob(a: &[f32], mu: &[f32], log_std: &[f32]) -> f32 {
     let mut s = 0.0f64;
@@ -522,6 +573,30 @@ impl Ppo {
         stats
     }
 
+    /// Back-propagates the losses' gradients with respect to the actor's mean, the critic's
+    /// value and log σ (the last forward passes'), clips their global norm
+    /// (`ppo.max_grad_norm`) and takes one Adam step; returns the norm before clipping.
+    fn apply_gradients(&mut self, d_mu: &[f32], d_v: &[f32], d_log_std: &[f64]) -> f64 {
+        let p = &mut self.policy;
+        p.actor.zero_grad();
+        p.critic.zero_grad();
+        p.actor.backward_params(d_mu);
+        p.critic.backward_params(d_v);
+        p.grad_log_std = d_log_std.iter().map(|g| *g as f32).collect();
+        let grad_norm = {
+            let mut grads = p.actor.grads_mut();
+            grads.extend(p.critic.grads_mut());
+            grads.push(&mut p.grad_log_std);
+            clip_grad_norm(&mut grads, self.cfg.max_grad_norm)
+        };
+        self.adam.lr = self.learning_rate;
+        let mut params = p.actor.params_and_grads();
+        params.extend(p.critic.params_and_grads());
+        params.push((&mut p.log_std, &p.grad_log_std));
+        self.adam.step(params);
+        grad_norm
+    }
+
     fn update_minibatch(&mut self, rows: &[usize]) -> UpdateStats {
         let cfg = &self.cfg;
         let r = &self.rollout;
@@ -540,16 +615,8 @@ impl Ppo {
         let p = &mut self.policy;
         let mu = p.actor.forward(&obs, b).to_vec();
         let log_std: Vec<f64> = p.log_std.iter().map(|v| f64::from(*v)).collect();
-        // KL(old ‖ new) per row, for the adaptive learning rate (rsl_rl computes it first).
-        let mut kl = 0.0;
-        for i in 0..b {
-            for j in 0..na {
-                let (s_new, s_old) = (log_std[j].exp(), self.rollout_log_std[j].exp());
-                let dm = f64::from(old_mu[i * na + j] - mu[i * na + j]);
-                kl += (s_new / s_old).ln() + (s_old * s_old + dm * dm) / (2.0 * s_new * s_new) - 0.5;
-            }
-        }
-        kl /= b as f64;
+        // KL(old ‖ new), for the adaptive learning rate (rsl_rl computes it first).
+        let kl = mean_gaussian_kl(&old_mu, &self.rollout_log_std, &mu, &log_std);
         if cfg.schedule == Schedule::Adaptive {
             if kl > 2.0 * cfg.desired_kl {
                 self.learning_rate = (self.learning_rate / 1.5).max(cfg.min_learning_rate);
@@ -591,47 +658,11 @@ impl Ppo {
             *g -= cfg.entropy_coef;
         }
 
-        // Value loss, clipped around the rollout's values.
         let values = p.critic.forward(critic_obs.as_deref().unwrap_or(&obs), b).to_vec();
-        let mut d_v = vec![0.0f32; b];
-        let mut value_loss = 0.0;
-        for i in 0..b {
-            let (v, v_old, target) = (f64::from(values[i]), f64::from(old_v[i]), f64::from(ret[i]));
-            let scale = cfg.value_loss_coef / b as f64;
-            if cfg.use_clipped_value_loss {
-                let v_clip = v_old + (v - v_old).clamp(-eps, eps);
-                let (l1, l2) = ((v - target).powi(2), (v_clip - target).powi(2));
-                value_loss += l1.max(l2);
-                d_v[i] = if l1 >= l2 {
-                    2.0 * (v - target) * scale
-                } else if (v - v_old).abs() < eps {
-                    2.0 * (v_clip - target) * scale
-                } else {
-                    0.0
-                } as f32;
-            } else {
-                value_loss += (v - target).powi(2);
-                d_v[i] = (2.0 * (v - target) * scale) as f32;
-            }
-        }
-        value_loss /= b as f64;
+        let clip = cfg.use_clipped_value_loss.then_some(eps);
+        let (value_loss, d_v) = value_loss(&values, &old_v, &ret, clip, cfg.value_loss_coef);
 
-        p.actor.zero_grad();
-        p.critic.zero_grad();
-        p.actor.backward_params(&d_mu);
-        p.critic.backward_params(&d_v);
-        p.grad_log_std = d_log_std.iter().map(|g| *g as f32).collect();
-        let grad_norm = {
-            let mut grads = p.actor.grads_mut();
-            grads.extend(p.critic.grads_mut());
-            grads.push(&mut p.grad_log_std);
-            clip_grad_norm(&mut grads, cfg.max_grad_norm)
-        };
-        self.adam.lr = self.learning_rate;
-        let mut params = p.actor.params_and_grads();
-        params.extend(p.critic.params_and_grads());
-        params.push((&mut p.log_std, &p.grad_log_std));
-        self.adam.step(params);
+        let grad_norm = self.apply_gradients(&d_mu, &d_v, &d_log_std);
         UpdateStats { surrogate_loss: surrogate, value_loss, entropy, kl, grad_norm, ..Default::default() }
     }
 }

@@ -188,3 +188,32 @@ fn a_critic_with_its_own_observation_predicts_what_the_policy_cannot_see() {
     eprintln!("value loss: critic without the bonus {blind:.4}, with it {seeing:.4}");
     assert!(seeing < 0.25 * blind, "value loss {seeing} with the bonus against {blind} without");
 }
+
+/// The clipped value loss's gradient against finite differences of the loss itself, on
+/// values inside, at and beyond the clip range (rsl_rl's `use_clipped_value_loss`).
+#[test]
+fn the_value_loss_gradient_matches_finite_differences() {
+    let old = [0.0f32, 0.5, -0.3, 1.0, 0.2];
+    let returns = [1.0f32, 0.4, -1.0, 0.0, 0.25];
+    let values = [0.1f32, 0.9, -0.1, 1.35, 0.15];
+    for clip in [None, Some(0.2)] {
+        let (_, grad) = learn::ppo::value_loss(&values, &old, &returns, clip, 0.7);
+        for i in 0..values.len() {
+            let h = 1e-3f32;
+            let at = |d: f32| {
+                let mut v = values;
+                v[i] += d;
+                learn::ppo::value_loss(&v, &old, &returns, clip, 0.7).0 * 0.7
+            };
+            let fd = (at(h) - at(-h)) / (2.0 * f64::from(h));
+            assert!(
+                (fd - f64::from(grad[i])).abs() < 1e-3,
+                "clip {clip:?}, value {i}: {fd} against {}",
+                grad[i]
+            );
+        }
+    }
+    // Beyond the clip on the side where the clipped loss is the larger, V gets no gradient.
+    let (_, g) = learn::ppo::value_loss(&[0.9], &[0.0], &[1.0], Some(0.2), 1.0);
+    assert_eq!(g, vec![0.0]);
+}
