@@ -512,6 +512,32 @@ impl PhaseXi {
     }
 }
 
+/// The worlds of one commanded speed: the task's evaluation variant (`cfg.worlds` worlds,
+/// episodes longer than the windows, the evaluation terrain on rough ground), every world
+/// commanded `speed` straight ahead, its servos' electrical side and its touchdowns measured.
+fn evaluation_env(
+    task: &TaskConfig,
+    cfg: &EvalConfig,
+    speed: f64,
+    farthest: f64,
+) -> Result<LocomotionEnv, String> {
+    let mut t = task.for_evaluation(speed, cfg.worlds, (cfg.settle_s + cfg.measure_s) * 2.0 + 1.0);
+    t.env.seed = cfg.seed;
+    if t.terrain.kind == sim::TerrainKind::Rough {
+        t.rough_evaluation_terrain(cfg.rough_terrain_seed, farthest);
+    }
+    let mut env = LocomotionEnv::new(t)?;
+    env.set_commands([speed, 0.0, 0.0]);
+    let steps = |s: f64| (s / env.cfg.sim.timestep).round().max(0.0) as usize;
+    let (window, min_air) = (steps(cfg.impact_window_s).max(1), steps(cfg.impact_min_air_s));
+    let sim::Worlds { robot, worlds, .. } = &mut env.worlds;
+    for w in worlds.iter_mut() {
+        w.measure_servos();
+        w.track_impacts(robot, window, min_air);
+    }
+    Ok(env)
+}
+
 /// Runs the protocol for `policy` (trained with `task`), on `task`'s terrain.
 pub fn evaluate(
     policy: &mut ActorCritic,
@@ -521,23 +547,8 @@ pub fn evaluate(
     let mut out = Vec::new();
     let farthest = cfg.speeds.iter().fold(0.0_f64, |m, v| m.max(v.abs())) * (cfg.settle_s + cfg.measure_s);
     for &speed in &cfg.speeds {
-        let mut t = task.for_evaluation(speed, cfg.worlds, (cfg.settle_s + cfg.measure_s) * 2.0 + 1.0);
-        t.env.seed = cfg.seed;
-        if t.terrain.kind == sim::TerrainKind::Rough {
-            t.rough_evaluation_terrain(cfg.rough_terrain_seed, farthest);
-        }
-        let dt = t.sim.control_dt();
-        let mut env = LocomotionEnv::new(t)?;
-        env.set_commands([speed, 0.0, 0.0]);
-        let steps = |s: f64| (s / env.cfg.sim.timestep).round().max(0.0) as usize;
-        let (window, min_air) = (steps(cfg.impact_window_s).max(1), steps(cfg.impact_min_air_s));
-        {
-            let sim::Worlds { robot, worlds, .. } = &mut env.worlds;
-            for w in worlds.iter_mut() {
-                w.measure_servos();
-                w.track_impacts(robot, window, min_air);
-            }
-        }
+        let mut env = evaluation_env(task, cfg, speed, farthest)?;
+        let dt = env.cfg.sim.control_dt();
         let (settle, measure) = ((cfg.settle_s / dt).round() as usize, (cfg.measure_s / dt).round() as usize);
         let n = env.num_envs();
         for _ in 0..settle {
