@@ -888,32 +888,23 @@ fn write_policy_obs(cfg: &TaskConfig, layout: &Layout, world: &mut World, task: 
     let mut draw = || rng.gen_range(-1.0..=1.0);
     let noise: observations::Noise = if cfg.observations.noise { Some(&mut draw) } else { None };
     let o = &cfg.observations;
-    let (q0, last) = (&layout.default_dof_pos, &task.last_actions);
-    observations::policy_observation(
-        o,
-        o.policy,
-        &base,
-        &task.command,
-        &sc.dof_pos,
-        q0,
-        &sc.dof_vel,
-        last,
-        noise,
-        &mut task.obs,
-    );
-    if let Some(kind) = o.separate_critic() {
-        let out = &mut task.critic_obs;
+    let (q0, last, command) = (&layout.default_dof_pos, &task.last_actions, &task.command);
+    let write = |kind, noise, out: &mut [f32]| {
         observations::policy_observation(
             o,
             kind,
             &base,
-            &task.command,
+            command,
             &sc.dof_pos,
             q0,
             &sc.dof_vel,
             last,
-            None,
+            noise,
             out,
-        );
+        )
+    };
+    write(o.policy, noise, &mut task.obs);
+    if let Some(kind) = o.separate_critic() {
+        write(kind, None, &mut task.critic_obs);
     }
 }
