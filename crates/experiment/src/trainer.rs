@@ -34,6 +34,8 @@ pub fn resume(cfg: ExperimentConfig, path: &Path) -> Result<Trainer, String> {
 /// The policy of a checkpoint or weights-only policy file and the experiment config it was
 /// trained with.
 pub fn load_policy(path: &Path) -> Result<(ActorCritic, ExperimentConfig), String> {
+    // `IMFLOCO_GEMM` asking for a backend that cannot be had: refused before any policy runs.
+    learn::blas::check()?;
     let (policy, text) = learn::runner::load_policy(path)?;
     let cfg =
         ExperimentConfig::from_toml(&text).map_err(|e| format!("{}: its config: {e}", path.display()))?;

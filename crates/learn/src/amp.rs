@@ -3,7 +3,7 @@
 //! transitions, and a running normaliser of discriminator states.
 
 use crate::blas::Precision;
-use crate::nn::{Activation, Adam, Mlp, Tensor, backward_with_gradient_penalty};
+use crate::nn::{Activation, Adam, Mlp, Tensor, TensorError, backward_with_gradient_penalty};
 use crate::normalizer::Normalizer;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -340,7 +340,7 @@ impl Discriminator {
         all
     }
 
-    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
+    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), TensorError> {
         self.net.load_tensors(&format!("{prefix}net."), st)?;
         self.normalizer.load_tensors(&format!("{prefix}normalizer."), st)
     }

@@ -1,7 +1,7 @@
 //! Running mean and variance of observations (rsl_rl's empirical normalisation), saved with
 //! the policy.
 
-use crate::nn::{Tensor, read_tensor};
+use crate::nn::{Tensor, TensorError, read_tensor};
 
 /// ε of the normalisation: rsl_rl's `EmpiricalNormalization` value, which keeps features that
 /// barely vary (a constant command, a passive joint at rest) from being blown up into noise.
@@ -90,7 +90,7 @@ impl Normalizer {
         ]
     }
 
-    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
+    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), TensorError> {
         let d = self.dim();
         let mut count = [0.0f64];
         read_tensor(st, &format!("{prefix}mean"), &[d], &mut self.mean)?;

@@ -3,7 +3,7 @@
 //! an adaptive learning rate from the KL divergence, and gradient-norm clipping.
 
 use crate::blas::Precision;
-use crate::nn::{Activation, Adam, Mlp, Tensor, clip_grad_norm, read_tensor};
+use crate::nn::{Activation, Adam, Mlp, Tensor, TensorError, clip_grad_norm, read_tensor};
 use crate::normalizer::Normalizer;
 use rand::Rng;
 use rand::seq::SliceRandom;
@@ -188,7 +188,7 @@ impl ActorCritic {
         all
     }
 
-    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
+    pub fn load_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), TensorError> {
         self.critic.load_tensors(&format!("{prefix}critic."), st)?;
         if let Some(n) = &mut self.critic_obs_normalizer {
             n.load_tensors(&format!("{prefix}{CRITIC_NORMALIZER}"), st)?;
@@ -205,7 +205,11 @@ impl ActorCritic {
     }
 
     /// Reads `actor_tensors`; the critic is left as it is.
-    pub fn load_actor_tensors(&mut self, prefix: &str, st: &safetensors::SafeTensors) -> Result<(), String> {
+    pub fn load_actor_tensors(
+        &mut self,
+        prefix: &str,
+        st: &safetensors::SafeTensors,
+    ) -> Result<(), TensorError> {
         self.actor.load_tensors(&format!("{prefix}actor."), st)?;
         let n = self.log_std.len();
         read_tensor(st, &format!("{prefix}log_std"), &[n], &mut self.log_std)?;

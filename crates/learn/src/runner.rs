@@ -432,28 +432,28 @@ impl<E: TrainEnv> Trainer<E> {
 
     /// Loads a checkpoint's networks, normalisers, optimiser state, counters and random
     /// stream into this trainer (whose config must have the checkpoint's sizes).
-    pub fn load_checkpoint(&mut self, path: &Path) -> Result<(), String> {
+    pub fn load_checkpoint(&mut self, path: &Path) -> Result<(), CheckpointError> {
         let t = self;
         let file = TensorFile::open(path)?;
         file.warn_if_partial();
-        let (st, err) = (file.tensors()?, |e: String| format!("{}: {e}", path.display()));
-        let get = |k: &str| file.get(k).map(str::to_string);
-        t.ppo.policy.load_tensors("policy.", &st).map_err(err)?;
-        let adam_t = get("adam_t")?.parse().map_err(|_| err("bad adam_t".into()))?;
+        let st = file.tensors()?;
+        let tensor =
+            |e: crate::nn::TensorError| CheckpointError::Tensor { path: path.to_path_buf(), source: e };
+        t.ppo.policy.load_tensors("policy.", &st).map_err(tensor)?;
         let sizes = t.ppo.policy.param_sizes();
-        t.ppo.adam.load_tensors("adam.", &st, &sizes, adam_t).map_err(err)?;
-        t.ppo.learning_rate = get("learning_rate")?.parse().map_err(|_| err("bad learning_rate".into()))?;
+        t.ppo.adam.load_tensors("adam.", &st, &sizes, file.parse("adam_t")?).map_err(tensor)?;
+        t.ppo.learning_rate = file.parse("learning_rate")?;
         t.ppo.adam.lr = t.ppo.learning_rate;
         if let Some((d, _, _)) = t.disc.as_mut() {
-            d.load_tensors("disc.", &st).map_err(err)?;
-            let dt = get("disc_adam_t")?.parse().map_err(|_| err("bad disc_adam_t".into()))?;
+            d.load_tensors("disc.", &st).map_err(tensor)?;
             let sizes = d.param_sizes();
-            d.adam.load_tensors("disc_adam.", &st, &sizes, dt).map_err(err)?;
+            d.adam.load_tensors("disc_adam.", &st, &sizes, file.parse("disc_adam_t")?).map_err(tensor)?;
         }
-        t.iteration = get("iteration")?.parse().map_err(|_| err("bad iteration".into()))?;
-        t.env_steps = get("env_steps")?.parse().map_err(|_| err("bad env_steps".into()))?;
-        t.elapsed_before = get("wall_s")?.parse().unwrap_or(0.0);
-        t.rng = rng_from_state(&get("rng")?).map_err(err)?;
+        t.iteration = file.parse("iteration")?;
+        t.env_steps = file.parse("env_steps")?;
+        t.elapsed_before = file.parse("wall_s").unwrap_or(0.0);
+        t.rng =
+            rng_from_state(file.get("rng")?).map_err(|msg| file.format(format!("metadata 'rng': {msg}")))?;
         Ok(())
     }
 }
@@ -485,6 +485,34 @@ fn rng_from_state(s: &str) -> Result<ChaCha8Rng, String> {
     Ok(rng)
 }
 
+/// What is wrong with a checkpoint or policy file; each names the file (messages as
+/// `imfloco` prints them).
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("{}: {source}", path.display())]
+    Io { path: std::path::PathBuf, source: std::io::Error },
+    /// Not a safetensors file, or a header entry that does not parse.
+    #[error("{}: {msg}", path.display())]
+    Format { path: std::path::PathBuf, msg: String },
+    #[error("{}: metadata '{key}' is missing", path.display())]
+    MissingKey { path: std::path::PathBuf, key: String },
+    /// The content or header checksum does not match: damaged, or its config edited.
+    #[error("{}: {msg}", path.display())]
+    Checksum { path: std::path::PathBuf, msg: String },
+    /// A tensor missing, of the wrong shape or dtype, or not finite.
+    #[error("{}: {source}", path.display())]
+    Tensor { path: std::path::PathBuf, source: crate::nn::TensorError },
+    /// The config it was written with does not parse or validate.
+    #[error("{}: its config: {msg}", path.display())]
+    Config { path: std::path::PathBuf, msg: String },
+}
+
+impl From<CheckpointError> for String {
+    fn from(e: CheckpointError) -> String {
+        e.to_string()
+    }
+}
+
 /// A checkpoint or policy file, read and its integrity checked: the one place files of
 /// tensors are opened (resume, evaluation, export, the last sound checkpoint).
 pub struct TensorFile {
@@ -497,16 +525,22 @@ pub struct TensorFile {
 }
 
 impl TensorFile {
-    /// Reads `path` and checks its checksums (damage is an error naming the path; how much
-    /// they cover is `integrity`).
-    pub fn open(path: &Path) -> Result<Self, String> {
-        let err = |e: String| format!("{}: {e}", path.display());
-        let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
+    /// Reads `path` and checks its checksums (damage is an error; how much they cover is
+    /// `integrity`).
+    pub fn open(path: &Path) -> Result<Self, CheckpointError> {
+        let path_buf = path.to_path_buf();
+        let bytes =
+            std::fs::read(path).map_err(|source| CheckpointError::Io { path: path_buf.clone(), source })?;
+        let format = |e: safetensors::SafeTensorError| CheckpointError::Format {
+            path: path_buf.clone(),
+            msg: e.to_string(),
+        };
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(format)?;
         let meta = header.metadata().clone().unwrap_or_default();
-        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
-        let integrity = crate::nn::verify_checksum(&st, &meta).map_err(err)?;
-        Ok(Self { path: path.to_path_buf(), bytes, meta, integrity })
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(format)?;
+        let integrity = crate::nn::verify_checksum(&st, &meta)
+            .map_err(|msg| CheckpointError::Checksum { path: path_buf.clone(), msg })?;
+        Ok(Self { path: path_buf, bytes, meta, integrity })
     }
 
     /// Says so on stderr where the checksums do not cover the header that is about to be
@@ -518,56 +552,63 @@ impl TensorFile {
     }
 
     /// The file's tensors.
-    pub fn tensors(&self) -> Result<safetensors::SafeTensors<'_>, String> {
-        safetensors::SafeTensors::deserialize(&self.bytes)
-            .map_err(|e| format!("{}: {e}", self.path.display()))
+    pub fn tensors(&self) -> Result<safetensors::SafeTensors<'_>, CheckpointError> {
+        safetensors::SafeTensors::deserialize(&self.bytes).map_err(|e| self.format(e.to_string()))
     }
 
     /// A metadata entry; missing, an error naming it and the file.
-    pub fn get(&self, key: &str) -> Result<&str, String> {
+    pub fn get(&self, key: &str) -> Result<&str, CheckpointError> {
         self.meta
             .get(key)
             .map(String::as_str)
-            .ok_or_else(|| format!("{}: metadata '{key}' is missing", self.path.display()))
+            .ok_or_else(|| CheckpointError::MissingKey { path: self.path.clone(), key: key.into() })
+    }
+
+    /// A metadata entry parsed as a number (a counter, the learning rate).
+    pub fn parse<T: std::str::FromStr>(&self, key: &str) -> Result<T, CheckpointError> {
+        self.get(key)?.parse().map_err(|_| self.format(format!("bad {key}")))
+    }
+
+    fn format(&self, msg: String) -> CheckpointError {
+        CheckpointError::Format { path: self.path.clone(), msg }
     }
 }
 
 /// Whether a checkpoint file is sound: it parses, its content matches its checksum, and every
 /// tensor is finite. The error names the path and what is wrong.
-pub fn check_checkpoint(path: &Path) -> Result<(), String> {
-    let err = |e: String| format!("{}: {e}", path.display());
+pub fn check_checkpoint(path: &Path) -> Result<(), CheckpointError> {
     let file = TensorFile::open(path)?;
     file.warn_if_partial();
     let st = file.tensors()?;
+    let tensor = |e: crate::nn::TensorError| CheckpointError::Tensor { path: path.to_path_buf(), source: e };
     for name in st.names() {
-        let t = st.tensor(name).map_err(|e| err(e.to_string()))?;
+        let t = st.tensor(name).map_err(|e| file.format(e.to_string()))?;
         let n: usize = t.shape().iter().product();
         match t.dtype() {
-            safetensors::Dtype::F32 => {
-                crate::nn::read_tensor(&st, name, t.shape(), &mut vec![0.0f32; n]).map_err(err)?;
-            }
-            safetensors::Dtype::F64 => {
-                crate::nn::read_tensor(&st, name, t.shape(), &mut vec![0.0f64; n]).map_err(err)?;
-            }
-            other => return Err(err(format!("tensor '{name}' has dtype {other:?}"))),
+            safetensors::Dtype::F32 => crate::nn::read_tensor(&st, name, t.shape(), &mut vec![0.0f32; n]),
+            safetensors::Dtype::F64 => crate::nn::read_tensor(&st, name, t.shape(), &mut vec![0.0f64; n]),
+            other => return Err(file.format(format!("tensor '{name}' has dtype {other:?}"))),
         }
+        .map_err(tensor)?;
     }
     Ok(())
 }
 
 /// The policy of a checkpoint and the configuration it was trained with, as TOML (the
 /// learner reads its `[ppo]`; `experiment::trainer::load_policy` parses the whole).
-pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, String), String> {
-    let err = |e: String| format!("{}: {e}", path.display());
-    crate::blas::check()?;
+pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, String), CheckpointError> {
     let file = TensorFile::open(path)?;
     file.warn_if_partial();
     let config =
-        file.meta.get("config").ok_or_else(|| err("not an imfloco checkpoint (no config)".into()))?;
-    let cfg = LearnConfig::from_toml(config).map_err(|e| err(format!("its config: {e}")))?;
+        file.meta.get("config").ok_or_else(|| file.format("not an imfloco checkpoint (no config)".into()))?;
+    let cfg = LearnConfig::from_toml(config)
+        .map_err(|msg| CheckpointError::Config { path: path.to_path_buf(), msg })?;
     let st = file.tensors()?;
+    let tensor = |e: crate::nn::TensorError| CheckpointError::Tensor { path: path.to_path_buf(), source: e };
     let dim = |name: &str| {
-        st.tensor(name).map(|t| t.shape()[0]).map_err(|_| err(format!("tensor '{name}' is missing")))
+        st.tensor(name)
+            .map(|t| t.shape()[0])
+            .map_err(|_| tensor(crate::nn::TensorError::Missing(name.into())))
     };
     let (num_obs, num_actions) = (dim("policy.obs_normalizer.mean")?, dim("policy.log_std")?);
     let num_critic_obs = dim(&format!("policy.{}mean", crate::ppo::CRITIC_NORMALIZER)).ok();
@@ -580,9 +621,9 @@ pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, String), Str
         policy.critic.precision = crate::blas::Precision::F32;
     }
     if file.meta.get("format").map(String::as_str) == Some(POLICY_FORMAT) {
-        policy.load_actor_tensors("policy.", &st).map_err(err)?;
+        policy.load_actor_tensors("policy.", &st).map_err(tensor)?;
     } else {
-        policy.load_tensors("policy.", &st).map_err(err)?;
+        policy.load_tensors("policy.", &st).map_err(tensor)?;
     }
     Ok((policy, config.clone()))
 }

@@ -2,8 +2,8 @@
 #![allow(clippy::needless_range_loop)] // finite differences walk parameters by index
 
 use learn::nn::{
-    Activation, Adam, Mlp, backward_with_gradient_penalty, clip_grad_norm, fast_exp, gradient_penalty,
-    read_tensor, write_tensors,
+    Activation, Adam, Mlp, TensorError, backward_with_gradient_penalty, clip_grad_norm, fast_exp,
+    gradient_penalty, read_tensor, write_tensors,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -299,9 +299,14 @@ fn save_and_load_round_trip_and_check_shapes() {
     assert_eq!(other.biases, net.biases);
     let mut wrong = Mlp::<f32>::new(&[4, 9, 2], Activation::Elu, Activation::Identity, &mut rng);
     let err = wrong.load_tensors("", &st).unwrap_err();
-    assert!(err.contains("0.weight") && err.contains("[8, 4]"), "{err}");
+    assert!(
+        matches!(&err, TensorError::Shape { name, found, expected } if name == "0.weight" && found == &[8, 4] && expected == &[9, 4]),
+        "{err:?}"
+    );
+    assert!(err.to_string().contains("0.weight") && err.to_string().contains("[8, 4]"), "{err}");
     let mut missing = vec![0.0f32; 3];
-    assert!(read_tensor(&st, "actor.0.weight", &[3], &mut missing).unwrap_err().contains("missing"));
+    let err = read_tensor(&st, "actor.0.weight", &[3], &mut missing).unwrap_err();
+    assert_eq!(err, TensorError::Missing("actor.0.weight".into()));
 }
 
 #[test]
@@ -321,7 +326,9 @@ fn non_finite_weights_are_neither_written_nor_read() {
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let mut out = vec![0.0f32; 3];
     let err = read_tensor(&st, "x", &[3], &mut out).unwrap_err();
-    assert!(err.contains("'x'") && err.contains("non-finite") && err.contains("index 1"), "{err}");
+    assert!(matches!(&err, TensorError::NonFinite { name, index: 1, .. } if name == "x"), "{err:?}");
+    let msg = err.to_string();
+    assert!(msg.contains("'x'") && msg.contains("non-finite") && msg.contains("index 1"), "{msg}");
 }
 
 /// bf16 products (f32 accumulation) give every one of the discriminator's loss-and-penalty

@@ -498,7 +498,11 @@ impl<T: Real> Mlp<T> {
     }
 
     /// Replaces the parameters from named tensors, checking every name and shape.
-    pub fn load_tensors(&mut self, prefix: &str, tensors: &safetensors::SafeTensors) -> Result<(), String> {
+    pub fn load_tensors(
+        &mut self,
+        prefix: &str,
+        tensors: &safetensors::SafeTensors,
+    ) -> Result<(), TensorError> {
         for l in 0..self.num_layers() {
             for (suffix, shape, target) in [
                 ("weight", vec![self.sizes[l + 1], self.sizes[l]], &mut self.weights[l]),

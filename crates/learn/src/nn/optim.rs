@@ -54,7 +54,7 @@ impl Adam {
         st: &safetensors::SafeTensors,
         sizes: &[usize],
         t: u64,
-    ) -> Result<(), String> {
+    ) -> Result<(), super::TensorError> {
         self.m = sizes.iter().map(|&n| vec![0.0; n]).collect();
         self.v = self.m.clone();
         for (k, &n) in sizes.iter().enumerate() {

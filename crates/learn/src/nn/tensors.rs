@@ -20,25 +20,50 @@ impl IntoTensor for f64 {
     }
 }
 
+/// What is wrong with a tensor a loader asked for.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TensorError {
+    #[error("tensor '{0}' is missing")]
+    Missing(String),
+    #[error("tensor '{name}' has shape {found:?}, expected {expected:?}")]
+    Shape { name: String, found: Vec<usize>, expected: Vec<usize> },
+    #[error("tensor '{name}' has dtype {found}, expected {expected}")]
+    Dtype { name: String, found: String, expected: String },
+    /// A NaN or infinity: a diverged training's state.
+    #[error("tensor '{name}' holds a non-finite value ({value}) at index {index}")]
+    NonFinite { name: String, value: String, index: usize },
+}
+
+impl From<TensorError> for String {
+    fn from(e: TensorError) -> String {
+        e.to_string()
+    }
+}
+
 /// Reads tensor `name` into `target`, checking dtype and shape.
 pub fn read_tensor<T: Real>(
     tensors: &safetensors::SafeTensors,
     name: &str,
     shape: &[usize],
     target: &mut [T],
-) -> Result<(), String> {
-    let t = tensors.tensor(name).map_err(|_| format!("tensor '{name}' is missing"))?;
+) -> Result<(), TensorError> {
+    let t = tensors.tensor(name).map_err(|_| TensorError::Missing(name.to_string()))?;
     if t.shape() != shape {
-        return Err(format!("tensor '{name}' has shape {:?}, expected {shape:?}", t.shape()));
+        return Err(TensorError::Shape {
+            name: name.into(),
+            found: t.shape().to_vec(),
+            expected: shape.to_vec(),
+        });
     }
     if t.dtype() != T::DTYPE {
-        return Err(format!("tensor '{name}' has dtype {:?}, expected {:?}", t.dtype(), T::DTYPE));
+        let (found, expected) = (format!("{:?}", t.dtype()), format!("{:?}", T::DTYPE));
+        return Err(TensorError::Dtype { name: name.into(), found, expected });
     }
     let size = std::mem::size_of::<T>();
-    for (i, (dst, chunk)) in target.iter_mut().zip(t.data().chunks_exact(size)).enumerate() {
+    for (index, (dst, chunk)) in target.iter_mut().zip(t.data().chunks_exact(size)).enumerate() {
         *dst = T::from_le_bytes(chunk);
         if !dst.to_f64().is_finite() {
-            return Err(format!("tensor '{name}' holds a non-finite value ({:?}) at index {i}", *dst));
+            return Err(TensorError::NonFinite { name: name.into(), value: format!("{:?}", *dst), index });
         }
     }
     Ok(())
