@@ -118,7 +118,7 @@ pub struct Experts(pub MotionLibrary);
 
 impl Experts {
     /// The clips of `paths`, their columns matched to the environment's joints and feet.
-    pub fn load(paths: &[std::path::PathBuf], env: &LocomotionEnv) -> Result<Self, String> {
+    pub fn load(paths: &[std::path::PathBuf], env: &LocomotionEnv) -> Result<Self, motion::MotionError> {
         let robot = &env.worlds.robot;
         let joints: Vec<String> = robot.joints.iter().map(|j| j.name.clone()).collect();
         let feet: Vec<String> = robot.feet.iter().map(|f| f.name.clone()).collect();

@@ -83,6 +83,39 @@ impl FrameLayout {
     }
 }
 
+/// What is wrong with a reference motion: its file, a field of a clip, or a clip against the
+/// robot it is to drive. Messages name the file, clip, field, frame and entry.
+#[derive(Debug, thiserror::Error)]
+pub enum MotionError {
+    #[error("{}: cannot read: {source}", path.display())]
+    Read { path: std::path::PathBuf, source: std::io::Error },
+    /// Not the motion format (JSON).
+    #[error("{}: {msg}", path.display())]
+    Parse { path: std::path::PathBuf, msg: String },
+    /// A field out of range or a frame of the wrong size.
+    #[error("{0}")]
+    Invalid(String),
+    #[error("{}: {source}", path.display())]
+    InFile { path: std::path::PathBuf, source: Box<MotionError> },
+    #[error("clip {index}: {source}")]
+    InClip { index: usize, source: Box<MotionError> },
+    /// A clip's joint or foot columns are not the robot's, in its order.
+    #[error("clip {index} ({clip}): its {what} {found:?} are not the robot's {expected:?}")]
+    Columns { index: usize, clip: String, what: &'static str, found: Vec<String>, expected: Vec<String> },
+    #[error("no reference motion given")]
+    Empty,
+    #[error("every clip has MotionWeight 0")]
+    AllWeightsZero,
+    #[error("{0}")]
+    Write(String),
+}
+
+impl From<MotionError> for String {
+    fn from(e: MotionError) -> String {
+        e.to_string()
+    }
+}
+
 impl MotionClip {
     pub fn layout(&self) -> FrameLayout {
         FrameLayout { joints: self.joints.len(), feet: self.feet.len() }
@@ -93,50 +126,52 @@ impl MotionClip {
         self.frame_duration * (self.frames.len().saturating_sub(1)) as f64
     }
 
-    /// Checks sizes and values; the message names the frame and entry.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks sizes and values; the error names the field, frame and entry.
+    pub fn validate(&self) -> Result<(), MotionError> {
+        let invalid = |msg: String| Err(MotionError::Invalid(msg));
         if !(self.frame_duration.is_finite() && self.frame_duration > 0.0) {
-            return Err(format!("FrameDuration = {} must be > 0", self.frame_duration));
+            return invalid(format!("FrameDuration = {} must be > 0", self.frame_duration));
         }
         if !(self.motion_weight.is_finite() && self.motion_weight >= 0.0) {
-            return Err(format!("MotionWeight = {} must be >= 0", self.motion_weight));
+            return invalid(format!("MotionWeight = {} must be >= 0", self.motion_weight));
         }
         if self.frames.len() < 2 {
-            return Err(format!("Frames has {} frames; a clip needs at least 2", self.frames.len()));
+            return invalid(format!("Frames has {} frames; a clip needs at least 2", self.frames.len()));
         }
         let n = self.layout().len();
         for (k, f) in self.frames.iter().enumerate() {
             if f.len() != n {
-                return Err(format!(
-                    "Frames[{k}] has {} numbers, expected {n} for {} joints and {} feet",
-                    f.len(),
-                    self.joints.len(),
-                    self.feet.len()
+                let (j, ft) = (self.joints.len(), self.feet.len());
+                return invalid(format!(
+                    "Frames[{k}] has {} numbers, expected {n} for {j} joints and {ft} feet",
+                    f.len()
                 ));
             }
             if let Some(i) = f.iter().position(|v| !v.is_finite()) {
-                return Err(format!("Frames[{k}][{i}] is not finite"));
+                return invalid(format!("Frames[{k}][{i}] is not finite"));
             }
             let q = &f[FrameLayout::BASE_QUAT..FrameLayout::BASE_QUAT + 4];
             if q.iter().map(|v| v * v).sum::<f64>() < 1e-12 {
-                return Err(format!("Frames[{k}]: the base quaternion is zero"));
+                return invalid(format!("Frames[{k}]: the base quaternion is zero"));
             }
         }
         Ok(())
     }
 
     /// Reads and checks a motion file; errors name the file.
-    pub fn load(path: &Path) -> Result<Self, String> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        let clip: Self = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        clip.validate().map_err(|e| format!("{}: {e}", path.display()))?;
+    pub fn load(path: &Path) -> Result<Self, MotionError> {
+        let path_buf = path.to_path_buf();
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| MotionError::Read { path: path_buf.clone(), source })?;
+        let clip: Self = serde_json::from_str(&text)
+            .map_err(|e| MotionError::Parse { path: path_buf.clone(), msg: e.to_string() })?;
+        clip.validate().map_err(|e| MotionError::InFile { path: path_buf, source: Box::new(e) })?;
         Ok(clip)
     }
 
     /// Writes the clip (write, then rename, so a reader never sees half a file).
-    pub fn save(&self, path: &Path) -> Result<(), String> {
-        let text = serde_json::to_string(self).map_err(|e| e.to_string())?;
-        sim::write_atomic(path, text)
+    pub fn save(&self, path: &Path) -> Result<(), MotionError> {
+        let text = serde_json::to_string(self).map_err(|e| MotionError::Write(e.to_string()))?;
+        sim::write_atomic(path, text).map_err(MotionError::Write)
     }
 }

@@ -8,7 +8,7 @@ pub mod library;
 pub mod retarget;
 pub mod synth;
 
-pub use format::{FrameLayout, LoopMode, MotionClip};
+pub use format::{FrameLayout, LoopMode, MotionClip, MotionError};
 pub use library::MotionLibrary;
 
 use nalgebra::Vector3;

@@ -1,7 +1,7 @@
 //! Sampling reference states: clips weighted by `MotionWeight`, frames interpolated linearly,
 //! base orientations slerped.
 
-use crate::format::{FrameLayout, LoopMode, MotionClip};
+use crate::format::{FrameLayout, LoopMode, MotionClip, MotionError};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::Rng;
 use std::path::Path;
@@ -15,33 +15,27 @@ pub struct MotionLibrary {
 
 impl MotionLibrary {
     /// Clips whose joints and feet are exactly `joints` and `feet`, in that order.
-    pub fn new(clips: Vec<MotionClip>, joints: &[String], feet: &[String]) -> Result<Self, String> {
+    pub fn new(clips: Vec<MotionClip>, joints: &[String], feet: &[String]) -> Result<Self, MotionError> {
         if clips.is_empty() {
-            return Err("no reference motion given".into());
+            return Err(MotionError::Empty);
         }
-        for (k, c) in clips.iter().enumerate() {
-            c.validate().map_err(|e| format!("clip {k}: {e}"))?;
-            if c.joints != joints {
-                return Err(format!(
-                    "clip {k} ({}): its Joints {:?} are not the robot's {:?}",
-                    c.source, c.joints, joints
-                ));
-            }
-            if c.feet != feet {
-                return Err(format!(
-                    "clip {k} ({}): its Feet {:?} are not the robot's {:?}",
-                    c.source, c.feet, feet
-                ));
+        for (index, c) in clips.iter().enumerate() {
+            c.validate().map_err(|e| MotionError::InClip { index, source: Box::new(e) })?;
+            for (what, found, expected) in [("Joints", &c.joints, joints), ("Feet", &c.feet, feet)] {
+                if found != expected {
+                    let (clip, found, expected) = (c.source.clone(), found.clone(), expected.to_vec());
+                    return Err(MotionError::Columns { index, clip, what, found, expected });
+                }
             }
         }
         if clips.iter().all(|c| c.motion_weight == 0.0) {
-            return Err("every clip has MotionWeight 0".into());
+            return Err(MotionError::AllWeightsZero);
         }
         let layout = clips[0].layout();
         Ok(Self { clips, layout })
     }
 
-    pub fn load(paths: &[impl AsRef<Path>], joints: &[String], feet: &[String]) -> Result<Self, String> {
+    pub fn load(paths: &[impl AsRef<Path>], joints: &[String], feet: &[String]) -> Result<Self, MotionError> {
         let clips = paths.iter().map(|p| MotionClip::load(p.as_ref())).collect::<Result<Vec<_>, _>>()?;
         Self::new(clips, joints, feet)
     }

@@ -2,7 +2,7 @@
 
 use motion::retarget::{RetargetConfig, keypoints_for, parse_keypoints, retarget};
 use motion::synth::{Gait, SynthConfig, synth_keypoints};
-use motion::{FrameLayout, LoopMode, MotionClip, MotionLibrary};
+use motion::{FrameLayout, LoopMode, MotionClip, MotionError, MotionLibrary};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -49,7 +49,8 @@ fn frames_interpolate_linearly_and_quaternions_slerp() {
     assert_eq!(lib.frame_at(0, 5.0), lib.clips[0].frames[1]);
     assert_eq!(lib.frame_at(0, -1.0), lib.clips[0].frames[0]);
     let wrong = MotionLibrary::new(vec![two_frame_clip()], &["k".into()], &["f".into()]).unwrap_err();
-    assert!(wrong.contains("Joints"), "{wrong}");
+    assert!(matches!(&wrong, MotionError::Columns { what: "Joints", index: 0, .. }), "{wrong:?}");
+    assert!(wrong.to_string().contains("Joints"), "{wrong}");
 }
 
 #[test]
@@ -135,7 +136,8 @@ fn bad_inputs_name_the_line_or_frame() {
     assert_eq!(parse_keypoints(&format!("[{row}],\n[{row}]\n")).unwrap().len(), 2);
     let mut clip = two_frame_clip();
     clip.frames[1].pop();
-    assert!(clip.validate().unwrap_err().contains("Frames[1]"));
+    let err = clip.validate().unwrap_err();
+    assert!(matches!(&err, MotionError::Invalid(msg) if msg.contains("Frames[1]")), "{err:?}");
 }
 
 /// Keypoints of a trotting dog that is not the husky — longer legs (two 0.24 m segments, hips
