@@ -27,33 +27,35 @@ pub struct TaskConfig {
 
 impl TaskConfig {
     /// Reads a TOML file; errors name the file and the offending key.
-    pub fn from_file(path: &Path) -> Result<Self, String> {
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let at = || path.to_path_buf();
         let text =
-            std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: at(), source })?;
+        Self::from_toml(&text).map_err(|e| ConfigError::InFile { path: at(), source: Box::new(e) })
     }
 
     /// Parses TOML text and checks every section. The learner's sections of an experiment
     /// file (`[ppo]`, `[amp]`, `[train]`) are not the task's and are skipped here.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let parse = |e: toml::de::Error| ConfigError::Parse(e.to_string());
+        let mut table: toml::Table = text.parse().map_err(parse)?;
         for key in LEARNER_SECTIONS {
             table.remove(key);
         }
-        let cfg: Self = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| e.to_string())?;
+        let cfg: Self = toml::Value::Table(table).try_into().map_err(parse)?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     /// Checks ranges and names; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        self.sim.validate()?;
-        self.terrain.validate()?;
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.sim.validate().map_err(ConfigError::Invalid)?;
+        self.terrain.validate().map_err(ConfigError::Invalid)?;
         self.commands.validate()?;
         self.rewards.validate()?;
         self.observations.validate()?;
         if self.env.num_worlds == 0 {
-            return Err("env.num_worlds must be >= 1".into());
+            return Err(invalid("env.num_worlds must be >= 1".into()));
         }
         let e = &self.env;
         for (name, v) in [
@@ -62,7 +64,7 @@ impl TaskConfig {
             ("env.reset_yaw_range", e.reset_yaw_range),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{name} = {v} must be a finite number >= 0"));
+                return Err(invalid(format!("{name} = {v} must be a finite number >= 0")));
             }
         }
         positive("env.episode_length_s", self.env.episode_length_s)
@@ -114,8 +116,33 @@ impl TaskConfig {
     }
 }
 
-fn positive(name: &str, v: f64) -> Result<(), String> {
-    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("{name} = {v} must be a number > 0")) }
+/// What is wrong with a task config; messages name the file and the field.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{}: cannot read: {source}", path.display())]
+    Read { path: std::path::PathBuf, source: std::io::Error },
+    /// Not TOML, an unknown key or a value of the wrong type (toml's message names the key).
+    #[error("{0}")]
+    Parse(String),
+    /// A value out of range, or fields that contradict each other.
+    #[error("{0}")]
+    Invalid(String),
+    #[error("{}: {source}", path.display())]
+    InFile { path: std::path::PathBuf, source: Box<ConfigError> },
+}
+
+impl From<ConfigError> for String {
+    fn from(e: ConfigError) -> String {
+        e.to_string()
+    }
+}
+
+fn invalid(msg: String) -> ConfigError {
+    ConfigError::Invalid(msg)
+}
+
+fn positive(name: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(invalid(format!("{name} = {v} must be a number > 0"))) }
 }
 
 /// The robot and its nominal pose.
@@ -215,12 +242,12 @@ impl Default for CommandConfig {
 }
 
 impl CommandConfig {
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), ConfigError> {
         for (name, r) in
             [("lin_vel_x", self.lin_vel_x), ("lin_vel_y", self.lin_vel_y), ("ang_vel_yaw", self.ang_vel_yaw)]
         {
             if r[0].is_nan() || r[1].is_nan() || r[0] > r[1] {
-                return Err(format!("commands.{name} = {r:?}: the lower bound exceeds the upper"));
+                return Err(invalid(format!("commands.{name} = {r:?}: the lower bound exceeds the upper")));
             }
         }
         positive("commands.resampling_time", self.resampling_time)
@@ -293,7 +320,7 @@ impl ObservationConfig {
     }
 
     /// Scales and the action clip are finite and > 0, noise amplitudes finite and >= 0.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         for (name, v) in [
             ("lin_vel_scale", self.lin_vel_scale),
             ("ang_vel_scale", self.ang_vel_scale),
@@ -303,7 +330,7 @@ impl ObservationConfig {
             ("clip_actions", self.clip_actions),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("observations.{name} = {v} must be a finite number > 0"));
+                return Err(invalid(format!("observations.{name} = {v} must be a finite number > 0")));
             }
         }
         for (name, v) in [
@@ -314,7 +341,7 @@ impl ObservationConfig {
             ("noise_dof_vel", self.noise_dof_vel),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("observations.{name} = {v} must be a finite number >= 0"));
+                return Err(invalid(format!("observations.{name} = {v} must be a finite number >= 0")));
             }
         }
         Ok(())
@@ -463,20 +490,20 @@ impl Default for RewardConfig {
 }
 
 impl RewardConfig {
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), ConfigError> {
         for (name, w) in &self.weights {
             if !crate::rewards::TERMS.iter().any(|t| t.0 == name) {
                 let known: Vec<&str> = crate::rewards::TERMS.iter().map(|t| t.0).collect();
-                return Err(format!(
+                return Err(invalid(format!(
                     "rewards.weights.{name}: no such reward term (known: {})",
                     known.join(", ")
-                ));
+                )));
             }
             if !w.is_finite() {
-                return Err(format!("rewards.weights.{name} = {w} is not finite"));
+                return Err(invalid(format!("rewards.weights.{name} = {w} is not finite")));
             }
         }
-        imf::check_epsilon(self.imf_epsilon).map_err(|e| format!("rewards.imf_epsilon: {e}"))?;
+        imf::check_epsilon(self.imf_epsilon).map_err(|e| invalid(format!("rewards.imf_epsilon: {e}")))?;
         if let Some(s) = self.task_tracking_sigma {
             positive("rewards.task_tracking_sigma", s)?;
         }

@@ -2,7 +2,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 use task::LocomotionEnv;
-use task::config::{PolicyObservation, RewardConfig, TaskConfig};
+use task::config::{ConfigError, PolicyObservation, RewardConfig, TaskConfig};
 use task::metrics::{MetricsAccumulator, Power, StepMetrics, cost_of_transport};
 use task::rewards::{self, RewardInputs, RewardTable};
 
@@ -163,6 +163,8 @@ fn reward_table_drops_zero_weights_and_scales_by_dt() {
     // Standing still: the two tracking terms (1.5 + 0.75) and the IMF term (0.15 × 0.5), × dt.
     assert!((total - 0.02 * (1.5 + 0.75 + 0.15 * 0.5)).abs() < 1e-12, "{total}");
     let unknown = TaskConfig::from_toml("[rewards.weights]\nfeet_slip = 1.0\n").unwrap_err();
+    assert!(matches!(unknown, ConfigError::Invalid(_)), "{unknown:?}");
+    let unknown = unknown.to_string();
     assert!(
         unknown.contains("rewards.weights.feet_slip") && unknown.contains("tracking_lin_vel"),
         "{unknown}"
@@ -382,9 +384,9 @@ fn the_papers_configs_parse_with_the_papers_weights() {
         assert_eq!(hand.terrain.kind == sim::TerrainKind::Rough, terrain == "rough");
     }
     let err = TaskConfig::from_toml("[sim]\ntimestep = -1.0\n").unwrap_err();
-    assert!(err.contains("sim.timestep"), "{err}");
+    assert!(matches!(&err, ConfigError::Invalid(m) if m.contains("sim.timestep")), "{err:?}");
     let err = TaskConfig::from_toml("[sim]\ntimstep = 0.01\n").unwrap_err();
-    assert!(err.contains("timstep"), "{err}");
+    assert!(matches!(&err, ConfigError::Parse(m) if m.contains("timstep")), "{err:?}");
     // Numbers the step would clamp or scale with: refused, the field named (issue 27's cases).
     for (text, field) in [
         ("clip_actions = -1.0", "observations.clip_actions"),
@@ -392,12 +394,12 @@ fn the_papers_configs_parse_with_the_papers_weights() {
         ("action_scale = nan", "observations.action_scale"),
         ("noise_dof_vel = -0.5", "observations.noise_dof_vel"),
     ] {
-        let err = TaskConfig::from_toml(&format!("[observations]\n{text}\n")).unwrap_err();
+        let err = TaskConfig::from_toml(&format!("[observations]\n{text}\n")).unwrap_err().to_string();
         assert!(err.contains(field), "{text}: {err}");
     }
-    let err = TaskConfig::from_toml("[sim.servo]\nstall_current = 0.0\n").unwrap_err();
+    let err = TaskConfig::from_toml("[sim.servo]\nstall_current = 0.0\n").unwrap_err().to_string();
     assert!(err.contains("sim.servo.stall_current"), "{err}");
-    let err = TaskConfig::from_toml("[sim]\nactuator = \"dc\"\n").unwrap_err();
+    let err = TaskConfig::from_toml("[sim]\nactuator = \"dc\"\n").unwrap_err().to_string();
     assert!(err.contains("dc_motor"), "{err}");
 }
 
@@ -603,7 +605,7 @@ fn imf_armature_zero_is_the_armature_free_model() {
             xi_zero[k]
         );
     }
-    let bad = TaskConfig::from_toml("[rewards]\nimf_armature = \"pinocchio\"\n").unwrap_err();
+    let bad = TaskConfig::from_toml("[rewards]\nimf_armature = \"pinocchio\"\n").unwrap_err().to_string();
     assert!(bad.contains("imf_armature") || bad.contains("pinocchio"), "{bad}");
 }
 
