@@ -37,7 +37,7 @@ impl ExperimentConfig {
 
     pub fn validate(&self) -> Result<(), String> {
         self.task.validate()?;
-        self.learn().validate(self.task.env.num_worlds)
+        Ok(self.learn().validate(self.task.env.num_worlds)?)
     }
 
     /// The learner's sections.

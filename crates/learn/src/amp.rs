@@ -91,21 +91,31 @@ impl StyleScale {
 
 impl AmpConfig {
     /// Checks the discriminator's share and the reward mix against PPO's epochs.
-    pub fn validate(&self, learning_epochs: usize) -> Result<(), String> {
+    pub fn validate(&self, learning_epochs: usize) -> Result<(), crate::ConfigError> {
         if self.disc_batch_size == Some(0) {
-            return Err("amp.disc_batch_size = 0: a discriminator step needs at least 1 pair".into());
+            return Err(crate::ConfigError::Invalid(
+                "amp.disc_batch_size = 0: a discriminator step needs at least 1 pair".into(),
+            ));
         }
         match self.disc_epochs {
-            Some(0) => return Err("amp.disc_epochs = 0: the discriminator would never learn".into()),
+            Some(0) => {
+                return Err(crate::ConfigError::Invalid(
+                    "amp.disc_epochs = 0: the discriminator would never learn".into(),
+                ));
+            }
             Some(e) if e > learning_epochs => {
-                return Err(format!("amp.disc_epochs = {e} exceeds ppo.learning_epochs = {learning_epochs}"));
+                return Err(crate::ConfigError::Invalid(format!(
+                    "amp.disc_epochs = {e} exceeds ppo.learning_epochs = {learning_epochs}"
+                )));
             }
             _ => {}
         }
         if let Some(l) = self.task_reward_lerp
             && !(0.0..=1.0).contains(&l)
         {
-            return Err(format!("amp.task_reward_lerp = {l}: expected a number in [0, 1]"));
+            return Err(crate::ConfigError::Invalid(format!(
+                "amp.task_reward_lerp = {l}: expected a number in [0, 1]"
+            )));
         }
         for (name, v) in [
             ("learning_rate", self.learning_rate),
@@ -115,11 +125,15 @@ impl AmpConfig {
             ("head_weight_decay", self.head_weight_decay),
         ] {
             if !v.is_finite() || v < 0.0 {
-                return Err(format!("amp.{name} = {v}: expected a finite number >= 0"));
+                return Err(crate::ConfigError::Invalid(format!(
+                    "amp.{name} = {v}: expected a finite number >= 0"
+                )));
             }
         }
         if self.replay_capacity == 0 {
-            return Err("amp.replay_capacity = 0: the replay buffer needs room for 1 pair".into());
+            return Err(crate::ConfigError::Invalid(
+                "amp.replay_capacity = 0: the replay buffer needs room for 1 pair".into(),
+            ));
         }
         Ok(())
     }

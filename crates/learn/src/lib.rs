@@ -11,3 +11,21 @@ pub mod normalizer;
 pub mod onnx;
 pub mod ppo;
 pub mod runner;
+
+/// What is wrong with the learner's config sections (`[ppo]`, `[amp]`, `[train]`); the
+/// message names the section or field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// Not TOML, an unknown key or a value of the wrong type (toml's message names it).
+    #[error("{0}")]
+    Parse(String),
+    /// A value out of range, or fields that contradict each other.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+impl From<ConfigError> for String {
+    fn from(e: ConfigError) -> String {
+        e.to_string()
+    }
+}

@@ -83,9 +83,11 @@ impl Default for PpoConfig {
 }
 
 impl PpoConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::ConfigError> {
         if self.steps_per_env == 0 || self.learning_epochs == 0 || self.mini_batches == 0 {
-            return Err("ppo.steps_per_env, ppo.learning_epochs and ppo.mini_batches must be >= 1".into());
+            return Err(crate::ConfigError::Invalid(
+                "ppo.steps_per_env, ppo.learning_epochs and ppo.mini_batches must be >= 1".into(),
+            ));
         }
         crate::nn::check_hidden("ppo.actor_hidden", &self.actor_hidden)?;
         crate::nn::check_hidden("ppo.critic_hidden", &self.critic_hidden)?;
@@ -98,17 +100,17 @@ impl PpoConfig {
             ("max_learning_rate", self.max_learning_rate),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("ppo.{name} = {v} must be > 0"));
+                return Err(crate::ConfigError::Invalid(format!("ppo.{name} = {v} must be > 0")));
             }
         }
         if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.lambda) {
-            return Err("ppo.gamma and ppo.lambda must be in [0, 1]".into());
+            return Err(crate::ConfigError::Invalid("ppo.gamma and ppo.lambda must be in [0, 1]".into()));
         }
         if self.min_learning_rate > self.max_learning_rate {
-            return Err(format!(
+            return Err(crate::ConfigError::Invalid(format!(
                 "ppo.min_learning_rate = {} exceeds ppo.max_learning_rate = {}",
                 self.min_learning_rate, self.max_learning_rate
-            ));
+            )));
         }
         Ok(())
     }

@@ -44,19 +44,22 @@ pub struct LearnConfig {
 impl LearnConfig {
     /// Takes `[ppo]`, `[amp]` and `[train]` out of a parsed config (absent: the defaults),
     /// leaving the other sections; each error names its section.
-    pub fn take_from(table: &mut toml::Table) -> Result<Self, String> {
+    pub fn take_from(table: &mut toml::Table) -> Result<Self, crate::ConfigError> {
         let mut take =
             |key: &str| table.remove(key).unwrap_or_else(|| toml::Value::Table(Default::default()));
-        let ppo: PpoConfig = take("ppo").try_into().map_err(|e: toml::de::Error| format!("[ppo]: {e}"))?;
-        let amp: AmpConfig = take("amp").try_into().map_err(|e: toml::de::Error| format!("[amp]: {e}"))?;
-        let train: TrainConfig =
-            take("train").try_into().map_err(|e: toml::de::Error| format!("[train]: {e}"))?;
+        let parse = |section: &'static str| {
+            move |e: toml::de::Error| crate::ConfigError::Parse(format!("[{section}]: {e}"))
+        };
+        let ppo: PpoConfig = take("ppo").try_into().map_err(parse("ppo"))?;
+        let amp: AmpConfig = take("amp").try_into().map_err(parse("amp"))?;
+        let train: TrainConfig = take("train").try_into().map_err(parse("train"))?;
         Ok(Self { ppo, amp, train })
     }
 
     /// The learner's sections of a whole config's TOML (the others ignored).
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<Self, crate::ConfigError> {
+        let mut table: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| crate::ConfigError::Parse(e.to_string()))?;
         Self::take_from(&mut table)
     }
 
@@ -73,25 +76,27 @@ impl LearnConfig {
 
     /// Each section's own rules, and `ppo.mini_batches` against the samples of an iteration
     /// of `num_worlds` worlds.
-    pub fn validate(&self, num_worlds: usize) -> Result<(), String> {
+    pub fn validate(&self, num_worlds: usize) -> Result<(), crate::ConfigError> {
         self.ppo.validate()?;
         if self.train.save_interval == 0 {
-            return Err("train.save_interval must be >= 1".into());
+            return Err(crate::ConfigError::Invalid("train.save_interval must be >= 1".into()));
         }
         if self.amp.enabled && self.amp.motions.is_empty() {
-            return Err("amp.motions: AMP needs at least one reference motion".into());
+            return Err(crate::ConfigError::Invalid(
+                "amp.motions: AMP needs at least one reference motion".into(),
+            ));
         }
         crate::nn::check_hidden("amp.disc_hidden", &self.amp.disc_hidden)?;
         self.amp.validate(self.ppo.learning_epochs)?;
         if self.train.iterations == 0 {
-            return Err("train.iterations must be >= 1".into());
+            return Err(crate::ConfigError::Invalid("train.iterations must be >= 1".into()));
         }
         let samples = num_worlds * self.ppo.steps_per_env;
         if self.ppo.mini_batches > samples {
-            return Err(format!(
+            return Err(crate::ConfigError::Invalid(format!(
                 "ppo.mini_batches = {} exceeds the {samples} samples of an iteration (env.num_worlds {num_worlds} × ppo.steps_per_env {})",
                 self.ppo.mini_batches, self.ppo.steps_per_env
-            ));
+            )));
         }
         Ok(())
     }
@@ -602,7 +607,7 @@ pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, String), Che
     let config =
         file.meta.get("config").ok_or_else(|| file.format("not an imfloco checkpoint (no config)".into()))?;
     let cfg = LearnConfig::from_toml(config)
-        .map_err(|msg| CheckpointError::Config { path: path.to_path_buf(), msg })?;
+        .map_err(|e| CheckpointError::Config { path: path.to_path_buf(), msg: e.to_string() })?;
     let st = file.tensors()?;
     let tensor = |e: crate::nn::TensorError| CheckpointError::Tensor { path: path.to_path_buf(), source: e };
     let dim = |name: &str| {

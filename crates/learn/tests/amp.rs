@@ -92,7 +92,7 @@ fn discriminator_share_is_validated() {
     ];
     for (cfg, needle) in bad {
         let e = cfg.validate(5).unwrap_err();
-        assert!(e.contains(needle), "{e}");
+        assert!(matches!(&e, learn::ConfigError::Invalid(m) if m.contains(needle)), "{e:?}");
     }
     let good = AmpConfig { disc_batch_size: Some(1024), disc_epochs: Some(5), ..Default::default() };
     assert!(good.validate(5).is_ok());
@@ -128,5 +128,6 @@ fn weight_decay_keeps_the_discriminator_from_saturating() {
     assert!(decayed_norm < 0.5 * free_norm, "output-layer ‖W‖² {decayed_norm} vs {free_norm}");
     assert!(decayed.d_expert - decayed.d_policy < free.d_expert - free.d_policy, "{decayed:?} vs {free:?}");
     let bad = AmpConfig { head_weight_decay: -1.0, ..Default::default() };
-    assert!(bad.validate(5).unwrap_err().contains("amp.head_weight_decay"));
+    let err = bad.validate(5).unwrap_err();
+    assert!(matches!(&err, learn::ConfigError::Invalid(m) if m.contains("amp.head_weight_decay")), "{err:?}");
 }

@@ -289,14 +289,16 @@ fn dispatch_act_grad_bias<T: Real>(act: Activation, delta: &mut [T], a: &[T], gr
 
 /// Hidden layer sizes of a config field: at least one layer, every one at least 1 wide (the
 /// paper's networks are 512-256-128 and 1024-512; a network without hidden layers is linear).
-pub fn check_hidden(field: &str, hidden: &[usize]) -> Result<(), String> {
+pub fn check_hidden(field: &str, hidden: &[usize]) -> Result<(), crate::ConfigError> {
     if hidden.is_empty() {
-        return Err(format!(
+        return Err(crate::ConfigError::Invalid(format!(
             "{field} = []: at least one hidden layer (the paper's actor and critic are [512, 256, 128])"
-        ));
+        )));
     }
     if let Some(i) = hidden.iter().position(|&h| h == 0) {
-        return Err(format!("{field}[{i}] = 0: every hidden layer needs at least 1 unit"));
+        return Err(crate::ConfigError::Invalid(format!(
+            "{field}[{i}] = 0: every hidden layer needs at least 1 unit"
+        )));
     }
     Ok(())
 }
