@@ -77,17 +77,7 @@ pub fn backward_with_gradient_penalty<T: Real>(
     let layers = net.num_layers();
     let hidden = layers - 1;
     if hidden == 0 {
-        // D(x) = w·x + b: ∂D/∂x = w for every row.
-        net.backward_params(dl_dd);
-        if rows == 0 {
-            return 0.0;
-        }
-        let w = &net.weights[0];
-        let penalty = weight * w.iter().map(|v| v.to_f64() * v.to_f64()).sum::<f64>();
-        let scale = T::from_f64(2.0 * weight);
-        let g = &mut net.grad_weights[0];
-        g.iter_mut().zip(w.iter()).for_each(|(g, w)| *g += scale * *w);
-        return penalty;
+        return linear_backward_with_penalty(net, dl_dd, weight, rows);
     }
     let sizes = net.sizes.clone();
     let p = net.precision;
@@ -111,28 +101,7 @@ pub fn backward_with_gradient_penalty<T: Real>(
         u.resize(n * width, T::ZERO);
         if l == top {
             top_mask.resize(n * width, T::ZERO);
-            let block = width * ROW_BLOCK;
-            u.par_chunks_mut(block).zip(top_mask.par_chunks_mut(block)).zip(act.par_chunks(block)).for_each(
-                |((u, m), a)| {
-                    with_simd(
-                        #[inline(always)]
-                        || {
-                            for ((u_row, m_row), a_row) in u
-                                .chunks_exact_mut(width)
-                                .zip(m.chunks_exact_mut(width))
-                                .zip(a.chunks_exact(width))
-                            {
-                                for (((u, m), a), w) in
-                                    u_row.iter_mut().zip(m_row.iter_mut()).zip(a_row).zip(w_out)
-                                {
-                                    *m = mask(*a);
-                                    *u = *w * *m;
-                                }
-                            }
-                        },
-                    )
-                },
-            );
+            top_chain(u, top_mask, act, w_out, width, mask);
         } else {
             mask_product(u, act, v, mask);
         }
@@ -162,15 +131,73 @@ pub fn backward_with_gradient_penalty<T: Real>(
     // ∂W_top += diag(w_out) M; ∂w_out_j += Σ_i W_top[j, i] M[j, i] + b_top_j Σ_rows (∂L/∂D) m_j
     // (the loss's part Σ (∂L/∂D) a_j, as a_j = m_j z_j); ∂b_top += w_out ⊙ Σ_rows (∂L/∂D) m;
     // ∂b_out += Σ ∂L/∂D.
-    let (n_in, width) = (sizes[top], sizes[top + 1]);
+    let n_in = sizes[top];
     scaled_rows_plus(r, dl_dd, &net.inputs[top][..n * n_in], v, n_in);
+    top_layer_gradients(net, dl_dd, top_mask, r, du);
+    net.grad_biases[layers - 1][0] += e_sum;
+    net.gp = bufs;
+    penalty
+}
+
+/// The linear discriminator D(x) = w·x + b: ∂D/∂x = w for every row, so the penalty is
+/// `weight · ‖w‖²` (with any penalised row) and its gradient `2 weight w`.
+fn linear_backward_with_penalty<T: Real>(net: &mut Mlp<T>, dl_dd: &[T], weight: f64, rows: usize) -> f64 {
+    net.backward_params(dl_dd);
+    if rows == 0 {
+        return 0.0;
+    }
+    let w = &net.weights[0];
+    let penalty = weight * w.iter().map(|v| v.to_f64() * v.to_f64()).sum::<f64>();
+    let scale = T::from_f64(2.0 * weight);
+    let g = &mut net.grad_weights[0];
+    g.iter_mut().zip(w.iter()).for_each(|(g, w)| *g += scale * *w);
+    penalty
+}
+
+/// The chain's top: `m = mask(a)` of the top hidden layer and `u = m ⊙ w_out` (broadcast over
+/// rows), `width` wide, over the rayon pool.
+fn top_chain<T: Real>(
+    u: &mut [T],
+    top_mask: &mut [T],
+    act: &[T],
+    w_out: &[T],
+    width: usize,
+    mask: impl Fn(T) -> T + Sync,
+) {
+    let block = width * ROW_BLOCK;
+    u.par_chunks_mut(block).zip(top_mask.par_chunks_mut(block)).zip(act.par_chunks(block)).for_each(
+        |((u, m), a)| {
+            with_simd(
+                #[inline(always)]
+                || {
+                    for ((u_row, m_row), a_row) in
+                        u.chunks_exact_mut(width).zip(m.chunks_exact_mut(width)).zip(a.chunks_exact(width))
+                    {
+                        for (((u, m), a), w) in u_row.iter_mut().zip(m_row.iter_mut()).zip(a_row).zip(w_out) {
+                            *m = mask(*a);
+                            *u = *w * *m;
+                        }
+                    }
+                },
+            )
+        },
+    );
+}
+
+/// The top hidden layer's and the output's parameter gradients, where `u = m ⊙ w_out`: with
+/// `M = m_topᵀ r` (width × in), ∂W_top += diag(w_out) M; ∂w_out_j += Σ_i W_top[j, i] M[j, i] +
+/// b_top_j Σ_rows (∂L/∂D) m_j; ∂b_top += w_out ⊙ Σ_rows (∂L/∂D) m. `du` is scratch.
+fn top_layer_gradients<T: Real>(net: &mut Mlp<T>, dl_dd: &[T], top_mask: &[T], r: &[T], du: &mut Vec<T>) {
+    let layers = net.num_layers();
+    let top = layers - 2;
+    let (n, n_in, width, p) = (net.batch, net.sizes[top], net.sizes[top + 1], net.precision);
     du.resize(width * n_in, T::ZERO);
     gemm_with(p, width, n_in, n, Op::t(top_mask, width), Op::n(r, n_in), du, false);
     let mut em = vec![T::ZERO; width];
     gemm_with(p, 1, width, n, Op::n(dl_dd, n), Op::n(top_mask, width), &mut em, false);
     let (below, above) = net.grad_weights.split_at_mut(layers - 1);
     let (g_top, g_out) = (&mut below[top], &mut above[0]);
-    let (w_top, b_top) = (&net.weights[top], &net.biases[top]);
+    let (w_top, b_top, w_out) = (&net.weights[top], &net.biases[top], &net.weights[layers - 1]);
     for (j, ((m_row, g_row), w_row)) in
         du.chunks_exact(n_in).zip(g_top.chunks_exact_mut(n_in)).zip(w_top.chunks_exact(n_in)).enumerate()
     {
@@ -182,9 +209,6 @@ pub fn backward_with_gradient_penalty<T: Real>(
         g_out[j] += dot + b_top[j] * em[j];
         net.grad_biases[top][j] += w_out[j] * em[j];
     }
-    net.grad_biases[layers - 1][0] += e_sum;
-    net.gp = bufs;
-    penalty
 }
 
 /// `r = e ⊙ a + ρ` row by row (`e` one value per row of `a`; `ρ` covers the first rows only),
