@@ -414,7 +414,7 @@ impl<E: TrainEnv> Trainer<E> {
 
     /// Everything needed to resume: networks, normalisers, optimiser moments, learning
     /// rate, counters and the learner's random stream. Written atomically.
-    pub fn save_checkpoint(&self, path: &Path) -> Result<(), String> {
+    pub fn save_checkpoint(&self, path: &Path) -> Result<(), CheckpointError> {
         let mut tensors: Vec<Tensor> = self.ppo.policy.named_tensors("policy.");
         tensors.extend(self.ppo.adam.named_tensors("adam."));
         let mut meta = HashMap::new();
@@ -431,8 +431,7 @@ impl<E: TrainEnv> Trainer<E> {
         meta.insert("adam_t".into(), self.ppo.adam.t.to_string());
         meta.insert("rng".into(), rng_state(&self.rng));
         meta.insert("config".into(), self.config_toml.clone());
-        let bytes = write_tensors(&tensors, Some(meta))?;
-        util::write_atomic(path, bytes)
+        write_file(&tensors, meta, path)
     }
 
     /// Loads a checkpoint's networks, normalisers, optimiser state, counters and random
@@ -510,6 +509,9 @@ pub enum CheckpointError {
     /// The config it was written with does not parse or validate.
     #[error("{}: its config: {msg}", path.display())]
     Config { path: std::path::PathBuf, msg: String },
+    /// Not written: a non-finite tensor (a diverged training) or the file system refused.
+    #[error("{}: {msg}", path.display())]
+    Write { path: std::path::PathBuf, msg: String },
 }
 
 impl From<CheckpointError> for String {
@@ -640,7 +642,7 @@ pub const POLICY_FORMAT: &str = "imfloco policy 1";
 /// training config and the checkpoint's counters (`iteration`, `env_steps`, `wall_s`) — as a
 /// safetensors file (atomically), without critic, discriminator or optimiser state.
 /// `load_policy` reads it like a checkpoint; `Trainer::resume` does not.
-pub fn save_policy(checkpoint: &Path, out: &Path) -> Result<(), String> {
+pub fn save_policy(checkpoint: &Path, out: &Path) -> Result<(), CheckpointError> {
     let (policy, config_toml) = load_policy(checkpoint)?;
     let old = TensorFile::open(checkpoint)?.meta;
     let meta: HashMap<String, String> = ["iteration", "env_steps", "wall_s"]
@@ -658,11 +660,18 @@ pub fn write_policy(
     config_toml: &str,
     mut counters: HashMap<String, String>,
     out: &Path,
-) -> Result<(), String> {
+) -> Result<(), CheckpointError> {
     counters.insert("format".into(), POLICY_FORMAT.into());
     counters.insert("config".into(), config_toml.to_string());
-    let bytes = write_tensors(&policy.actor_tensors("policy."), Some(counters))?;
-    util::write_atomic(out, bytes)
+    write_file(&policy.actor_tensors("policy."), counters, out)
+}
+
+/// Writes tensors and metadata (with their checksums) to `path` atomically; a non-finite
+/// tensor or a failed write is an error naming the file, and nothing is left half written.
+fn write_file(tensors: &[Tensor], meta: HashMap<String, String>, path: &Path) -> Result<(), CheckpointError> {
+    let write = |msg: String| CheckpointError::Write { path: path.to_path_buf(), msg };
+    let bytes = write_tensors(tensors, Some(meta)).map_err(write)?;
+    util::write_atomic(path, bytes).map_err(write)
 }
 
 /// A policy of `cfg`'s actor from named tensors — `ActorCritic::actor_tensors`' names without
