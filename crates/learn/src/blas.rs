@@ -178,10 +178,27 @@ fn chosen() -> &'static Chosen {
     })
 }
 
+/// What the GEMM backend cannot do that was asked of it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BackendError {
+    /// `IMFLOCO_GEMM` asks for a backend that cannot be had, or names none.
+    #[error("{0}")]
+    Unavailable(String),
+    /// A number format this process's backend lacks (bf16 without oneMKL's bf16 GEMM).
+    #[error("{0}")]
+    Precision(String),
+}
+
+impl From<BackendError> for String {
+    fn from(e: BackendError) -> String {
+        e.to_string()
+    }
+}
+
 /// An error where `IMFLOCO_GEMM` asks for a backend that cannot be had (the engine then
 /// runs on the `gemm` crate); programs call this before they start work.
-pub fn check() -> Result<(), String> {
-    chosen().error.clone().map_or(Ok(()), Err)
+pub fn check() -> Result<(), BackendError> {
+    chosen().error.clone().map_or(Ok(()), |e| Err(BackendError::Unavailable(e)))
 }
 
 /// The backend of this process.
@@ -304,15 +321,16 @@ pub fn gemm_with<T: Scalar>(
 
 /// Whether `precision` runs as asked in this process (bf16 needs oneMKL with
 /// `cblas_gemm_bf16bf16f32`), or why not.
-pub fn precision_available(precision: Precision) -> Result<(), String> {
+pub fn precision_available(precision: Precision) -> Result<(), BackendError> {
+    let lacks = |msg: String| Err(BackendError::Precision(msg));
     match precision {
         Precision::F32 => Ok(()),
         Precision::Bf16 => match &chosen().mkl {
             Some(m) if m.gemm_bf16.is_some() => Ok(()),
             Some(m) => {
-                Err(format!("precision = \"bf16\" needs cblas_gemm_bf16bf16f32, which {} lacks", m.version))
+                lacks(format!("precision = \"bf16\" needs cblas_gemm_bf16bf16f32, which {} lacks", m.version))
             }
-            None => Err(format!(
+            None => lacks(format!(
                 "precision = \"bf16\" needs oneMKL ({}); run scripts/setup_mkl.sh",
                 chosen().note
             )),
