@@ -121,6 +121,30 @@ impl WorldTask {
     }
 }
 
+/// What keeps an environment from being built, or an input from reaching it.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// The robot model: unreadable, or without what the config names (keyframe, bodies).
+    #[error("{0}")]
+    Robot(String),
+    #[error("{0}")]
+    Terrain(String),
+    /// The worlds: too many for the memory, or a model MuJoCo cannot step.
+    #[error("{0}")]
+    Worlds(String),
+    /// Commands or episode progress of the wrong size or out of range.
+    #[error("{0}")]
+    Input(String),
+}
+
+impl From<EnvError> for String {
+    fn from(e: EnvError) -> String {
+        e.to_string()
+    }
+}
+
 /// The environment.
 pub struct LocomotionEnv {
     pub cfg: TaskConfig,
@@ -145,20 +169,21 @@ pub struct LocomotionEnv {
 impl LocomotionEnv {
     /// Builds the worlds from the config (the robot file is read relative to the working
     /// directory) and resets every world.
-    pub fn new(cfg: TaskConfig) -> Result<Self, String> {
+    pub fn new(cfg: TaskConfig) -> Result<Self, EnvError> {
         cfg.validate()?;
         let terrain = match cfg.terrain.kind {
             TerrainKind::Flat => None,
-            TerrainKind::Rough => Some(Terrain::generate(&cfg.terrain)?),
+            TerrainKind::Rough => Some(Terrain::generate(&cfg.terrain).map_err(EnvError::Terrain)?),
         };
         let ground = terrain.as_ref().map_or(Ground::Flat, Ground::Terrain);
         let feet = (!cfg.robot.feet.is_empty()).then(|| cfg.robot.feet.clone());
         let robot = Robot::load_on(&cfg.robot.model, &RobotOptions { feet, passive: Vec::new() }, ground)
-            .map_err(|e| e.to_string())?;
-        let layout = Layout::new(&robot, &cfg)?;
+            .map_err(|e| EnvError::Robot(e.to_string()))?;
+        let layout = Layout::new(&robot, &cfg).map_err(EnvError::Robot)?;
         let table = RewardTable::new(&cfg.rewards, cfg.sim.control_dt());
         let n = cfg.env.num_worlds;
-        let worlds = Worlds::new(robot, n, cfg.sim.clone(), cfg.domain_rand.clone(), cfg.env.seed)?;
+        let worlds = Worlds::new(robot, n, cfg.sim.clone(), cfg.domain_rand.clone(), cfg.env.seed)
+            .map_err(EnvError::Worlds)?;
         let (nj, na, nf) = (layout.qpos_adr.len(), layout.actuated.len(), layout.foot_bodies.len());
         let obs_dim = observations::policy_dim(cfg.observations.policy, nj, na);
         let critic_dim =
@@ -280,12 +305,16 @@ impl LocomotionEnv {
     /// Sets each world's command (one per world, v_x, v_y, yaw rate; held until
     /// `commands.resampling_time` or the world's next reset draws another) and observes again,
     /// so the observations carry it at once.
-    pub fn set_world_commands(&mut self, commands: &[[f64; 3]]) -> Result<(), String> {
+    pub fn set_world_commands(&mut self, commands: &[[f64; 3]]) -> Result<(), EnvError> {
         if commands.len() != self.tasks.len() {
-            return Err(format!("{} commands for {} worlds", commands.len(), self.tasks.len()));
+            return Err(EnvError::Input(format!(
+                "{} commands for {} worlds",
+                commands.len(),
+                self.tasks.len()
+            )));
         }
         if let Some(i) = commands.iter().position(|c| c.iter().any(|v| !v.is_finite())) {
-            return Err(format!("command of world {i} is not finite: {:?}", commands[i]));
+            return Err(EnvError::Input(format!("command of world {i} is not finite: {:?}", commands[i])));
         }
         for (t, c) in self.tasks.iter_mut().zip(commands) {
             t.command = *c;
@@ -306,13 +335,20 @@ impl LocomotionEnv {
 
     /// Sets each world's progress into its episode, in control steps (rsl_rl's
     /// `init_at_random_ep_len`: episodes then time out at different steps).
-    pub fn set_episode_steps(&mut self, steps: &[usize]) -> Result<(), String> {
+    pub fn set_episode_steps(&mut self, steps: &[usize]) -> Result<(), EnvError> {
         if steps.len() != self.tasks.len() {
-            return Err(format!("{} episode lengths for {} worlds", steps.len(), self.tasks.len()));
+            return Err(EnvError::Input(format!(
+                "{} episode lengths for {} worlds",
+                steps.len(),
+                self.tasks.len()
+            )));
         }
         let max = self.max_episode_length();
         if let Some(i) = steps.iter().position(|s| *s >= max) {
-            return Err(format!("world {i}: episode step {} must be < the episode length {max}", steps[i]));
+            return Err(EnvError::Input(format!(
+                "world {i}: episode step {} must be < the episode length {max}",
+                steps[i]
+            )));
         }
         for (t, s) in self.tasks.iter_mut().zip(steps) {
             t.episode_steps = *s;

@@ -616,6 +616,8 @@ fn contact_body_patterns_must_match_a_body() {
     let mut cfg = config(1);
     cfg.robot.termination_contact_bodies = vec!["basee".into()];
     let Err(err) = LocomotionEnv::new(cfg) else { panic!("a pattern matching no body was accepted") };
+    assert!(matches!(err, task::env::EnvError::Robot(_)), "{err:?}");
+    let err = err.to_string();
     assert!(
         err.contains("robot.termination_contact_bodies") && err.contains("basee") && err.contains("base"),
         "{err}"
