@@ -260,8 +260,7 @@ impl<E: TrainEnv> Trainer<E> {
         let sums = self.rollout();
         let tu = Instant::now();
         let last = self.env.observations().to_vec();
-        let last_critic = self.env.critic_observations().map(<[f32]>::to_vec);
-        self.ppo.compute_returns(&last, last_critic.as_deref());
+        self.ppo.compute_returns(&last, self.env.critic_observations());
         let (stats, disc_stats) = self.update();
         let t_update = tu.elapsed().as_secs_f64();
         let steps = (self.env.num_envs() * self.cfg.ppo.steps_per_env) as u64;
@@ -278,8 +277,7 @@ impl<E: TrainEnv> Trainer<E> {
         for _ in 0..self.cfg.ppo.steps_per_env {
             let ti = Instant::now();
             let obs = self.env.observations().to_vec();
-            let critic_obs = self.env.critic_observations().map(<[f32]>::to_vec);
-            let actions = self.ppo.act(&obs, critic_obs.as_deref(), envs, &mut self.rng);
+            let actions = self.ppo.act(&obs, self.env.critic_observations(), envs, &mut self.rng);
             let before = self.disc.as_ref().map(|_| self.env.amp_states_now());
             sums.t_inf += ti.elapsed().as_secs_f64();
             let ts = Instant::now();
