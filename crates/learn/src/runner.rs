@@ -602,7 +602,12 @@ pub fn check_checkpoint(path: &Path) -> Result<(), CheckpointError> {
 /// The policy of a checkpoint and the configuration it was trained with, as TOML (the
 /// learner reads its `[ppo]`; `experiment::trainer::load_policy` parses the whole).
 pub fn load_policy(path: &Path) -> Result<(crate::ppo::ActorCritic, String), CheckpointError> {
-    let file = TensorFile::open(path)?;
+    policy_of(&TensorFile::open(path)?)
+}
+
+/// The policy and config TOML of an opened checkpoint or policy file.
+fn policy_of(file: &TensorFile) -> Result<(crate::ppo::ActorCritic, String), CheckpointError> {
+    let path = file.path.as_path();
     file.warn_if_partial();
     let config =
         file.meta.get("config").ok_or_else(|| file.format("not an imfloco checkpoint (no config)".into()))?;
@@ -641,8 +646,9 @@ pub const POLICY_FORMAT: &str = "imfloco policy 1";
 /// safetensors file (atomically), without critic, discriminator or optimiser state.
 /// `load_policy` reads it like a checkpoint; `Trainer::resume` does not.
 pub fn save_policy(checkpoint: &Path, out: &Path) -> Result<(), CheckpointError> {
-    let (policy, config_toml) = load_policy(checkpoint)?;
-    let old = TensorFile::open(checkpoint)?.meta;
+    let file = TensorFile::open(checkpoint)?;
+    let (policy, config_toml) = policy_of(&file)?;
+    let old = &file.meta;
     let meta: HashMap<String, String> = ["iteration", "env_steps", "wall_s"]
         .iter()
         .filter_map(|k| Some((k.to_string(), old.get(*k)?.clone())))
