@@ -2,6 +2,7 @@
 //! and the learner's `[ppo]`, `[amp]` and `[train]` (`learn::runner::LearnConfig`), read from
 //! one TOML file.
 
+use crate::{Error, Result};
 use learn::amp::AmpConfig;
 use learn::ppo::PpoConfig;
 use learn::runner::{LearnConfig, TrainConfig};
@@ -19,23 +20,25 @@ pub struct ExperimentConfig {
 
 impl ExperimentConfig {
     /// Parses TOML: `[ppo]`, `[amp]`, `[train]` the learner's, every other section the task's.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let parse = |e: toml::de::Error| Error::Config(e.to_string());
+        let mut table: toml::Table = text.parse().map_err(parse)?;
         let LearnConfig { ppo, amp, train } = LearnConfig::take_from(&mut table)?;
-        let task: TaskConfig =
-            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| e.to_string())?;
+        let task: TaskConfig = toml::Value::Table(table).try_into().map_err(parse)?;
         let cfg = Self { task, ppo, amp, train };
         cfg.validate()?;
         Ok(cfg)
     }
 
-    pub fn from_file(path: &Path) -> Result<Self, String> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|cause| Error::InFile {
+            path: path.into(),
+            cause: Box::new(Error::Config(format!("cannot read: {cause}"))),
+        })?;
+        Self::from_toml(&text).map_err(|e| e.in_file(path))
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<()> {
         self.task.validate()?;
         Ok(self.learn().validate(self.task.env.num_worlds)?)
     }

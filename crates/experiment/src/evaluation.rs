@@ -7,7 +7,7 @@ use crate::protocol::{EvalConfig, SpeedResult, average_results, evaluate};
 use crate::report::{PolicyResults, electrical_table, impact_table, power_table, table, tile_table};
 use crate::run::checkpoints;
 use crate::trainer::load_policy;
-use anyhow::{Context, Result, bail};
+use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use sim::TerrainKind;
 use std::path::{Path, PathBuf};
@@ -70,7 +70,7 @@ impl EvalRecord {
 
 /// A record as the JSON `eval.json` holds.
 pub fn record_json(record: &EvalRecord) -> Result<String> {
-    Ok(serde_json::to_string_pretty(record)?)
+    serde_json::to_string_pretty(record).map_err(Error::json)
 }
 
 /// `imfloco export` and `imfloco.export_onnx`: the actor of `checkpoint` by `out`'s extension —
@@ -81,31 +81,34 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<String> {
     let same =
         |a: &Path, b: &Path| a.canonicalize().ok().zip(b.canonicalize().ok()).is_some_and(|(a, b)| a == b);
     if same(checkpoint, out) {
-        bail!("--out {}: is the checkpoint being exported; choose another file", out.display());
+        return Err(Error::Usage(format!(
+            "--out {}: is the checkpoint being exported; choose another file",
+            out.display()
+        )));
     }
     match out.extension().and_then(|e| e.to_str()).unwrap_or("") {
         "safetensors" => {
-            learn::runner::save_policy(checkpoint, out).map_err(anyhow::Error::msg)?;
+            learn::runner::save_policy(checkpoint, out)?;
             Ok(format!("{}: actor, log σ and observation normaliser, weights only", out.display()))
         }
         "onnx" => {
             let sizes = export_onnx(checkpoint, out)?;
             Ok(format!("{}: actor {sizes:?} with its observation normaliser", out.display()))
         }
-        ext => bail!(
+        ext => Err(Error::Usage(format!(
             "--out {}: export writes ONNX (.onnx) or a weights-only policy (.safetensors), not '.{ext}'",
             out.display()
-        ),
+        ))),
     }
 }
 
 /// Writes the actor of `checkpoint` with its observation normaliser as ONNX (atomically);
 /// returns the actor's layer sizes.
 pub fn export_onnx(checkpoint: &Path, out: &Path) -> Result<Vec<usize>> {
-    let (policy, cfg) = load_policy(checkpoint).map_err(anyhow::Error::msg)?;
-    let metadata = task::deployment::deployment_metadata(&cfg.task).map_err(anyhow::Error::msg)?;
+    let (policy, cfg) = load_policy(checkpoint)?;
+    let metadata = task::deployment::deployment_metadata(&cfg.task)?;
     let bytes = learn::onnx::export_actor(&policy, &metadata);
-    sim::write_atomic(out, bytes).map_err(anyhow::Error::msg)?;
+    sim::write_atomic(out, bytes)?;
     Ok(policy.actor.sizes.clone())
 }
 
@@ -124,12 +127,12 @@ pub fn evaluate_policy(
     terrain: Option<TerrainKind>,
     protocol: &EvalConfig,
 ) -> Result<EvalRecord> {
-    let (mut policy, cfg) = load_policy(checkpoint).map_err(anyhow::Error::msg)?;
+    let (mut policy, cfg) = load_policy(checkpoint)?;
     let mut task = cfg.task.clone();
     if let Some(t) = terrain {
         task.terrain.kind = t;
     }
-    let results = evaluate(&mut policy, &task, protocol).map_err(anyhow::Error::msg)?;
+    let results = evaluate(&mut policy, &task, protocol)?;
     let robot = sim::Robot::load(&task.robot.model, &sim::RobotOptions::default())?;
     let joints = robot.actuators.iter().map(|&j| robot.joints[j].name.clone()).collect();
     let (train_env_steps, train_wall_s) = checkpoint_meta(checkpoint);
@@ -165,7 +168,7 @@ pub fn eval_run(dir: &Path, protocol: &EvalConfig) -> Result<EvalRecord> {
     let all = checkpoints(dir);
     let k = protocol.last_checkpoints.max(1).min(all.len());
     if k == 0 {
-        bail!("{}: no checkpoint to evaluate", dir.join("checkpoints").display());
+        return Err(Error::Run(format!("{}: no checkpoint to evaluate", dir.join("checkpoints").display())));
     }
     let mut records = Vec::new();
     for ckpt in &all[all.len() - k..] {
@@ -176,7 +179,8 @@ pub fn eval_run(dir: &Path, protocol: &EvalConfig) -> Result<EvalRecord> {
         records.push(record);
     }
     let evals: Vec<Vec<SpeedResult>> = records.iter().map(|r| r.results.clone()).collect();
-    let last = records.pop().with_context(|| format!("{}: no checkpoint evaluated", dir.display()))?;
+    let last =
+        records.pop().ok_or_else(|| Error::Run(format!("{}: no checkpoint evaluated", dir.display())))?;
     let record = EvalRecord {
         results: average_results(&evals),
         averaged_checkpoints: all[all.len() - k..].to_vec(),
@@ -189,8 +193,8 @@ pub fn eval_run(dir: &Path, protocol: &EvalConfig) -> Result<EvalRecord> {
 /// `eval.json`, `eval.md` and (with `with_plots`) the plots of one record into `out`.
 pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) -> Result<()> {
     let protocol = &record.protocol;
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_atomic(&out.join("eval.json"), &serde_json::to_string_pretty(record)?)?;
+    std::fs::create_dir_all(out).map_err(Error::io("create", out))?;
+    write_atomic(&out.join("eval.json"), &serde_json::to_string_pretty(record).map_err(Error::json)?)?;
     let name = record.checkpoint.display().to_string();
     let policies =
         [PolicyResults { name: name.clone(), seeds: vec![record.results.clone()], seed_ids: vec![] }];
@@ -260,7 +264,7 @@ pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) ->
 }
 
 fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    sim::write_atomic(path, text).map_err(anyhow::Error::msg)
+    Ok(sim::write_atomic(path, text)?)
 }
 
 /// Power over time (the paper's Fig. 4), CoT per speed, and ξ per foot over a gait cycle.

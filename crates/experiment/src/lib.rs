@@ -13,6 +13,7 @@
 
 pub mod config;
 pub mod env;
+pub mod error;
 pub mod evaluation;
 pub mod plot;
 pub mod protocol;
@@ -21,6 +22,8 @@ pub mod run;
 pub mod stats;
 pub mod study;
 pub mod trainer;
+
+pub use error::{Error, Result};
 
 /// The CPU's model name from `/proc/cpuinfo`.
 pub fn cpu_name() -> String {

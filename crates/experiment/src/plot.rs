@@ -1,6 +1,6 @@
 //! PNG line plots (plotters, with the DejaVu font Debian ships in fonts-dejavu-core).
 
-use anyhow::{Context, Result};
+use crate::{Error, Result};
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -11,19 +11,27 @@ const FONTS: [&str; 3] = [
     "/usr/share/fonts/dejavu/DejaVuSans.ttf",
 ];
 
+/// Registers the font once per process; the error (no font file, an unreadable one) is kept
+/// and given to every later caller.
 fn register_font() -> Result<()> {
-    static DONE: std::sync::OnceLock<std::result::Result<(), String>> = std::sync::OnceLock::new();
-    DONE.get_or_init(|| {
-        let path = FONTS.iter().find(|p| Path::new(p).is_file()).ok_or_else(|| {
-            format!("no DejaVuSans.ttf in {FONTS:?}: install the Debian package fonts-dejavu-core")
-        })?;
-        let bytes: &'static [u8] =
-            Box::leak(std::fs::read(path).map_err(|e| e.to_string())?.into_boxed_slice());
+    static FAILED: std::sync::OnceLock<Option<String>> = std::sync::OnceLock::new();
+    let failed = FAILED.get_or_init(|| {
+        let Some(path) = FONTS.iter().find(|p| Path::new(p).is_file()) else {
+            return Some(format!(
+                "no DejaVuSans.ttf in {FONTS:?}: install the Debian package fonts-dejavu-core"
+            ));
+        };
+        let bytes = match std::fs::read(path) {
+            Ok(b) => b,
+            Err(e) => return Some(format!("{path}: {e}")),
+        };
+        // plotters keeps fonts for the process's life: the bytes are leaked once, here.
+        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
         plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
-            .map_err(|_| "bad font".to_string())
-    })
-    .clone()
-    .map_err(anyhow::Error::msg)
+            .err()
+            .map(|_| format!("{path}: not a font plotters can read"))
+    });
+    failed.clone().map_or(Ok(()), |msg| Err(Error::Plot(msg)))
 }
 
 /// One named series of (x, y) points, drawn as a line or as markers.
@@ -37,6 +45,13 @@ pub struct Series {
 /// Panels side by side, each with its own series, written as one PNG.
 pub fn panels(path: &Path, title: &str, x_label: &str, panels: &[(&str, Vec<Series>)]) -> Result<()> {
     register_font()?;
+    draw(path, title, x_label, panels)
+        .map_err(|e| Error::Plot(format!("cannot write {}: {e}", path.display())))
+}
+
+type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
+
+fn draw(path: &Path, title: &str, x_label: &str, panels: &[(&str, Vec<Series>)]) -> DrawResult {
     let width = 520 * panels.len().max(1) as u32;
     let root = BitMapBackend::new(path, (width, 420)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -85,6 +100,6 @@ pub fn panels(path: &Path, title: &str, x_label: &str, panels: &[(&str, Vec<Seri
             .label_font(("sans-serif", 13))
             .draw()?;
     }
-    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    root.present()?;
     Ok(())
 }

@@ -520,7 +520,7 @@ fn evaluation_env(
     cfg: &EvalConfig,
     speed: f64,
     farthest: f64,
-) -> Result<LocomotionEnv, String> {
+) -> Result<LocomotionEnv, task::env::EnvError> {
     let mut t = task.for_evaluation(speed, cfg.worlds, (cfg.settle_s + cfg.measure_s) * 2.0 + 1.0);
     t.env.seed = cfg.seed;
     if t.terrain.kind == sim::TerrainKind::Rough {
@@ -543,7 +543,7 @@ pub fn evaluate(
     policy: &mut ActorCritic,
     task: &TaskConfig,
     cfg: &EvalConfig,
-) -> Result<Vec<SpeedResult>, String> {
+) -> Result<Vec<SpeedResult>, task::env::EnvError> {
     let mut out = Vec::new();
     let farthest = cfg.speeds.iter().fold(0.0_f64, |m, v| m.max(v.abs())) * (cfg.settle_s + cfg.measure_s);
     for &speed in &cfg.speeds {

@@ -5,7 +5,7 @@
 use crate::config::ExperimentConfig;
 use crate::plot::{Series, panels};
 use crate::trainer;
-use anyhow::{Context, Result, bail};
+use crate::{Error, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use learn::runner::IterationLog;
 use std::io::Write;
@@ -37,18 +37,18 @@ impl Overrides {
     /// short run still leaves a checkpoint), validated. Messages name the option.
     pub fn apply(&self, mut cfg: ExperimentConfig) -> Result<ExperimentConfig> {
         if self.iterations.is_some() && self.steps.is_some() {
-            bail!("give the budget as iterations or as steps, not both");
+            return Err(Error::Config("give the budget as iterations or as steps, not both".to_string()));
         }
         if self.iterations == Some(0) {
-            bail!("iterations = 0 (--iterations 0): train at least one iteration");
+            return Err(Error::Config(
+                "iterations = 0 (--iterations 0): train at least one iteration".to_string(),
+            ));
         }
         if self.steps == Some(0) {
-            bail!(
-                "steps = 0 (--steps 0): the budget must be at least one iteration's worth of environment steps"
-            );
+            return Err(Error::Config("steps = 0 (--steps 0): the budget must be at least one iteration's worth of environment steps".to_string()));
         }
         if self.worlds == Some(0) {
-            bail!("worlds = 0 (--worlds 0): at least one world");
+            return Err(Error::Config("worlds = 0 (--worlds 0): at least one world".to_string()));
         }
         if let Some(s) = self.seed {
             cfg.train.seed = s;
@@ -64,7 +64,7 @@ impl Overrides {
             cfg.train.iterations = iterations_for_steps(&cfg, steps);
         }
         cfg.train.save_interval = cfg.train.save_interval.min(cfg.train.iterations.max(1));
-        cfg.validate().map_err(anyhow::Error::msg)?;
+        cfg.validate()?;
         Ok(cfg)
     }
 }
@@ -110,13 +110,13 @@ fn resume_point(out: &Path, newest: PathBuf, from_last_good: bool) -> Result<Pat
             eprintln!("{e}\nresuming from the newest sound checkpoint, {}", g.display());
             Ok(g.clone())
         }
-        (Some(g), false) => {
-            bail!(
-                "{e}\nthe newest sound checkpoint is {}: --resume --resume-from-last-good continues from it",
-                g.display()
-            )
+        (Some(g), false) => Err(Error::Run(format!(
+            "{e}\nthe newest sound checkpoint is {}: --resume --resume-from-last-good continues from it",
+            g.display()
+        ))),
+        (None, _) => {
+            Err(Error::Run(format!("{e}\nno sound checkpoint in {}", out.join("checkpoints").display())))
         }
-        (None, _) => bail!("{e}\nno sound checkpoint in {}", out.join("checkpoints").display()),
     }
 }
 
@@ -171,7 +171,7 @@ fn truncate_log(path: &Path, iteration: usize) -> Result<()> {
         })
         .map(|l| format!("{l}\n"))
         .collect();
-    sim::write_atomic(path, kept).map_err(anyhow::Error::msg)
+    Ok(sim::write_atomic(path, kept)?)
 }
 
 /// A fresh run may not start over a finished one (its policy or evaluation), nor over a log
@@ -181,28 +181,27 @@ fn truncate_log(path: &Path, iteration: usize) -> Result<()> {
 fn refuse_finished(out: &Path, log_path: &Path, save_interval: usize) -> Result<()> {
     for product in ["policy.safetensors", "eval"] {
         if out.join(product).exists() {
-            bail!(
+            return Err(Error::Run(format!(
                 "{}: holds a finished run ({product}); training there would overwrite its log and config: choose another --out",
                 out.display()
-            );
+            )));
         }
     }
     let rows = std::fs::read_to_string(log_path)
         .map(|t| t.lines().filter(|l| l.contains("\"iteration\"")).count())
         .unwrap_or(0);
     if rows >= save_interval {
-        bail!(
+        return Err(Error::Run(format!(
             "{}: its log.jsonl has {rows} iterations but no checkpoint is left; training there would cut the log: choose another --out",
             log_path.display()
-        );
+        )));
     }
     Ok(())
 }
 
 /// Trains into `out`; returns the final checkpoint's path.
 pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) -> Result<PathBuf> {
-    std::fs::create_dir_all(out.join("checkpoints"))
-        .with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::create_dir_all(out.join("checkpoints")).map_err(Error::io("create", out))?;
     let total = cfg.train.iterations;
     let config_path = out.join("config.toml");
     let log_path = out.join("log.jsonl");
@@ -213,47 +212,53 @@ pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) 
             if let Ok(old) = std::fs::read_to_string(&config_path) {
                 changes = config_changes(&old, &cfg.to_toml());
                 if !changes.is_empty() && !allow_config_change {
-                    bail!(
+                    return Err(Error::Run(format!(
                         "{}: the config differs from the run's {}:\n  {}\n(--resume --allow-config-change continues anyway and logs the change)",
                         out.display(),
                         config_path.display(),
                         changes.join("\n  ")
-                    );
+                    )));
                 }
             }
             eprintln!("resuming from {}", ckpt.display());
-            let t = trainer::resume(cfg.clone(), &ckpt).map_err(anyhow::Error::msg)?;
+            let t = trainer::resume(cfg.clone(), &ckpt)?;
             truncate_log(&log_path, t.iteration)?;
             t
         }
         (Resume::Yes { .. }, None) => {
-            bail!("--resume: no checkpoint in {}", out.join("checkpoints").display())
+            return Err(Error::Run(format!(
+                "--resume: no checkpoint in {}",
+                out.join("checkpoints").display()
+            )));
         }
         (Resume::No, Some(_)) => {
-            bail!("{} already holds checkpoints: pass --resume, or choose another --out", out.display())
+            return Err(Error::Run(format!(
+                "{} already holds checkpoints: pass --resume, or choose another --out",
+                out.display()
+            )));
         }
         (Resume::No, None) => {
             refuse_finished(out, &log_path, cfg.train.save_interval)?;
             // Rows of an attempt that died before its first checkpoint are not this run's.
             truncate_log(&log_path, 0)?;
-            trainer::new(cfg.clone()).map_err(anyhow::Error::msg)?
+            trainer::new(cfg.clone())?
         }
     };
-    std::fs::write(&config_path, cfg.to_toml()).context("cannot write config.toml")?;
+    std::fs::write(&config_path, cfg.to_toml()).map_err(Error::io("write", &config_path))?;
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(&log_path)
-        .with_context(|| format!("cannot open {}", log_path.display()))?;
+        .map_err(Error::io("open", &log_path))?;
     if trainer.iteration > 0 {
         // A resumed run restarts its worlds' episodes: it is not bit-identical to one that ran
         // through, so the log says where it resumed.
         let event = serde_json::json!({"event": "resume", "at_iteration": trainer.iteration});
-        writeln!(log, "{event}")?;
+        writeln!(log, "{event}").map_err(Error::io("write", &log_path))?;
     }
     if !changes.is_empty() {
         let event = serde_json::json!({"event": "config_change", "at_iteration": trainer.iteration, "changes": changes});
-        writeln!(log, "{event}")?;
+        writeln!(log, "{event}").map_err(Error::io("write", &log_path))?;
     }
     let bar = if progress { ProgressBar::new(total as u64) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -264,13 +269,14 @@ pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) 
     let mut last_ckpt = latest_checkpoint(out).unwrap_or_default();
     while trainer.iteration < total {
         let row = trainer.iteration();
-        writeln!(log, "{}", serde_json::to_string(&row)?)?;
+        writeln!(log, "{}", serde_json::to_string(&row).map_err(Error::json)?)
+            .map_err(Error::io("write", &log_path))?;
         bar.set_message(summary(&row));
         bar.inc(1);
         if trainer.iteration % cfg.train.save_interval == 0 || trainer.iteration == total {
             last_ckpt = out.join("checkpoints").join(format!("iter_{:06}.safetensors", trainer.iteration));
-            trainer.save_checkpoint(&last_ckpt).map_err(anyhow::Error::msg)?;
-            log.flush()?;
+            trainer.save_checkpoint(&last_ckpt)?;
+            log.flush().map_err(Error::io("write", &log_path))?;
             plot_curves(&log_path, &out.join("training.png"))?;
         }
     }
@@ -293,7 +299,7 @@ fn summary(r: &IterationLog) -> String {
 
 /// The training curves from the log: rewards, episode length, CoT and ξ against env steps.
 pub fn plot_curves(log: &Path, png: &Path) -> Result<()> {
-    let text = std::fs::read_to_string(log)?;
+    let text = std::fs::read_to_string(log).map_err(Error::io("read", log))?;
     let rows: Vec<serde_json::Value> = text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
     let get = |r: &serde_json::Value, path: &[&str]| -> f64 {
         let mut v = r;

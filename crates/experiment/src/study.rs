@@ -16,7 +16,7 @@ use crate::report::{
     impact_cot_correlation, impact_table, power_table, table, tile_table,
 };
 use crate::run::{Overrides, Resume, latest_checkpoint, train};
-use anyhow::{Context, Result, bail};
+use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -88,10 +88,10 @@ pub fn baseline_of(structure: &str) -> Option<&str> {
 
 /// The effective config of a job: its config file with seed, worlds and budget applied.
 pub fn job_config(job: &Job) -> Result<ExperimentConfig> {
-    let cfg = ExperimentConfig::from_file(&job.config).map_err(anyhow::Error::msg)?;
+    let cfg = ExperimentConfig::from_file(&job.config)?;
     let over =
         Overrides { seed: Some(job.seed), worlds: job.worlds, iterations: None, steps: Some(job.budget) };
-    over.apply(cfg).map_err(|e| anyhow::anyhow!("{}: {e:#}", job.config.display()))
+    over.apply(cfg).map_err(|e| e.in_file(&job.config))
 }
 
 /// The hash a job carries of its effective config.
@@ -157,10 +157,10 @@ impl Job {
 /// study cut off early has complete pairs.
 pub fn plan(spec: &StudySpec) -> Result<Vec<Job>> {
     if spec.structures.is_empty() {
-        bail!("no structures given");
+        return Err(Error::Config("no structures given".to_string()));
     }
     if spec.seeds == 0 {
-        bail!("--seeds must be >= 1");
+        return Err(Error::Config("--seeds must be >= 1".to_string()));
     }
     let mut jobs = Vec::new();
     for terrain in &spec.terrains {
@@ -182,9 +182,8 @@ pub fn plan(spec: &StudySpec) -> Result<Vec<Job>> {
                 };
                 // The same rules as a plan line read back (`--budget 0`, `--cores-per-job 0`).
                 job.validate().map_err(|why| {
-                    anyhow::anyhow!(
-                        "{}",
-                        why.replace("`budget`", "--budget").replace("`cores`", "--cores-per-job")
+                    Error::Config(
+                        why.to_string().replace("`budget`", "--budget").replace("`cores`", "--cores-per-job"),
                     )
                 })?;
                 job.config_hash = config_hash(&job_config(&job)?);
@@ -198,19 +197,20 @@ pub fn plan(spec: &StudySpec) -> Result<Vec<Job>> {
 
 /// The plan as JSON lines, one job each.
 pub fn plan_jsonl(jobs: &[Job]) -> Result<String> {
-    jobs.iter().map(|j| Ok(serde_json::to_string(j)? + "\n")).collect()
+    jobs.iter().map(|j| Ok(serde_json::to_string(j).map_err(Error::json)? + "\n")).collect()
 }
 
 /// Reads a plan written by `plan_jsonl`; an error names the file and line.
 pub fn read_plan(path: &Path) -> Result<Vec<Job>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = std::fs::read_to_string(path).map_err(Error::io("read", path))?;
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
             let job: Job = serde_json::from_str(l)
-                .with_context(|| format!("{} line {}: not a job", path.display(), i + 1))?;
-            job.validate().map_err(|why| anyhow::anyhow!("{} line {}: {why}", path.display(), i + 1))?;
+                .map_err(|e| Error::Study(format!("{} line {}: not a job: {e}", path.display(), i + 1)))?;
+            job.validate()
+                .map_err(|why| Error::Study(format!("{} line {}: {why}", path.display(), i + 1)))?;
             Ok(job)
         })
         .collect()
@@ -219,7 +219,7 @@ pub fn read_plan(path: &Path) -> Result<Vec<Job>> {
 impl Job {
     /// A plan line is input: its names are plain folder names, its run folder is
     /// `<results>/<terrain>/<structure>/seed_<seed>`, its counts are at least 1.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<()> {
         let plain = |s: &str| {
             !s.is_empty()
                 && s != "."
@@ -228,9 +228,9 @@ impl Job {
         };
         for (field, v) in [("structure", &self.structure), ("terrain", &self.terrain)] {
             if !plain(v) {
-                return Err(format!(
+                return Err(Error::Study(format!(
                     "`{field}` = {v:?} is not a plain name (letters, digits, `_`, `.`, `-`)"
-                ));
+                )));
             }
         }
         for (field, v) in [
@@ -240,7 +240,7 @@ impl Job {
             ("cores", self.cores as u64),
         ] {
             if v == 0 {
-                return Err(format!("`{field}` must be >= 1"));
+                return Err(Error::Study(format!("`{field}` must be >= 1")));
             }
         }
         let tail: Vec<String> = self
@@ -252,13 +252,13 @@ impl Job {
             .collect();
         let expected = [format!("seed_{}", self.seed), self.structure.clone(), self.terrain.clone()];
         if tail != expected {
-            return Err(format!(
+            return Err(Error::Study(format!(
                 "`run_dir` = {} is not <results>/{}/{}/seed_{}",
                 self.run_dir.display(),
                 self.terrain,
                 self.structure,
                 self.seed
-            ));
+            )));
         }
         Ok(())
     }
@@ -274,11 +274,11 @@ pub fn run_job(job: &Job, progress: bool) -> Result<EvalRecord> {
     let cfg = job_config(job)?;
     let hash = config_hash(&cfg);
     if hash != job.config_hash {
-        bail!(
+        return Err(Error::Study(format!(
             "{}: the config is not the one the job was planned with (config hash {hash}, the job's {}); plan again",
             job.config.display(),
             job.config_hash
-        );
+        )));
     }
     eprintln!(
         "training {} on {} ground, seed {}: {} iterations",
@@ -290,7 +290,7 @@ pub fn run_job(job: &Job, progress: bool) -> Result<EvalRecord> {
         Resume::No
     };
     let ckpt = train(cfg, &job.run_dir, resume, progress)?;
-    learn::runner::save_policy(&ckpt, &job.run_dir.join("policy.safetensors")).map_err(anyhow::Error::msg)?;
+    learn::runner::save_policy(&ckpt, &job.run_dir.join("policy.safetensors"))?;
     eval_run(&job.run_dir, &job.protocol())
 }
 
@@ -303,10 +303,10 @@ fn read_record(path: &Path) -> Result<Option<EvalRecord>> {
     if !path.is_file() {
         return Ok(None);
     }
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = std::fs::read_to_string(path).map_err(Error::io("read", path))?;
     serde_json::from_str(&text)
         .map(Some)
-        .with_context(|| format!("{}: not an evaluation record", path.display()))
+        .map_err(|e| Error::Study(format!("{}: not an evaluation record: {e}", path.display())))
 }
 
 /// One finished run found in a results folder.
@@ -484,11 +484,11 @@ fn terrain_section(
     for s in &present {
         for r in &by_structure[s.as_str()] {
             if r.record.protocol.speeds != *speeds || r.record.protocol.worlds != protocol.worlds {
-                bail!(
+                return Err(Error::Study(format!(
                     "{}: evaluated with another protocol than {}",
                     r.dir.display(),
                     by_structure[present[0].as_str()][0].dir.display()
-                );
+                )));
             }
         }
     }
@@ -535,7 +535,7 @@ fn terrain_section(
     md += &extra_sections(speeds, &present, by_structure, include_flagged, &first.joints);
     md += &xi_table(speeds, &all);
     md += &phase_table(speeds, &all);
-    std::fs::create_dir_all(plot_dir).with_context(|| format!("cannot create {}", plot_dir.display()))?;
+    std::fs::create_dir_all(plot_dir).map_err(Error::io("create", plot_dir))?;
     let named: Vec<(String, Vec<SpeedResult>)> =
         all.iter().map(|p| (p.name.clone(), p.seeds[0].clone())).collect();
     plots(plot_dir, &named)?;
@@ -764,9 +764,9 @@ pub fn reproduce(jobs: &[Job], out: &Path, include_flagged: bool, progress: bool
 /// `report.md` and `runs.md` there.
 pub fn write_report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Result<StudyReport> {
     let r = report(results, plan, include_flagged)?;
-    std::fs::create_dir_all(results).with_context(|| format!("cannot create {}", results.display()))?;
-    sim::write_atomic(&results.join("report.md"), &r.markdown).map_err(anyhow::Error::msg)?;
-    sim::write_atomic(&results.join("runs.md"), &r.runs).map_err(anyhow::Error::msg)?;
+    std::fs::create_dir_all(results).map_err(Error::io("create", results))?;
+    sim::write_atomic(&results.join("report.md"), &r.markdown)?;
+    sim::write_atomic(&results.join("runs.md"), &r.runs)?;
     Ok(r)
 }
 
@@ -797,16 +797,16 @@ pub fn verify_run(run: &FinishedRun) -> Result<Verification> {
 fn evaluate_final(run: &FinishedRun) -> Result<(EvalRecord, EvalRecord, f64)> {
     let policy = run.dir.join("policy.safetensors");
     if !policy.is_file() {
-        bail!(
+        return Err(Error::Study(format!(
             "{}: missing (the run's final actor; `imfloco export --checkpoint C --out {}` writes it)",
             policy.display(),
             policy.display()
-        );
+        )));
     }
     let recorded = match run.record.averaged_checkpoints.last().and_then(|c| c.file_stem()) {
         Some(stem) => {
             let path = run.dir.join("eval").join(stem).join("eval.json");
-            read_record(&path)?.with_context(|| format!("{}: missing", path.display()))?
+            read_record(&path)?.ok_or_else(|| Error::Study(format!("{}: missing", path.display())))?
         }
         None => run.record.clone(),
     };

@@ -43,6 +43,8 @@ fn all_eight_paper_configs_parse() {
         }
     }
     let err = ExperimentConfig::from_toml("[ppo]\nlearning_rat = 1.0\n").unwrap_err();
+    assert!(matches!(err, experiment::Error::LearnConfig(learn::ConfigError::Parse(_))), "{err:?}");
+    let err = err.to_string();
     assert!(err.contains("[ppo]") && err.contains("learning_rat"), "{err}");
 }
 
@@ -281,6 +283,11 @@ fn an_edited_header_is_refused_and_an_old_file_loads_with_a_warning() {
         edited[at..at + 9].copy_from_slice(b"kp = 90.0");
         std::fs::write(path, &edited).unwrap();
         let err = load_policy(path).expect_err("an edited header is refused");
+        assert!(
+            matches!(err, experiment::Error::Checkpoint(learn::runner::CheckpointError::Checksum { .. })),
+            "{err:?}"
+        );
+        let err = err.to_string();
         assert!(err.contains("header checksum") && err.contains(&path.display().to_string()), "{err}");
     }
     let _ = (std::fs::remove_file(ckpt), std::fs::remove_file(policy));

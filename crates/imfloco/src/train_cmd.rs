@@ -67,5 +67,6 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     } else {
         Resume::No
     };
-    train(cfg, &out, resume, !args.quiet).map(|_| ())
+    train(cfg, &out, resume, !args.quiet)?;
+    Ok(())
 }

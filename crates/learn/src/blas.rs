@@ -92,7 +92,7 @@ pub struct Mkl {
 /// The folder `scripts/setup_mkl.sh` fills, as this build saw it.
 const BUILD_MKL_DIR: Option<&str> = option_env!("IMFLOCO_MKL_DIR");
 
-fn load_mkl() -> Result<Mkl, String> {
+fn load_mkl() -> Result<Mkl, BackendError> {
     let dir = std::env::var("IMFLOCO_MKL_DIR").ok().or(BUILD_MKL_DIR.map(str::to_string));
     let mut candidates: Vec<std::ffi::OsString> = Vec::new();
     if let Some(d) = &dir {
@@ -107,19 +107,19 @@ fn load_mkl() -> Result<Mkl, String> {
             Err(e) => errors.push(format!("{}: {e}", path.to_string_lossy())),
         }
     }
-    Err(errors.join("; "))
+    Err(BackendError::Unavailable(errors.join("; ")))
 }
 
-fn init_mkl(lib: libloading::Library) -> Result<Mkl, String> {
+fn init_mkl(lib: libloading::Library) -> Result<Mkl, BackendError> {
     type SetInt = unsafe extern "C" fn(i32) -> i32;
     type Version = unsafe extern "C" fn(*mut std::os::raw::c_char, i32);
     // SAFETY: the symbols have these C signatures in mkl_service.h / mkl_cblas.h; the
     // threading and interface layers must be chosen before the first computational call.
     unsafe {
-        let sym = |name: &[u8]| -> Result<*const (), String> {
+        let sym = |name: &[u8]| -> Result<*const (), BackendError> {
             lib.get::<*const ()>(name)
                 .map(|s| *s)
-                .map_err(|e| format!("{}: {e}", String::from_utf8_lossy(name)))
+                .map_err(|e| BackendError::Unavailable(format!("{}: {e}", String::from_utf8_lossy(name))))
         };
         let set_interface: SetInt = std::mem::transmute(sym(b"MKL_Set_Interface_Layer\0")?);
         let set_threading: SetInt = std::mem::transmute(sym(b"MKL_Set_Threading_Layer\0")?);
@@ -187,12 +187,6 @@ pub enum BackendError {
     /// A number format this process's backend lacks (bf16 without oneMKL's bf16 GEMM).
     #[error("{0}")]
     Precision(String),
-}
-
-impl From<BackendError> for String {
-    fn from(e: BackendError) -> String {
-        e.to_string()
-    }
 }
 
 /// An error where `IMFLOCO_GEMM` asks for a backend that cannot be had (the engine then

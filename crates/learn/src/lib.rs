@@ -23,9 +23,3 @@ pub enum ConfigError {
     #[error("{0}")]
     Invalid(String),
 }
-
-impl From<ConfigError> for String {
-    fn from(e: ConfigError) -> String {
-        e.to_string()
-    }
-}

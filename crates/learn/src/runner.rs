@@ -4,6 +4,7 @@
 //! checkpoints that hold everything needed to resume.
 
 use crate::amp::{AmpConfig, DiscStats, Discriminator, ReplayBuffer};
+use crate::blas::BackendError;
 use crate::env::{ExpertSource, TrainEnv};
 use crate::nn::{Tensor, write_tensors};
 use crate::ppo::{Ppo, PpoConfig, UpdateStats};
@@ -209,14 +210,15 @@ impl<E: TrainEnv> Trainer<E> {
         config_toml: String,
         env: E,
         experts: Option<Box<dyn ExpertSource>>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, TrainerError> {
         cfg.validate(env.num_envs())?;
         // `IMFLOCO_GEMM` asking for a backend that cannot be had: refused here, where every
         // training (command line, study, Python) starts, not only in the command line.
         crate::blas::check()?;
-        crate::blas::precision_available(cfg.ppo.precision).map_err(|e| format!("ppo.{e}"))?;
+        let precision = |section: &str, e: BackendError| BackendError::Precision(format!("{section}.{e}"));
+        crate::blas::precision_available(cfg.ppo.precision).map_err(|e| precision("ppo", e))?;
         if cfg.amp.enabled {
-            crate::blas::precision_available(cfg.amp.precision).map_err(|e| format!("amp.{e}"))?;
+            crate::blas::precision_available(cfg.amp.precision).map_err(|e| precision("amp", e))?;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.train.seed);
         let ppo = Ppo::with_critic_obs(
@@ -228,7 +230,11 @@ impl<E: TrainEnv> Trainer<E> {
         );
         let disc = match (cfg.amp.enabled, experts) {
             (false, _) => None,
-            (true, None) => return Err("amp.enabled: AMP needs a source of reference transitions".into()),
+            (true, None) => {
+                return Err(TrainerError::Config(crate::ConfigError::Invalid(
+                    "amp.enabled: AMP needs a source of reference transitions".into(),
+                )));
+            }
             (true, Some(experts)) => {
                 let d = Discriminator::with_kept(
                     cfg.amp.clone(),
@@ -440,7 +446,7 @@ impl<E: TrainEnv> Trainer<E> {
         file.warn_if_partial();
         let st = file.tensors()?;
         let tensor =
-            |e: crate::nn::TensorError| CheckpointError::Tensor { path: path.to_path_buf(), source: e };
+            |e: crate::nn::TensorError| CheckpointError::Tensor { path: path.to_path_buf(), cause: e };
         t.ppo.policy.load_tensors("policy.", &st).map_err(tensor)?;
         let sizes = t.ppo.policy.param_sizes();
         t.ppo.adam.load_tensors("adam.", &st, &sizes, file.parse("adam_t")?).map_err(tensor)?;
@@ -454,8 +460,11 @@ impl<E: TrainEnv> Trainer<E> {
         t.iteration = file.parse("iteration")?;
         t.env_steps = file.parse("env_steps")?;
         t.elapsed_before = file.parse("wall_s").unwrap_or(0.0);
-        t.rng =
-            rng_from_state(file.get("rng")?).map_err(|msg| file.format(format!("metadata 'rng': {msg}")))?;
+        t.rng = rng_from_state(file.get("rng")?).ok_or_else(|| {
+            file.format(
+                "metadata 'rng': not a generator state (64 hex digits of seed, stream, position)".into(),
+            )
+        })?;
         Ok(())
     }
 }
@@ -473,26 +482,39 @@ fn rng_state(rng: &ChaCha8Rng) -> String {
     format!("{seed} {} {}", rng.get_stream(), rng.get_word_pos())
 }
 
-fn rng_from_state(s: &str) -> Result<ChaCha8Rng, String> {
+/// The generator [`rng_state`] wrote: None where `s` is not its 64 hex digits of seed, the
+/// stream and the word position.
+fn rng_from_state(s: &str) -> Option<ChaCha8Rng> {
     let parts: Vec<&str> = s.split_whitespace().collect();
-    let [seed, stream, pos] = parts.as_slice() else { return Err("bad rng state".into()) };
+    let [seed, stream, pos] = parts.as_slice() else { return None };
+    if seed.len() != 64 {
+        return None;
+    }
     let mut bytes = [0u8; 32];
     for (k, b) in bytes.iter_mut().enumerate() {
-        *b = u8::from_str_radix(seed.get(2 * k..2 * k + 2).ok_or("bad rng seed")?, 16)
-            .map_err(|e| e.to_string())?;
+        *b = u8::from_str_radix(seed.get(2 * k..2 * k + 2)?, 16).ok()?;
     }
     let mut rng = ChaCha8Rng::from_seed(bytes);
-    rng.set_stream(stream.parse().map_err(|_| "bad rng stream")?);
-    rng.set_word_pos(pos.parse().map_err(|_| "bad rng position")?);
-    Ok(rng)
+    rng.set_stream(stream.parse().ok()?);
+    rng.set_word_pos(pos.parse().ok()?);
+    Some(rng)
+}
+
+/// What keeps a trainer from being built: its config, or the GEMM backend it asks for.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainerError {
+    #[error(transparent)]
+    Config(#[from] crate::ConfigError),
+    #[error(transparent)]
+    Backend(#[from] BackendError),
 }
 
 /// What is wrong with a checkpoint or policy file; each names the file (messages as
 /// `imfloco` prints them).
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
-    #[error("{}: {source}", path.display())]
-    Io { path: std::path::PathBuf, source: std::io::Error },
+    #[error("{}: {cause}", path.display())]
+    Io { path: std::path::PathBuf, cause: std::io::Error },
     /// Not a safetensors file, or a header entry that does not parse.
     #[error("{}: {msg}", path.display())]
     Format { path: std::path::PathBuf, msg: String },
@@ -502,20 +524,14 @@ pub enum CheckpointError {
     #[error("{}: {msg}", path.display())]
     Checksum { path: std::path::PathBuf, msg: String },
     /// A tensor missing, of the wrong shape or dtype, or not finite.
-    #[error("{}: {source}", path.display())]
-    Tensor { path: std::path::PathBuf, source: crate::nn::TensorError },
+    #[error("{}: {cause}", path.display())]
+    Tensor { path: std::path::PathBuf, cause: crate::nn::TensorError },
     /// The config it was written with does not parse or validate.
     #[error("{}: its config: {msg}", path.display())]
     Config { path: std::path::PathBuf, msg: String },
     /// Not written: a non-finite tensor (a diverged training) or the file system refused.
     #[error("{}: {msg}", path.display())]
     Write { path: std::path::PathBuf, msg: String },
-}
-
-impl From<CheckpointError> for String {
-    fn from(e: CheckpointError) -> String {
-        e.to_string()
-    }
 }
 
 /// A checkpoint or policy file, read and its integrity checked: the one place files of
@@ -535,7 +551,7 @@ impl TensorFile {
     pub fn open(path: &Path) -> Result<Self, CheckpointError> {
         let path_buf = path.to_path_buf();
         let bytes =
-            std::fs::read(path).map_err(|source| CheckpointError::Io { path: path_buf.clone(), source })?;
+            std::fs::read(path).map_err(|cause| CheckpointError::Io { path: path_buf.clone(), cause })?;
         let format = |e: safetensors::SafeTensorError| CheckpointError::Format {
             path: path_buf.clone(),
             msg: e.to_string(),
@@ -544,7 +560,7 @@ impl TensorFile {
         let meta = header.metadata().clone().unwrap_or_default();
         let st = safetensors::SafeTensors::deserialize(&bytes).map_err(format)?;
         let integrity = crate::nn::verify_checksum(&st, &meta)
-            .map_err(|msg| CheckpointError::Checksum { path: path_buf.clone(), msg })?;
+            .map_err(|e| CheckpointError::Checksum { path: path_buf.clone(), msg: e.to_string() })?;
         Ok(Self { path: path_buf, bytes, meta, integrity })
     }
 
@@ -585,7 +601,7 @@ pub fn check_checkpoint(path: &Path) -> Result<(), CheckpointError> {
     let file = TensorFile::open(path)?;
     file.warn_if_partial();
     let st = file.tensors()?;
-    let tensor = |e: crate::nn::TensorError| CheckpointError::Tensor { path: path.to_path_buf(), source: e };
+    let tensor = |e: crate::nn::TensorError| CheckpointError::Tensor { path: path.to_path_buf(), cause: e };
     for name in st.names() {
         let t = st.tensor(name).map_err(|e| file.format(e.to_string()))?;
         let n: usize = t.shape().iter().product();
@@ -614,7 +630,7 @@ fn policy_of(file: &TensorFile) -> Result<(crate::ppo::ActorCritic, String), Che
     let cfg = LearnConfig::from_toml(config)
         .map_err(|e| CheckpointError::Config { path: path.to_path_buf(), msg: e.to_string() })?;
     let st = file.tensors()?;
-    let tensor = |e: crate::nn::TensorError| CheckpointError::Tensor { path: path.to_path_buf(), source: e };
+    let tensor = |e: crate::nn::TensorError| CheckpointError::Tensor { path: path.to_path_buf(), cause: e };
     let dim = |name: &str| {
         st.tensor(name)
             .map(|t| t.shape()[0])
@@ -673,22 +689,27 @@ pub fn write_policy(
 /// Writes tensors and metadata (with their checksums) to `path` atomically; a non-finite
 /// tensor or a failed write is an error naming the file, and nothing is left half written.
 fn write_file(tensors: &[Tensor], meta: HashMap<String, String>, path: &Path) -> Result<(), CheckpointError> {
-    let write = |msg: String| CheckpointError::Write { path: path.to_path_buf(), msg };
-    let bytes = write_tensors(tensors, Some(meta)).map_err(write)?;
-    util::write_atomic(path, bytes).map_err(write)
+    let write =
+        |e: &dyn std::fmt::Display| CheckpointError::Write { path: path.to_path_buf(), msg: e.to_string() };
+    let bytes = write_tensors(tensors, Some(meta)).map_err(|e| write(&e))?;
+    util::write_atomic(path, bytes).map_err(|e| write(&e))
 }
 
 /// A policy of `cfg`'s actor from named tensors — `ActorCritic::actor_tensors`' names without
 /// the `policy.` prefix (`actor.0.weight` [out, in], …, `log_std`, `obs_normalizer.mean` /
 /// `var` / `count`) — e.g. another learner's actor converted (`imfloco.rsl_rl.save_policy`).
 /// Every tensor's shape is checked against `ppo.actor_hidden`; the critic is left untrained.
-pub fn policy_from_tensors(ppo: &PpoConfig, tensors: &[Tensor]) -> Result<crate::ppo::ActorCritic, String> {
+pub fn policy_from_tensors(
+    ppo: &PpoConfig,
+    tensors: &[Tensor],
+) -> Result<crate::ppo::ActorCritic, crate::nn::TensorError> {
+    use crate::nn::TensorError;
     let named: Vec<Tensor> =
         tensors.iter().map(|t| Tensor { name: format!("policy.{}", t.name), ..t.clone() }).collect();
     let bytes = write_tensors(&named, None)?;
-    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| e.to_string())?;
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| TensorError::Format(e.to_string()))?;
     let dim = |name: &str| {
-        st.tensor(name).map(|t| t.shape()[0]).map_err(|_| format!("tensor '{}' is missing", &name[7..]))
+        st.tensor(name).map(|t| t.shape()[0]).map_err(|_| TensorError::Missing(name[7..].to_string()))
     };
     let (num_obs, num_actions) = (dim("policy.obs_normalizer.mean")?, dim("policy.log_std")?);
     let mut policy =

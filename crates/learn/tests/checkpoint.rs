@@ -46,7 +46,7 @@ fn each_kind_of_damage_is_its_own_error() {
     let inf = temp("inf", &safetensors::serialize(vec![("x".to_string(), view)], None).unwrap());
     let err = check_checkpoint(&inf).unwrap_err();
     assert!(
-        matches!(&err, CheckpointError::Tensor { source: TensorError::NonFinite { name, index: 1, .. }, .. } if name == "x"),
+        matches!(&err, CheckpointError::Tensor { cause: TensorError::NonFinite { name, index: 1, .. }, .. } if name == "x"),
         "{err:?}"
     );
     for p in [text, good, damaged, inf] {

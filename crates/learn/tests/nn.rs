@@ -315,7 +315,11 @@ fn non_finite_weights_are_neither_written_nor_read() {
     let mut net = Mlp::<f32>::new(&[4, 8, 2], Activation::Elu, Activation::Identity, &mut rng);
     net.weights[1][3] = f32::NAN;
     let err = write_tensors(&net.named_tensors(""), None).unwrap_err();
-    assert!(err.contains("2.weight") && err.contains("index 3"), "{err}");
+    assert!(
+        matches!(&err, learn::nn::TensorError::Diverged { name, index: 3 } if name.contains("2.weight")),
+        "{err:?}"
+    );
+    assert!(err.to_string().contains("2.weight") && err.to_string().contains("index 3"), "{err}");
     // A file written by another tool with an infinity in it is refused on load.
     let mut bad = vec![0u8; 0];
     for v in [1.0f32, f32::INFINITY, 2.0] {

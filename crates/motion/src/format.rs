@@ -87,18 +87,18 @@ impl FrameLayout {
 /// robot it is to drive. Messages name the file, clip, field, frame and entry.
 #[derive(Debug, thiserror::Error)]
 pub enum MotionError {
-    #[error("{}: cannot read: {source}", path.display())]
-    Read { path: std::path::PathBuf, source: std::io::Error },
+    #[error("{}: cannot read: {cause}", path.display())]
+    Read { path: std::path::PathBuf, cause: std::io::Error },
     /// Not the motion format (JSON).
     #[error("{}: {msg}", path.display())]
     Parse { path: std::path::PathBuf, msg: String },
     /// A field out of range or a frame of the wrong size.
     #[error("{0}")]
     Invalid(String),
-    #[error("{}: {source}", path.display())]
-    InFile { path: std::path::PathBuf, source: Box<MotionError> },
-    #[error("clip {index}: {source}")]
-    InClip { index: usize, source: Box<MotionError> },
+    #[error("{}: {cause}", path.display())]
+    InFile { path: std::path::PathBuf, cause: Box<MotionError> },
+    #[error("clip {index}: {cause}")]
+    InClip { index: usize, cause: Box<MotionError> },
     /// A clip's joint or foot columns are not the robot's, in its order.
     #[error("clip {index} ({clip}): its {what} {found:?} are not the robot's {expected:?}")]
     Columns { index: usize, clip: String, what: &'static str, found: Vec<String>, expected: Vec<String> },
@@ -106,14 +106,10 @@ pub enum MotionError {
     Empty,
     #[error("every clip has MotionWeight 0")]
     AllWeightsZero,
-    #[error("{0}")]
-    Write(String),
-}
-
-impl From<MotionError> for String {
-    fn from(e: MotionError) -> String {
-        e.to_string()
-    }
+    #[error(transparent)]
+    Write(#[from] util::WriteError),
+    #[error("cannot write the clip as JSON: {0}")]
+    Encode(String),
 }
 
 impl MotionClip {
@@ -162,16 +158,16 @@ impl MotionClip {
     pub fn load(path: &Path) -> Result<Self, MotionError> {
         let path_buf = path.to_path_buf();
         let text = std::fs::read_to_string(path)
-            .map_err(|source| MotionError::Read { path: path_buf.clone(), source })?;
+            .map_err(|cause| MotionError::Read { path: path_buf.clone(), cause })?;
         let clip: Self = serde_json::from_str(&text)
             .map_err(|e| MotionError::Parse { path: path_buf.clone(), msg: e.to_string() })?;
-        clip.validate().map_err(|e| MotionError::InFile { path: path_buf, source: Box::new(e) })?;
+        clip.validate().map_err(|e| MotionError::InFile { path: path_buf, cause: Box::new(e) })?;
         Ok(clip)
     }
 
     /// Writes the clip (write, then rename, so a reader never sees half a file).
     pub fn save(&self, path: &Path) -> Result<(), MotionError> {
-        let text = serde_json::to_string(self).map_err(|e| MotionError::Write(e.to_string()))?;
-        sim::write_atomic(path, text).map_err(MotionError::Write)
+        let text = serde_json::to_string(self).map_err(|e| MotionError::Encode(e.to_string()))?;
+        Ok(sim::write_atomic(path, text)?)
     }
 }

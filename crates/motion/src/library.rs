@@ -20,7 +20,7 @@ impl MotionLibrary {
             return Err(MotionError::Empty);
         }
         for (index, c) in clips.iter().enumerate() {
-            c.validate().map_err(|e| MotionError::InClip { index, source: Box::new(e) })?;
+            c.validate().map_err(|e| MotionError::InClip { index, cause: Box::new(e) })?;
             for (what, found, expected) in [("Joints", &c.joints, joints), ("Feet", &c.feet, feet)] {
                 if found != expected {
                     let (clip, found, expected) = (c.source.clone(), found.clone(), expected.to_vec());

@@ -138,11 +138,12 @@ impl RetargetConfig {
 
     /// This config with the fields a TOML document sets replaced (every field may be set;
     /// an unknown one is an error naming it).
-    pub fn with_overrides(&self, toml_text: &str) -> Result<Self, String> {
-        let over: toml::Table = toml_text.parse().map_err(|e: toml::de::Error| e.to_string())?;
-        let mut base = toml::Table::try_from(self).map_err(|e| e.to_string())?;
+    pub fn with_overrides(&self, toml_text: &str) -> Result<Self, RetargetError> {
+        let config = |e: &dyn std::fmt::Display| RetargetError::Config(e.to_string());
+        let over: toml::Table = toml_text.parse().map_err(|e: toml::de::Error| config(&e))?;
+        let mut base = toml::Table::try_from(self).map_err(|e| config(&e))?;
         base.extend(over);
-        toml::Value::Table(base).try_into().map_err(|e: toml::de::Error| e.to_string())
+        toml::Value::Table(base).try_into().map_err(|e: toml::de::Error| config(&e))
     }
 
     /// The rotation applied to keypoints (before the scale).
@@ -158,25 +159,56 @@ impl RetargetConfig {
     }
 }
 
+/// What keeps keypoints from becoming a clip; messages name the setting, line, frame or body.
+#[derive(Debug, thiserror::Error)]
+pub enum RetargetError {
+    /// A `[retarget]` or `[synth]` setting that does not parse or is out of range.
+    #[error("{0}")]
+    Config(String),
+    /// A keypoint line that is not 81 finite numbers, too few frames, or a cut outside the clip.
+    #[error("{0}")]
+    Keypoints(String),
+    /// What the robot lacks: four feet, a named hip body, a keyframe.
+    #[error("{0}")]
+    Robot(String),
+    /// The model refused a configuration.
+    #[error(transparent)]
+    Sim(#[from] sim::SimError),
+    /// The damped least-squares system of the IK has no Cholesky factor.
+    #[error("IK: singular system")]
+    Singular,
+    #[error("frame {frame}: {cause}")]
+    AtFrame { frame: usize, cause: Box<RetargetError> },
+    /// Too many frames whose feet end far from their targets (`retarget.max_share_over`).
+    #[error("{0}")]
+    DoesNotFit(String),
+}
+
 /// The frames `A..B` (A included, B not; either end may be left out) of a clip of `n` frames.
-pub fn frame_range(spec: &str, n: usize) -> Result<std::ops::Range<usize>, String> {
-    let (a, b) = spec.split_once("..").ok_or_else(|| format!("--frames '{spec}': expected A..B"))?;
-    let num = |t: &str, default: usize| -> Result<usize, String> {
+pub fn frame_range(spec: &str, n: usize) -> Result<std::ops::Range<usize>, RetargetError> {
+    let (a, b) = spec
+        .split_once("..")
+        .ok_or_else(|| RetargetError::Keypoints(format!("--frames '{spec}': expected A..B")))?;
+    let num = |t: &str, default: usize| -> Result<usize, RetargetError> {
         if t.trim().is_empty() {
             Ok(default)
         } else {
-            t.trim().parse().map_err(|_| format!("--frames '{spec}': '{t}' is not a frame number"))
+            t.trim().parse().map_err(|_| {
+                RetargetError::Keypoints(format!("--frames '{spec}': '{t}' is not a frame number"))
+            })
         }
     };
     let (a, b) = (num(a, 0)?, num(b, n)?);
     if a.saturating_add(2) > b || b > n {
-        return Err(format!("--frames {a}..{b}: the clip has frames 0..{n}, and a cut needs at least 2"));
+        return Err(RetargetError::Keypoints(format!(
+            "--frames {a}..{b}: the clip has frames 0..{n}, and a cut needs at least 2"
+        )));
     }
     Ok(a..b)
 }
 
 /// Parses keypoint frames; each non-empty line must hold 81 numbers.
-pub fn parse_keypoints(text: &str) -> Result<Vec<Vec<[f64; 3]>>, String> {
+pub fn parse_keypoints(text: &str) -> Result<Vec<Vec<[f64; 3]>>, RetargetError> {
     let mut frames = Vec::new();
     for (k, line) in text.lines().enumerate() {
         let cleaned: String = line.chars().map(|c| if "[](),;".contains(c) { ' ' } else { c }).collect();
@@ -185,23 +217,26 @@ pub fn parse_keypoints(text: &str) -> Result<Vec<Vec<[f64; 3]>>, String> {
         }
         let nums: Vec<f64> = cleaned
             .split_whitespace()
-            .map(|t| t.parse::<f64>().map_err(|_| format!("line {}: '{t}' is not a number", k + 1)))
+            .map(|t| {
+                t.parse::<f64>()
+                    .map_err(|_| RetargetError::Keypoints(format!("line {}: '{t}' is not a number", k + 1)))
+            })
             .collect::<Result<_, _>>()?;
         if nums.len() != 3 * KEYPOINTS {
-            return Err(format!(
+            return Err(RetargetError::Keypoints(format!(
                 "line {}: {} numbers, expected {} (27 keypoints × 3)",
                 k + 1,
                 nums.len(),
                 3 * KEYPOINTS
-            ));
+            )));
         }
         if nums.iter().any(|v| !v.is_finite()) {
-            return Err(format!("line {}: a value is not finite", k + 1));
+            return Err(RetargetError::Keypoints(format!("line {}: a value is not finite", k + 1)));
         }
         frames.push(nums.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect());
     }
     if frames.len() < 2 {
-        return Err(format!("{} frames; a clip needs at least 2", frames.len()));
+        return Err(RetargetError::Keypoints(format!("{} frames; a clip needs at least 2", frames.len())));
     }
     Ok(frames)
 }
@@ -299,15 +334,19 @@ impl<'a> Actuated<'a> {
 }
 
 /// The rest pose as a full configuration: the config's actuated angles, else `stand`.
-fn rest_configuration(robot: &Robot, act: &Actuated, cfg: &RetargetConfig) -> Result<Vec<f64>, String> {
+fn rest_configuration(
+    robot: &Robot,
+    act: &Actuated,
+    cfg: &RetargetConfig,
+) -> Result<Vec<f64>, RetargetError> {
     let mut q = robot.keyframe("stand").unwrap_or_else(|| robot.qpos0());
     if !cfg.rest_pose.is_empty() {
         if cfg.rest_pose.len() != act.joints.len() {
-            return Err(format!(
+            return Err(RetargetError::Config(format!(
                 "retarget.rest_pose: {} angles, the robot has {} actuated joints",
                 cfg.rest_pose.len(),
                 act.joints.len()
-            ));
+            )));
         }
         for (j, v) in act.joints.iter().zip(&cfg.rest_pose) {
             q[j.qpos_adr] = *v;
@@ -321,11 +360,15 @@ fn rest_configuration(robot: &Robot, act: &Actuated, cfg: &RetargetConfig) -> Re
 
 /// The robot's hip points in its base frame at the rest pose, FL, FR, RL, RR
 /// (`RetargetConfig::robot_hips`; default: each foot's leg body that hangs from the base).
-fn hips_in_base(robot: &Robot, rest: &[f64], cfg: &RetargetConfig) -> Result<Vec<Vector3<f64>>, String> {
+fn hips_in_base(
+    robot: &Robot,
+    rest: &[f64],
+    cfg: &RetargetConfig,
+) -> Result<Vec<Vector3<f64>>, RetargetError> {
     let mut d = Dynamics::new(robot);
     let mut q = rest.to_vec();
     q[..7].copy_from_slice(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
-    d.set_qpos(&q).map_err(|e| e.to_string())?;
+    d.set_qpos(&q)?;
     let parent = robot.model.body_parentid();
     (0..4)
         .map(|k| {
@@ -333,7 +376,11 @@ fn hips_in_base(robot: &Robot, rest: &[f64], cfg: &RetargetConfig) -> Result<Vec
                 Some(name) => {
                     robot
                         .frame(name)
-                        .ok_or_else(|| format!("retarget.robot_hips: no body or site '{name}' in the model"))?
+                        .ok_or_else(|| {
+                            RetargetError::Robot(format!(
+                                "retarget.robot_hips: no body or site '{name}' in the model"
+                            ))
+                        })?
                         .point
                 }
                 None => {
@@ -358,20 +405,28 @@ pub fn retarget(
     frames: &[Vec<[f64; 3]>],
     cfg: &RetargetConfig,
     source: &str,
-) -> Result<(MotionClip, RetargetReport), String> {
+) -> Result<(MotionClip, RetargetReport), RetargetError> {
     if robot.feet.len() != 4 {
-        return Err(format!("retargeting maps four toes; the robot has {} feet", robot.feet.len()));
+        return Err(RetargetError::Robot(format!(
+            "retargeting maps four toes; the robot has {} feet",
+            robot.feet.len()
+        )));
     }
     for (name, idx) in [("pelvis", cfg.pelvis), ("neck", cfg.neck)]
         .into_iter()
         .chain(cfg.hips.iter().chain(&cfg.toes).map(|&i| ("hips/toes", i)))
     {
         if idx >= KEYPOINTS {
-            return Err(format!("retarget.{name}: keypoint {idx} does not exist (0..27)"));
+            return Err(RetargetError::Config(format!(
+                "retarget.{name}: keypoint {idx} does not exist (0..27)"
+            )));
         }
     }
     if !(cfg.scale.is_finite() && cfg.scale > 0.0 && cfg.fps.is_finite() && cfg.fps > 0.0) {
-        return Err(format!("retarget.scale {} and retarget.fps {} must be > 0", cfg.scale, cfg.fps));
+        return Err(RetargetError::Config(format!(
+            "retarget.scale {} and retarget.fps {} must be > 0",
+            cfg.scale, cfg.fps
+        )));
     }
     for (name, v, least) in [
         ("ik_damping", cfg.ik_damping, 0.0),
@@ -380,22 +435,24 @@ pub fn retarget(
         ("max_share_over", cfg.max_share_over, 0.0),
     ] {
         if !(v.is_finite() && v >= least) {
-            return Err(format!("retarget.{name} = {v} must be a finite number >= {least}"));
+            return Err(RetargetError::Config(format!(
+                "retarget.{name} = {v} must be a finite number >= {least}"
+            )));
         }
     }
     for (name, v) in [("ik_tolerance", cfg.ik_tolerance), ("report_error", cfg.report_error)] {
         if !(v.is_finite() && v > 0.0) {
-            return Err(format!("retarget.{name} = {v} must be a finite number > 0"));
+            return Err(RetargetError::Config(format!("retarget.{name} = {v} must be a finite number > 0")));
         }
     }
     if cfg.ik_iterations == 0 {
-        return Err("retarget.ik_iterations must be >= 1".into());
+        return Err(RetargetError::Config("retarget.ik_iterations must be >= 1".into()));
     }
     if !cfg.robot_hips.is_empty() && cfg.robot_hips.len() != 4 {
-        return Err(format!(
+        return Err(RetargetError::Config(format!(
             "retarget.robot_hips: {} names, expected 4 (FL, FR, RL, RR)",
             cfg.robot_hips.len()
-        ));
+        )));
     }
     let act = Actuated::of(robot);
     let rest = rest_configuration(robot, &act, cfg)?;
@@ -432,13 +489,13 @@ pub fn retarget(
         };
         place(&mut qpos);
         let mut err = solve_ik(robot, &act, &mut dynamics, &mut qpos, &rest, &targets, cfg)
-            .map_err(|e| format!("frame {f}: {e}"))?;
+            .map_err(|e| RetargetError::AtFrame { frame: f, cause: Box::new(e) })?;
         if err > cfg.report_error {
             // A hard frame: try again from the rest pose and keep the closer of the two.
             let mut again = rest.clone();
             place(&mut again);
             let e2 = solve_ik(robot, &act, &mut dynamics, &mut again, &rest, &targets, cfg)
-                .map_err(|e| format!("frame {f}: {e}"))?;
+                .map_err(|e| RetargetError::AtFrame { frame: f, cause: Box::new(e) })?;
             if e2 < err {
                 (qpos, err) = (again, e2);
             }
@@ -450,14 +507,14 @@ pub fn retarget(
     }
     let share = report.frames_over as f64 / report.foot_error.len().max(1) as f64;
     if share > cfg.max_share_over {
-        return Err(format!(
+        return Err(RetargetError::DoesNotFit(format!(
             "{:.0} % of the frames end a foot more than {:.0} mm from its target (retarget.max_share_over = {}): \
              these keypoints do not fit the robot ({}); set max_share_over = 1 to keep the clip anyway",
             100.0 * share,
             1e3 * cfg.report_error,
             cfg.max_share_over,
             report.summary()
-        ));
+        )));
     }
     if cfg.start_at_origin {
         let (x0, y0) = (poses[0][0], poses[0][1]);
@@ -484,7 +541,7 @@ fn solve_ik(
     rest: &[f64],
     targets: &[Vector3<f64>],
     cfg: &RetargetConfig,
-) -> Result<f64, String> {
+) -> Result<f64, RetargetError> {
     for j in robot.joints.iter().filter(|j| !j.actuated) {
         qpos[j.qpos_adr] = 0.0;
     }
@@ -492,7 +549,7 @@ fn solve_ik(
     let (nf, n) = (targets.len(), act.joints.len());
     let mut worst = f64::INFINITY;
     for _ in 0..cfg.ik_iterations {
-        dynamics.set_qpos(qpos).map_err(|e| e.to_string())?;
+        dynamics.set_qpos(qpos)?;
         let mut e = DVector::zeros(3 * nf);
         let mut jac = DMatrix::zeros(3 * nf, n);
         worst = 0.0f64;
@@ -513,7 +570,7 @@ fn solve_ik(
         }
         let lambda2 = cfg.ik_damping * cfg.ik_damping;
         let jjt = &jac * jac.transpose() + DMatrix::identity(3 * nf, 3 * nf) * lambda2;
-        let solve = jjt.cholesky().ok_or("IK: singular system")?;
+        let solve = jjt.cholesky().ok_or(RetargetError::Singular)?;
         let mut step = jac.transpose() * solve.solve(&e);
         if cfg.rest_weight > 0.0 {
             let pull = DVector::from_iterator(

@@ -2,7 +2,7 @@
 //! they go through the same retargeting as motion capture: a base moving straight ahead at a
 //! constant speed and height, and feet that stay put in stance and swing forward in an arc.
 
-use crate::retarget::{RetargetConfig, keypoints_for};
+use crate::retarget::{RetargetConfig, RetargetError, keypoints_for};
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use sim::{Dynamics, Robot};
@@ -16,13 +16,13 @@ pub enum Gait {
 }
 
 impl std::str::FromStr for Gait {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = util::UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "trot" => Ok(Self::Trot),
             "pace" => Ok(Self::Pace),
             "walk" => Ok(Self::Walk),
-            _ => Err(format!("unknown gait '{s}' (trot, pace, walk)")),
+            _ => Err(util::UnknownName { what: "gait", name: s.into(), choices: "trot, pace, walk" }),
         }
     }
 }
@@ -89,23 +89,29 @@ pub fn synth_keypoints(
     robot: &Robot,
     cfg: &SynthConfig,
     rcfg: &RetargetConfig,
-) -> Result<Vec<Vec<[f64; 3]>>, String> {
+) -> Result<Vec<Vec<[f64; 3]>>, RetargetError> {
     if robot.feet.len() != 4 {
-        return Err(format!("synthetic gaits move four feet; the robot has {}", robot.feet.len()));
+        return Err(RetargetError::Robot(format!(
+            "synthetic gaits move four feet; the robot has {}",
+            robot.feet.len()
+        )));
     }
     if rcfg.hip_relative {
-        return Err(
-            "synthetic gaits write absolute toe targets: retarget them with hip_relative = false".into()
-        );
+        return Err(RetargetError::Config(
+            "synthetic gaits write absolute toe targets: retarget them with hip_relative = false".into(),
+        ));
     }
     if !(cfg.speed.is_finite() && cfg.speed >= 0.0 && cfg.duration > 0.0) {
-        return Err(format!("synth: speed {} and duration {} must be >= 0 and > 0", cfg.speed, cfg.duration));
+        return Err(RetargetError::Config(format!(
+            "synth: speed {} and duration {} must be >= 0 and > 0",
+            cfg.speed, cfg.duration
+        )));
     }
-    let pose = robot
-        .keyframe(&cfg.pose)
-        .ok_or_else(|| format!("{}: no keyframe '{}'", robot.path.display(), cfg.pose))?;
+    let pose = robot.keyframe(&cfg.pose).ok_or_else(|| {
+        RetargetError::Robot(format!("{}: no keyframe '{}'", robot.path.display(), cfg.pose))
+    })?;
     let mut d = Dynamics::new(robot);
-    d.set_qpos(&pose).map_err(|e| e.to_string())?;
+    d.set_qpos(&pose)?;
     let base0 = Vector3::new(pose[0], pose[1], pose[2]);
     // Nominal feet relative to the base, on the ground.
     let nominal: Vec<Vector3<f64>> =

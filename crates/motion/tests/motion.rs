@@ -1,6 +1,6 @@
 //! Reference motion: interpolation, retargeting, synthetic gaits, the file format.
 
-use motion::retarget::{RetargetConfig, keypoints_for, parse_keypoints, retarget};
+use motion::retarget::{RetargetConfig, RetargetError, keypoints_for, parse_keypoints, retarget};
 use motion::synth::{Gait, SynthConfig, synth_keypoints};
 use motion::{FrameLayout, LoopMode, MotionClip, MotionError, MotionLibrary};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -129,9 +129,11 @@ fn rng() -> ChaCha8Rng {
 #[test]
 fn bad_inputs_name_the_line_or_frame() {
     let err = parse_keypoints("1, 2, 3\n").unwrap_err();
+    assert!(matches!(err, RetargetError::Keypoints(_)), "{err:?}");
+    let err = err.to_string();
     assert!(err.contains("line 1") && err.contains("81"), "{err}");
     let row = vec!["0.5"; 81].join(", ");
-    let err = parse_keypoints(&format!("{row}\n{row}, x\n")).unwrap_err();
+    let err = parse_keypoints(&format!("{row}\n{row}, x\n")).unwrap_err().to_string();
     assert!(err.contains("line 2") && err.contains("'x'"), "{err}");
     assert_eq!(parse_keypoints(&format!("[{row}],\n[{row}]\n")).unwrap().len(), 2);
     let mut clip = two_frame_clip();
@@ -269,6 +271,8 @@ fn a_preset_is_overridden_field_by_field_and_frames_are_cut() {
     assert_eq!((c.scale, c.root_offset), (0.7, [0.0, 0.0, -0.1]));
     assert_eq!(RetargetConfig { scale: dog.scale, root_offset: dog.root_offset, ..c }, dog);
     let err = dog.with_overrides("scael = 0.7\n").unwrap_err();
+    assert!(matches!(err, RetargetError::Config(_)), "{err:?}");
+    let err = err.to_string();
     assert!(err.contains("scael"), "{err}");
     assert_eq!(motion::retarget::frame_range("162..201", 593).unwrap(), 162..201);
     assert_eq!(motion::retarget::frame_range("..10", 593).unwrap(), 0..10);
@@ -287,12 +291,14 @@ fn keypoints_no_dog_made_fail_unless_asked_to_keep_the_clip() {
     let robot = husky();
     let cfg = RetargetConfig::preset("dog").unwrap();
     let err = retarget(&robot, &frames, &cfg, "noise").unwrap_err();
+    assert!(matches!(err, RetargetError::DoesNotFit(_)), "{err:?}");
+    let err = err.to_string();
     assert!(err.contains("% of the frames") && err.contains("max_share_over"), "{err}");
     let keep = RetargetConfig { max_share_over: 1.0, ..cfg.clone() };
     let (_, report) = retarget(&robot, &frames, &keep, "noise").unwrap();
     assert!(report.frames_over > 30, "{}", report.summary());
     // A cut's numbers near the integer limit are refused, not wrapped.
-    let err = motion::retarget::frame_range("18446744073709551615..", 40).unwrap_err();
+    let err = motion::retarget::frame_range("18446744073709551615..", 40).unwrap_err().to_string();
     assert!(err.contains("the clip has frames 0..40"), "{err}");
     // Settings the IK cannot run with are refused, the field named.
     for (bad, field) in [
@@ -301,6 +307,7 @@ fn keypoints_no_dog_made_fail_unless_asked_to_keep_the_clip() {
         (RetargetConfig { ik_tolerance: f64::NAN, ..cfg.clone() }, "ik_tolerance"),
     ] {
         let err = retarget(&robot, &frames, &bad, "noise").unwrap_err();
-        assert!(err.contains(field), "{field}: {err}");
+        assert!(matches!(err, RetargetError::Config(_)), "{field}: {err:?}");
+        assert!(err.to_string().contains(field), "{field}: {err}");
     }
 }

@@ -25,8 +25,18 @@ pub use util::write_atomic;
 /// Errors of the simulation layer; each names what it is about.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    /// The robot model: unreadable, rejected by MuJoCo, or without what the IMF needs.
     #[error("{}: {msg}", path.display())]
     Model { path: PathBuf, msg: String },
+    /// A URDF that does not convert; the error names the element.
+    #[error("{}: {cause}", path.display())]
+    Urdf { path: PathBuf, cause: urdf::UrdfError },
+    /// A setting out of range (`sim.*`, `sim.servo.*`, `terrain.*`); the message names the field.
+    #[error("{0}")]
+    Config(String),
+    /// Worlds that cannot be built: none asked for, or more than the memory holds.
+    #[error("{0}")]
+    Worlds(String),
     #[error("bad state: {0}")]
     State(String),
     #[error("IMF: {0}")]

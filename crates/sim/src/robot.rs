@@ -95,7 +95,8 @@ impl Robot {
             _ => {
                 let mut spec = if is_urdf {
                     let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
-                    let conv = urdf::urdf_to_mjcf(path, &text).map_err(err)?;
+                    let conv = urdf::urdf_to_mjcf(path, &text)
+                        .map_err(|cause| SimError::Urdf { path: path.to_path_buf(), cause })?;
                     warnings = conv.warnings;
                     MjSpec::from_xml_string(&conv.mjcf)
                         .map_err(|e| err(format!("MuJoCo rejected the converted model: {e}")))?
@@ -117,22 +118,26 @@ impl Robot {
             actuators: Vec::new(),
             warnings,
         };
-        robot.describe(opts, is_urdf).map_err(err)?;
+        robot.describe(opts, is_urdf)?;
         Ok(robot)
     }
 
-    fn describe(&mut self, opts: &RobotOptions, is_urdf: bool) -> Result<(), String> {
+    fn describe(&mut self, opts: &RobotOptions, is_urdf: bool) -> Result<(), SimError> {
+        let path = self.path.clone();
+        let bad = |msg: String| SimError::Model { path: path.clone(), msg };
         let m = &self.model;
         let free: Vec<usize> =
             (0..m.ffi().njnt as usize).filter(|&j| m.jnt_type()[j] == MjtJoint::mjJNT_FREE).collect();
         let [base_joint] = free.as_slice() else {
-            return Err(format!(
+            return Err(bad(format!(
                 "the IMF needs exactly one floating base (free joint); the model has {}",
                 free.len()
-            ));
+            )));
         };
         if m.jnt_dofadr()[*base_joint] != 0 {
-            return Err("the free joint must be the model's first joint (base coordinates first)".into());
+            return Err(
+                bad("the free joint must be the model's first joint (base coordinates first)".into()),
+            );
         }
         self.base_body = m.jnt_bodyid()[*base_joint] as usize;
         let actuated_joints: Vec<usize> = (0..m.nu() as usize)
@@ -141,7 +146,7 @@ impl Robot {
             .collect();
         for p in &opts.passive {
             if m.name_to_id(MjtObjBase::mjOBJ_JOINT, p).is_none() {
-                return Err(format!("passive joint '{p}' is not in the model"));
+                return Err(bad(format!("passive joint '{p}' is not in the model")));
             }
         }
         let mut joints = Vec::new();
@@ -151,9 +156,9 @@ impl Robot {
                 MjtJoint::mjJNT_HINGE => JointKind::Hinge,
                 MjtJoint::mjJNT_SLIDE => JointKind::Slide,
                 _ => {
-                    return Err(format!(
+                    return Err(bad(format!(
                         "joint {j} is a ball joint; only hinge and slide joints are supported below the base"
-                    ));
+                    )));
                 }
             };
             let name = m.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or("").to_string();
@@ -177,13 +182,13 @@ impl Robot {
                 joints
                     .iter()
                     .position(|x| x.name == name)
-                    .ok_or_else(|| format!("an actuator drives the base joint '{name}'"))
+                    .ok_or_else(|| bad(format!("an actuator drives the base joint '{name}'")))
             })
             .collect::<Result<_, _>>()?;
         if actuated_joints.len() != m.nu() as usize {
-            return Err(
+            return Err(bad(
                 "every actuator must drive a joint (tendon and site transmissions are not supported)".into(),
-            );
+            ));
         }
         self.joints = joints;
         self.feet = match &opts.feet {
@@ -191,15 +196,15 @@ impl Robot {
                 .iter()
                 .map(|n| {
                     self.frame(n)
-                        .ok_or_else(|| format!("foot '{n}' is neither a site nor a body of the model"))
+                        .ok_or_else(|| bad(format!("foot '{n}' is neither a site nor a body of the model")))
                 })
                 .collect::<Result<_, _>>()?,
             None => self.default_feet(),
         };
         if self.feet.is_empty() && opts.feet.is_none() {
-            return Err(
+            return Err(bad(
                 "no feet found (no site or body named *foot, no link named *foot or *toe): name them".into(),
-            );
+            ));
         }
         Ok(())
     }

@@ -86,7 +86,7 @@ impl ServoConfig {
         *self == Self::default()
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::SimError> {
         for (name, v) in [
             ("supply_voltage", self.supply_voltage),
             ("stall_torque", self.stall_torque),
@@ -94,7 +94,7 @@ impl ServoConfig {
             ("no_load_speed", self.no_load_speed),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("sim.servo.{name} = {v} must be > 0"));
+                return Err(crate::SimError::Config(format!("sim.servo.{name} = {v} must be > 0")));
             }
         }
         Ok(())

@@ -16,12 +16,12 @@ pub enum TerrainKind {
 }
 
 impl std::str::FromStr for TerrainKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = util::UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "flat" => Ok(Self::Flat),
             "rough" => Ok(Self::Rough),
-            _ => Err(format!("unknown terrain '{s}' (flat, rough)")),
+            _ => Err(util::UnknownName { what: "terrain", name: s.into(), choices: "flat, rough" }),
         }
     }
 }
@@ -124,7 +124,7 @@ impl Default for TerrainConfig {
 
 impl TerrainConfig {
     /// Checks the settings; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::SimError> {
         let positive = [
             ("tile_size", self.tile_size),
             ("horizontal_scale", self.horizontal_scale),
@@ -133,22 +133,24 @@ impl TerrainConfig {
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("terrain.{name} = {v} must be > 0"));
+                return Err(crate::SimError::Config(format!("terrain.{name} = {v} must be > 0")));
             }
         }
         if self.levels == 0 || self.columns == 0 {
-            return Err("terrain.levels and terrain.columns must be >= 1".into());
+            return Err(crate::SimError::Config("terrain.levels and terrain.columns must be >= 1".into()));
         }
         if self.proportions.iter().any(|p| !(p.is_finite() && *p >= 0.0))
             || self.proportions.iter().sum::<f64>() <= 0.0
         {
-            return Err(format!(
+            return Err(crate::SimError::Config(format!(
                 "terrain.proportions = {:?} must be >= 0 with a positive sum",
                 self.proportions
-            ));
+            )));
         }
         if self.platform_size > self.tile_size {
-            return Err("terrain.platform_size must not exceed terrain.tile_size".into());
+            return Err(crate::SimError::Config(
+                "terrain.platform_size must not exceed terrain.tile_size".into(),
+            ));
         }
         Ok(())
     }
@@ -171,7 +173,7 @@ pub struct Terrain {
 
 impl Terrain {
     /// Generates the grid; the same config (seed included) gives the same heights.
-    pub fn generate(config: &TerrainConfig) -> Result<Self, String> {
+    pub fn generate(config: &TerrainConfig) -> Result<Self, crate::SimError> {
         config.validate()?;
         let h = config.horizontal_scale;
         let cells = |len: f64| (len / h).round() as usize;

@@ -65,6 +65,29 @@ struct Joint {
     friction: f64,
 }
 
+/// What is wrong with a URDF; each message names the element (as the converter's messages
+/// always have).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum UrdfError {
+    #[error("not well-formed XML: {0}")]
+    Xml(String),
+    #[error("<{element}> needs the attribute '{key}'")]
+    MissingAttribute { element: String, key: String },
+    /// An attribute that is not the number(s) it must be (`expected`: "a finite number", …).
+    #[error("<{element}> attribute {key}=\"{value}\" is not {expected}")]
+    BadAttribute { element: String, key: String, value: String, expected: &'static str },
+    /// Inside one link or joint (`kind`: "link" or "joint").
+    #[error("{kind} '{name}': {cause}")]
+    In { kind: &'static str, name: String, cause: Box<UrdfError> },
+    /// A link or joint element that is incomplete or unsupported.
+    #[error("{0}")]
+    Element(String),
+    /// The kinematic tree: no root or several, loops, unconnected links, massless bodies MuJoCo
+    /// cannot simulate.
+    #[error("{0}")]
+    Tree(String),
+}
+
 /// A URDF turned into MJCF text, with what was left out.
 #[derive(Debug, Clone)]
 pub struct Converted {
@@ -75,11 +98,14 @@ pub struct Converted {
 }
 
 /// Converts the URDF at `path` (its text is `text`) to MJCF; errors name the element.
-pub fn urdf_to_mjcf(path: &Path, text: &str) -> Result<Converted, String> {
-    let doc = roxmltree::Document::parse(text).map_err(|e| format!("not well-formed XML: {e}"))?;
+pub fn urdf_to_mjcf(path: &Path, text: &str) -> Result<Converted, UrdfError> {
+    let doc = roxmltree::Document::parse(text).map_err(|e| UrdfError::Xml(e.to_string()))?;
     let robot = doc.root_element();
     if robot.tag_name().name() != "robot" {
-        return Err(format!("root element is <{}>, expected <robot>", robot.tag_name().name()));
+        return Err(UrdfError::Tree(format!(
+            "root element is <{}>, expected <robot>",
+            robot.tag_name().name()
+        )));
     }
     let mut warnings = Vec::new();
     let mut links = Vec::new();
@@ -87,12 +113,12 @@ pub fn urdf_to_mjcf(path: &Path, text: &str) -> Result<Converted, String> {
     for l in robot.children().filter(|n| n.has_tag_name("link")) {
         let link = parse_link(l, &mut warnings)?;
         if index.insert(link.name.clone(), links.len()).is_some() {
-            return Err(format!("link '{}' is defined twice", link.name));
+            return Err(UrdfError::Tree(format!("link '{}' is defined twice", link.name)));
         }
         links.push(link);
     }
     if links.is_empty() {
-        return Err("the URDF has no <link>".into());
+        return Err(UrdfError::Tree("the URDF has no <link>".into()));
     }
     let mut joints = Vec::new();
     for j in robot.children().filter(|n| n.has_tag_name("joint")) {
@@ -105,30 +131,45 @@ pub fn urdf_to_mjcf(path: &Path, text: &str) -> Result<Converted, String> {
     Ok(Converted { mjcf: c.out, warnings: c.warnings, joints: c.joint_names })
 }
 
-fn attr_f64(n: roxmltree::Node, key: &str, default: Option<f64>) -> Result<f64, String> {
-    match n.attribute(key) {
-        None => default.ok_or_else(|| format!("<{}> needs the attribute '{key}'", n.tag_name().name())),
-        Some(s) => s.trim().parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
-            format!("<{}> attribute {key}=\"{s}\" is not a finite number", n.tag_name().name())
-        }),
+fn bad_attribute(n: roxmltree::Node, key: &str, value: &str, expected: &'static str) -> UrdfError {
+    UrdfError::BadAttribute {
+        element: n.tag_name().name().into(),
+        key: key.into(),
+        value: value.into(),
+        expected,
     }
 }
 
-fn vec3(n: roxmltree::Node, key: &str, default: [f64; 3]) -> Result<Vector3<f64>, String> {
+fn attr_f64(n: roxmltree::Node, key: &str, default: Option<f64>) -> Result<f64, UrdfError> {
+    match n.attribute(key) {
+        None => default.ok_or_else(|| UrdfError::MissingAttribute {
+            element: n.tag_name().name().into(),
+            key: key.into(),
+        }),
+        Some(s) => s
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| bad_attribute(n, key, s, "a finite number")),
+    }
+}
+
+fn vec3(n: roxmltree::Node, key: &str, default: [f64; 3]) -> Result<Vector3<f64>, UrdfError> {
     let Some(s) = n.attribute(key) else { return Ok(Vector3::from(default)) };
     let v: Vec<f64> = s
         .split_whitespace()
         .map(|t| t.parse::<f64>())
         .collect::<Result<_, _>>()
-        .map_err(|_| format!("<{}> attribute {key}=\"{s}\" is not three numbers", n.tag_name().name()))?;
+        .map_err(|_| bad_attribute(n, key, s, "three numbers"))?;
     match v.as_slice() {
         [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok(Vector3::new(*x, *y, *z)),
-        _ => Err(format!("<{}> attribute {key}=\"{s}\" is not three finite numbers", n.tag_name().name())),
+        _ => Err(bad_attribute(n, key, s, "three finite numbers")),
     }
 }
 
 /// `<origin xyz rpy>`; URDF's rpy is R = Rz(yaw) Ry(pitch) Rx(roll).
-fn origin(parent: roxmltree::Node) -> Result<Isometry3<f64>, String> {
+fn origin(parent: roxmltree::Node) -> Result<Isometry3<f64>, UrdfError> {
     let Some(o) = parent.children().find(|n| n.has_tag_name("origin")) else {
         return Ok(Isometry3::identity());
     };
@@ -141,27 +182,34 @@ fn child<'a>(n: roxmltree::Node<'a, 'a>, tag: &str) -> Option<roxmltree::Node<'a
     n.children().find(|c| c.has_tag_name(tag))
 }
 
-fn parse_link(l: roxmltree::Node, warnings: &mut Vec<String>) -> Result<Link, String> {
-    let name = l.attribute("name").ok_or("a <link> has no name")?.to_string();
-    let ctx = |e: String| format!("link '{name}': {e}");
+/// `e` as an error inside the link or joint `name`.
+fn within<'a>(kind: &'static str, name: &'a str) -> impl Fn(UrdfError) -> UrdfError + 'a {
+    move |e| UrdfError::In { kind, name: name.to_string(), cause: Box::new(e) }
+}
+
+fn parse_link(l: roxmltree::Node, warnings: &mut Vec<String>) -> Result<Link, UrdfError> {
+    let name =
+        l.attribute("name").ok_or_else(|| UrdfError::Element("a <link> has no name".into()))?.to_string();
+    let ctx = within("link", &name);
     let inertial = match child(l, "inertial") {
         None => None,
         Some(i) => {
-            let mass = child(i, "mass").ok_or_else(|| ctx("<inertial> has no <mass>".into()))?;
-            let mass = attr_f64(mass, "value", None).map_err(ctx)?;
+            let mass =
+                child(i, "mass").ok_or_else(|| ctx(UrdfError::Element("<inertial> has no <mass>".into())))?;
+            let mass = attr_f64(mass, "value", None).map_err(&ctx)?;
             if mass < 0.0 {
-                return Err(ctx(format!("negative mass {mass}")));
+                return Err(ctx(UrdfError::Element(format!("negative mass {mass}"))));
             }
             let inertia = match child(i, "inertia") {
                 None => Matrix3::zeros(),
                 Some(t) => {
-                    let g = |k| attr_f64(t, k, Some(0.0)).map_err(ctx);
+                    let g = |k| attr_f64(t, k, Some(0.0)).map_err(&ctx);
                     let (xx, yy, zz, xy, xz, yz) =
                         (g("ixx")?, g("iyy")?, g("izz")?, g("ixy")?, g("ixz")?, g("iyz")?);
                     Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz)
                 }
             };
-            Some(Inertial { origin: origin(i).map_err(ctx)?, mass, inertia })
+            Some(Inertial { origin: origin(i).map_err(&ctx)?, mass, inertia })
         }
     };
     let mut collisions = Vec::new();
@@ -170,30 +218,31 @@ fn parse_link(l: roxmltree::Node, warnings: &mut Vec<String>) -> Result<Link, St
             continue;
         };
         let geom = match g.tag_name().name() {
-            "box" => Geometry::Box(vec3(g, "size", [0.0; 3]).map_err(ctx)?),
+            "box" => Geometry::Box(vec3(g, "size", [0.0; 3]).map_err(&ctx)?),
             "cylinder" => Geometry::Cylinder {
-                radius: attr_f64(g, "radius", None).map_err(ctx)?,
-                length: attr_f64(g, "length", None).map_err(ctx)?,
+                radius: attr_f64(g, "radius", None).map_err(&ctx)?,
+                length: attr_f64(g, "length", None).map_err(&ctx)?,
             },
-            "sphere" => Geometry::Sphere(attr_f64(g, "radius", None).map_err(ctx)?),
+            "sphere" => Geometry::Sphere(attr_f64(g, "radius", None).map_err(&ctx)?),
             "mesh" => Geometry::Mesh(g.attribute("filename").unwrap_or("").to_string()),
             other => {
                 warnings.push(format!("link '{name}': collision <{other}> is not supported; skipped"));
                 continue;
             }
         };
-        collisions.push((origin(c).map_err(ctx)?, geom));
+        collisions.push((origin(c).map_err(&ctx)?, geom));
     }
-    Ok(Link { name, inertial, collisions })
+    Ok(Link { name: name.clone(), inertial, collisions })
 }
 
 fn parse_joint(
     j: roxmltree::Node,
     index: &HashMap<String, usize>,
     warnings: &mut Vec<String>,
-) -> Result<Joint, String> {
-    let name = j.attribute("name").ok_or("a <joint> has no name")?.to_string();
-    let ctx = |e: String| format!("joint '{name}': {e}");
+) -> Result<Joint, UrdfError> {
+    let name =
+        j.attribute("name").ok_or_else(|| UrdfError::Element("a <joint> has no name".into()))?.to_string();
+    let ctx = within("joint", &name);
     let kind = match j.attribute("type").unwrap_or("") {
         "fixed" => JointKind::Fixed,
         "revolute" => JointKind::Revolute,
@@ -201,30 +250,33 @@ fn parse_joint(
         "prismatic" => JointKind::Prismatic,
         "floating" => JointKind::Floating,
         other => {
-            return Err(ctx(format!(
+            return Err(ctx(UrdfError::Element(format!(
                 "type \"{other}\" is not supported (fixed, revolute, continuous, prismatic, floating)"
-            )));
+            ))));
         }
     };
-    let link_of = |tag: &str| -> Result<usize, String> {
+    let link_of = |tag: &str| -> Result<usize, UrdfError> {
         let l = child(j, tag)
             .and_then(|n| n.attribute("link"))
-            .ok_or_else(|| ctx(format!("no <{tag} link=...>")))?;
-        index.get(l).copied().ok_or_else(|| ctx(format!("<{tag}> names unknown link '{l}'")))
+            .ok_or_else(|| ctx(UrdfError::Element(format!("no <{tag} link=...>"))))?;
+        index
+            .get(l)
+            .copied()
+            .ok_or_else(|| ctx(UrdfError::Element(format!("<{tag}> names unknown link '{l}'"))))
     };
     let axis = match child(j, "axis") {
         None => Vector3::x(),
-        Some(a) => vec3(a, "xyz", [1.0, 0.0, 0.0]).map_err(ctx)?,
+        Some(a) => vec3(a, "xyz", [1.0, 0.0, 0.0]).map_err(&ctx)?,
     };
     if axis.norm() < 1e-12
         && matches!(kind, JointKind::Revolute | JointKind::Continuous | JointKind::Prismatic)
     {
-        return Err(ctx("<axis> is zero".into()));
+        return Err(ctx(UrdfError::Element("<axis> is zero".into())));
     }
     let limit = match (kind, child(j, "limit")) {
         (JointKind::Revolute | JointKind::Prismatic, Some(l)) => Some((
-            attr_f64(l, "lower", Some(0.0)).map_err(ctx)?,
-            attr_f64(l, "upper", Some(0.0)).map_err(ctx)?,
+            attr_f64(l, "lower", Some(0.0)).map_err(&ctx)?,
+            attr_f64(l, "upper", Some(0.0)).map_err(&ctx)?,
         )),
         _ => None,
     }
@@ -232,8 +284,8 @@ fn parse_joint(
     let (damping, friction) = match child(j, "dynamics") {
         None => (0.0, 0.0),
         Some(d) => (
-            attr_f64(d, "damping", Some(0.0)).map_err(ctx)?,
-            attr_f64(d, "friction", Some(0.0)).map_err(ctx)?,
+            attr_f64(d, "damping", Some(0.0)).map_err(&ctx)?,
+            attr_f64(d, "friction", Some(0.0)).map_err(&ctx)?,
         ),
     };
     if child(j, "mimic").is_some() {
@@ -244,7 +296,7 @@ fn parse_joint(
         kind,
         parent: link_of("parent")?,
         child: link_of("child")?,
-        origin: origin(j).map_err(ctx)?,
+        origin: origin(j).map_err(&ctx)?,
         axis: axis.normalize(),
         limit,
         damping,
@@ -295,16 +347,16 @@ struct Tree {
 }
 
 impl Tree {
-    fn new(links: Vec<Link>, joints: Vec<Joint>) -> Result<Self, String> {
+    fn new(links: Vec<Link>, joints: Vec<Joint>) -> Result<Self, UrdfError> {
         let n = links.len();
         let mut parent_joint: Vec<Option<usize>> = vec![None; n];
         let mut children = vec![Vec::new(); n];
         for (k, j) in joints.iter().enumerate() {
             if let Some(other) = parent_joint[j.child] {
-                return Err(format!(
+                return Err(UrdfError::Tree(format!(
                     "link '{}' is the child of two joints ('{}' and '{}')",
                     links[j.child].name, joints[other].name, j.name
-                ));
+                )));
             }
             parent_joint[j.child] = Some(k);
             children[j.parent].push(k);
@@ -312,10 +364,13 @@ impl Tree {
         let roots: Vec<usize> = (0..n).filter(|&l| parent_joint[l].is_none()).collect();
         let root = match roots.as_slice() {
             [r] => *r,
-            [] => return Err("the links form a loop: no root link".into()),
+            [] => return Err(UrdfError::Tree("the links form a loop: no root link".into())),
             many => {
                 let names: Vec<&str> = many.iter().map(|&l| links[l].name.as_str()).collect();
-                return Err(format!("the URDF has several root links: {}", names.join(", ")));
+                return Err(UrdfError::Tree(format!(
+                    "the URDF has several root links: {}",
+                    names.join(", ")
+                )));
             }
         };
         let mut tree = Self { links, joints, parent_joint, children, root, merged: vec![MassProps::ZERO; n] };
@@ -324,20 +379,22 @@ impl Tree {
         Ok(tree)
     }
 
-    fn check_reachable(&self) -> Result<(), String> {
+    fn check_reachable(&self) -> Result<(), UrdfError> {
         let mut seen = vec![false; self.links.len()];
         let mut stack = vec![self.root];
         while let Some(l) = stack.pop() {
             if std::mem::replace(&mut seen[l], true) {
-                return Err(format!(
+                return Err(UrdfError::Tree(format!(
                     "link '{}' is reached twice: the joints form a loop",
                     self.links[l].name
-                ));
+                )));
             }
             stack.extend(self.children[l].iter().map(|&j| self.joints[j].child));
         }
         match seen.iter().position(|s| !s) {
-            Some(l) => Err(format!("link '{}' is not connected to the root", self.links[l].name)),
+            Some(l) => {
+                Err(UrdfError::Tree(format!("link '{}' is not connected to the root", self.links[l].name)))
+            }
             None => Ok(()),
         }
     }
@@ -394,7 +451,7 @@ fn fmt_pose(p: &Isometry3<f64>) -> String {
 }
 
 impl Emitter<'_> {
-    fn emit_model(&mut self, name: &str, path: &Path) -> Result<(), String> {
+    fn emit_model(&mut self, name: &str, path: &Path) -> Result<(), UrdfError> {
         let t = self.tree;
         let _ = writeln!(self.out, "<mujoco model=\"{}\">", xml_escape(name));
         let _ = writeln!(
@@ -415,10 +472,10 @@ impl Emitter<'_> {
             }
         }
         if t.merged[base].mass <= MIN_MASS {
-            return Err(format!(
+            return Err(UrdfError::Tree(format!(
                 "the root link '{}' and the links welded to it have no mass: the floating base needs one",
                 t.links[base].name
-            ));
+            )));
         }
         self.emit_body(base, base_pose, Vec::new(), 2, true)?;
         self.out.push_str("  </worldbody>\n</mujoco>\n");
@@ -432,7 +489,7 @@ impl Emitter<'_> {
         mut carried: Vec<Carried>,
         depth: usize,
         is_base: bool,
-    ) -> Result<(), String> {
+    ) -> Result<(), UrdfError> {
         let t = self.tree;
         let own = t.parent_joint[link].filter(|_| !is_base && t.is_moving(link));
         if let Some(j) = own {
@@ -470,7 +527,10 @@ impl Emitter<'_> {
         for &k in &t.children[link] {
             let j = &t.joints[k];
             if j.kind == JointKind::Floating {
-                return Err(format!("joint '{}': a floating joint is only supported at the root", j.name));
+                return Err(UrdfError::Tree(format!(
+                    "joint '{}': a floating joint is only supported at the root",
+                    j.name
+                )));
             }
             self.emit_body(j.child, j.origin, Vec::new(), depth + 1, false)?;
         }
@@ -486,22 +546,22 @@ impl Emitter<'_> {
         pose: Isometry3<f64>,
         carried: Vec<Carried>,
         depth: usize,
-    ) -> Result<(), String> {
+    ) -> Result<(), UrdfError> {
         let t = self.tree;
         let name = &t.links[link].name;
         let kids = &t.children[link];
         let [k] = kids.as_slice() else {
-            return Err(format!(
+            return Err(UrdfError::Tree(format!(
                 "link '{name}' moves but has no mass, and has {} child links: MuJoCo cannot simulate a massless moving body unless it can be folded into a single moving child",
                 kids.len()
-            ));
+            )));
         };
         let j = &t.joints[*k];
         if j.kind == JointKind::Fixed || j.kind == JointKind::Floating {
-            return Err(format!(
+            return Err(UrdfError::Tree(format!(
                 "link '{name}' moves but has no mass, and its child '{}' is welded to it",
                 t.links[j.child].name
-            ));
+            )));
         }
         if !t.links[link].collisions.is_empty() {
             self.warnings.push(format!(

@@ -2,6 +2,7 @@
 //! position servos (PD with torque limits, gains from config), several physics steps per
 //! control step, blow-ups detected and counted, domain randomisation by model variants.
 
+use crate::SimError;
 use crate::dynamics::Dynamics;
 use crate::impacts::{ImpactTracker, Touchdown};
 use crate::robot::Robot;
@@ -62,17 +63,17 @@ impl SimConfig {
         self.timestep * self.decimation as f64
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SimError> {
         for (name, v) in [("timestep", self.timestep), ("kp", self.kp), ("torque_limit", self.torque_limit)] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("sim.{name} = {v} must be > 0"));
+                return Err(SimError::Config(format!("sim.{name} = {v} must be > 0")));
             }
         }
         if !(self.kd.is_finite() && self.kd >= 0.0) {
-            return Err(format!("sim.kd = {} must be >= 0", self.kd));
+            return Err(SimError::Config(format!("sim.kd = {} must be >= 0", self.kd)));
         }
         if self.decimation == 0 {
-            return Err("sim.decimation must be >= 1".into());
+            return Err(SimError::Config("sim.decimation must be >= 1".into()));
         }
         self.servo.validate()
     }
@@ -350,18 +351,17 @@ impl Worlds {
         sim: SimConfig,
         domain_rand: DomainRandConfig,
         seed: u64,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, SimError> {
         sim.validate()?;
         check_position_servos(&robot)?;
         if robot.nv() > 64 {
-            return Err(format!(
-                "{}: nv = {} exceeds the 64 velocities worlds support",
-                robot.path.display(),
-                robot.nv()
-            ));
+            return Err(SimError::Model {
+                path: robot.path.clone(),
+                msg: format!("nv = {} exceeds the 64 velocities worlds support", robot.nv()),
+            });
         }
         if n == 0 {
-            return Err("the number of worlds must be >= 1".into());
+            return Err(SimError::Worlds("the number of worlds must be >= 1".into()));
         }
         check_memory(&robot, n)?;
         let threads = if sim.threads == 0 {
@@ -373,7 +373,7 @@ impl Worlds {
             .num_threads(threads)
             .thread_name(|i| format!("imfloco-world-{i}"))
             .build()
-            .map_err(|e| format!("cannot start {threads} threads: {e}"))?;
+            .map_err(|e| SimError::Worlds(format!("cannot start {threads} threads: {e}")))?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0005_EED0_F51D);
         let count = if domain_rand.enabled { domain_rand.variants.max(1) } else { 1 };
         let variants: Vec<Arc<MjModel>> = (0..count)
@@ -464,20 +464,20 @@ impl Worlds {
 /// Refuses a world count whose data would not fit in the memory this machine has available
 /// (MuJoCo ends the process on a failed allocation): each world's `MjData` is the model's
 /// arena and buffer (`narena`, `nbuffer`), plus its scratch; the estimate is a lower bound.
-fn check_memory(robot: &Robot, n: usize) -> Result<(), String> {
+fn check_memory(robot: &Robot, n: usize) -> Result<(), SimError> {
     let m = robot.model.ffi();
     let per_world = (m.narena + m.nbuffer).max(0) as u64 + 64 * 1024;
     let need = per_world.saturating_mul(n as u64);
     let Some(available) = available_memory() else { return Ok(()) };
     if need > available {
         let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
-        return Err(format!(
+        return Err(SimError::Worlds(format!(
             "{} worlds need at least {:.1} GiB ({} KiB each); this machine has {:.1} GiB available",
             n,
             gib(need),
             per_world / 1024,
             gib(available)
-        ));
+        )));
     }
     Ok(())
 }
@@ -490,17 +490,17 @@ fn available_memory() -> Option<u64> {
     Some(kib * 1024)
 }
 
-fn check_position_servos(robot: &Robot) -> Result<(), String> {
+fn check_position_servos(robot: &Robot) -> Result<(), SimError> {
     let m = &robot.model;
     for a in 0..m.nu() as usize {
         if m.actuator_gaintype()[a] != MjtGain::mjGAIN_FIXED
             || m.actuator_biastype()[a] != MjtBias::mjBIAS_AFFINE
         {
             let name = m.id_to_name(MjtObjBase::mjOBJ_ACTUATOR, a).unwrap_or("?");
-            return Err(format!(
-                "{}: actuator '{name}' is not a position servo (<position>)",
-                robot.path.display()
-            ));
+            return Err(SimError::Model {
+                path: robot.path.clone(),
+                msg: format!("actuator '{name}' is not a position servo (<position>)"),
+            });
         }
     }
     Ok(())

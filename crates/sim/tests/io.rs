@@ -13,7 +13,8 @@ fn atomic_writes_leave_no_partial_file() {
     let blocked = dir.join("blocked.json");
     std::fs::create_dir_all(blocked.join("inside")).unwrap();
     let err = sim::write_atomic(&blocked, b"data").unwrap_err();
-    assert!(err.contains("blocked.json"), "{err}");
+    assert_eq!(err.path, blocked);
+    assert!(err.to_string().contains("blocked.json"), "{err}");
     assert!(!dir.join("blocked.json.partial").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }

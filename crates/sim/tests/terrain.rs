@@ -135,8 +135,10 @@ fn extra_rows_keep_the_hardest_difficulty_and_tiles_are_found_by_position() {
 
 #[test]
 fn bad_terrain_settings_name_the_field() {
-    let err = Terrain::generate(&TerrainConfig { horizontal_scale: 0.0, ..rough() }).unwrap_err();
-    assert!(err.contains("terrain.horizontal_scale"), "{err}");
-    let err = Terrain::generate(&TerrainConfig { proportions: [0.0; 5], ..rough() }).unwrap_err();
-    assert!(err.contains("terrain.proportions"), "{err}");
+    let field = |cfg: TerrainConfig| match Terrain::generate(&cfg) {
+        Err(sim::SimError::Config(msg)) => msg,
+        other => panic!("expected a config error, got {:?}", other.err()),
+    };
+    assert!(field(TerrainConfig { horizontal_scale: 0.0, ..rough() }).contains("terrain.horizontal_scale"));
+    assert!(field(TerrainConfig { proportions: [0.0; 5], ..rough() }).contains("terrain.proportions"));
 }

@@ -243,7 +243,9 @@ fn urdf_errors_name_the_file_and_the_element() {
     for (file, text, needle) in cases {
         let path = dir.join(file);
         std::fs::write(&path, text).unwrap();
-        let err = Robot::load(&path, &RobotOptions::default()).unwrap_err().to_string();
+        let err = Robot::load(&path, &RobotOptions::default()).unwrap_err();
+        assert!(matches!(err, sim::SimError::Urdf { .. }), "{file}: {err:?}");
+        let err = err.to_string();
         assert!(err.contains(file) && err.contains(needle), "{file}: {err}");
     }
 }

@@ -58,12 +58,16 @@ fn saturated_servo_power_matches_the_scripted_motion() {
 fn worlds_reject_bad_settings() {
     let robot = || Robot::load(ROTOR, &RobotOptions { feet: Some(vec![]), passive: vec![] }).unwrap();
     let bad = SimConfig { decimation: 0, ..Default::default() };
-    assert!(
-        Worlds::new(robot(), 1, bad, DomainRandConfig::default(), 0).unwrap_err().contains("sim.decimation")
-    );
-    let bad = SimConfig { kp: -1.0, ..Default::default() };
-    assert!(Worlds::new(robot(), 1, bad, DomainRandConfig::default(), 0).unwrap_err().contains("sim.kp"));
-    assert!(Worlds::new(robot(), 0, SimConfig::default(), DomainRandConfig::default(), 0).is_err());
+    let config_error = |sim: SimConfig| match Worlds::new(robot(), 1, sim, DomainRandConfig::default(), 0) {
+        Err(sim::SimError::Config(msg)) => msg,
+        other => panic!("expected a config error, got {:?}", other.err()),
+    };
+    assert!(config_error(bad).contains("sim.decimation"));
+    assert!(config_error(SimConfig { kp: -1.0, ..Default::default() }).contains("sim.kp"));
+    assert!(matches!(
+        Worlds::new(robot(), 0, SimConfig::default(), DomainRandConfig::default(), 0),
+        Err(sim::SimError::Worlds(_))
+    ));
 }
 
 #[test]

@@ -29,9 +29,8 @@ impl TaskConfig {
     /// Reads a TOML file; errors name the file and the offending key.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let at = || path.to_path_buf();
-        let text =
-            std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: at(), source })?;
-        Self::from_toml(&text).map_err(|e| ConfigError::InFile { path: at(), source: Box::new(e) })
+        let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Read { path: at(), cause })?;
+        Self::from_toml(&text).map_err(|e| ConfigError::InFile { path: at(), cause: Box::new(e) })
     }
 
     /// Parses TOML text and checks every section. The learner's sections of an experiment
@@ -49,8 +48,8 @@ impl TaskConfig {
 
     /// Checks ranges and names; the message names the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        self.sim.validate().map_err(ConfigError::Invalid)?;
-        self.terrain.validate().map_err(ConfigError::Invalid)?;
+        self.sim.validate().map_err(|e| invalid(e.to_string()))?;
+        self.terrain.validate().map_err(|e| invalid(e.to_string()))?;
         self.commands.validate()?;
         self.rewards.validate()?;
         self.observations.validate()?;
@@ -119,22 +118,16 @@ impl TaskConfig {
 /// What is wrong with a task config; messages name the file and the field.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("{}: cannot read: {source}", path.display())]
-    Read { path: std::path::PathBuf, source: std::io::Error },
+    #[error("{}: cannot read: {cause}", path.display())]
+    Read { path: std::path::PathBuf, cause: std::io::Error },
     /// Not TOML, an unknown key or a value of the wrong type (toml's message names the key).
     #[error("{0}")]
     Parse(String),
     /// A value out of range, or fields that contradict each other.
     #[error("{0}")]
     Invalid(String),
-    #[error("{}: {source}", path.display())]
-    InFile { path: std::path::PathBuf, source: Box<ConfigError> },
-}
-
-impl From<ConfigError> for String {
-    fn from(e: ConfigError) -> String {
-        e.to_string()
-    }
+    #[error("{}: {cause}", path.display())]
+    InFile { path: std::path::PathBuf, cause: Box<ConfigError> },
 }
 
 fn invalid(msg: String) -> ConfigError {
@@ -390,16 +383,24 @@ enum ArmatureRepr {
     Value(f64),
 }
 
+/// A `rewards.imf_armature` that is neither "model" nor an armature (serde's message for the
+/// field).
+#[derive(Debug, thiserror::Error)]
+pub enum ArmatureError {
+    #[error("\"{0}\": expected \"model\" or an armature in kg m² (>= 0)")]
+    UnknownName(String),
+    #[error("{0}: an armature must be a finite number >= 0 (kg m²)")]
+    OutOfRange(f64),
+}
+
 impl TryFrom<ArmatureRepr> for ImfArmature {
-    type Error = String;
-    fn try_from(r: ArmatureRepr) -> Result<Self, String> {
+    type Error = ArmatureError;
+    fn try_from(r: ArmatureRepr) -> Result<Self, ArmatureError> {
         match r {
             ArmatureRepr::Name(n) if n == "model" => Ok(ImfArmature::Model),
-            ArmatureRepr::Name(n) => {
-                Err(format!("\"{n}\": expected \"model\" or an armature in kg m² (>= 0)"))
-            }
+            ArmatureRepr::Name(n) => Err(ArmatureError::UnknownName(n)),
             ArmatureRepr::Value(v) if v.is_finite() && v >= 0.0 => Ok(ImfArmature::Value(v)),
-            ArmatureRepr::Value(v) => Err(format!("{v}: an armature must be a finite number >= 0 (kg m²)")),
+            ArmatureRepr::Value(v) => Err(ArmatureError::OutOfRange(v)),
         }
     }
 }

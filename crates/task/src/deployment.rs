@@ -4,6 +4,7 @@
 //! (as mjlab's and IsaacLab-derived exporters attach them).
 
 use crate::config::{PolicyObservation, TaskConfig};
+use crate::env::EnvError;
 
 pub use util::{Fnv1a64, fnv1a64_hex};
 
@@ -12,12 +13,17 @@ fn join<T: ToString>(v: impl IntoIterator<Item = T>) -> String {
 }
 
 /// The deployment metadata of a policy trained with `cfg`; reads the robot model.
-pub fn deployment_metadata(cfg: &TaskConfig) -> Result<Vec<(String, String)>, String> {
+pub fn deployment_metadata(cfg: &TaskConfig) -> Result<Vec<(String, String)>, EnvError> {
     let path = &cfg.robot.model;
-    let robot = sim::Robot::load(path, &sim::RobotOptions::default()).map_err(|e| e.to_string())?;
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let robot =
+        sim::Robot::load(path, &sim::RobotOptions::default()).map_err(|e| EnvError::Robot(e.to_string()))?;
+    let bytes = std::fs::read(path).map_err(|e| EnvError::Robot(format!("{}: {e}", path.display())))?;
     let pose = robot.keyframe(&cfg.robot.default_pose).ok_or_else(|| {
-        format!("robot.default_pose: {} has no keyframe \"{}\"", path.display(), cfg.robot.default_pose)
+        EnvError::Robot(format!(
+            "robot.default_pose: {} has no keyframe \"{}\"",
+            path.display(),
+            cfg.robot.default_pose
+        ))
     })?;
     let action_joints: Vec<&sim::robot::Joint> = robot.actuators.iter().map(|&j| &robot.joints[j]).collect();
     let o = &cfg.observations;

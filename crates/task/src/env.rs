@@ -130,19 +130,13 @@ pub enum EnvError {
     #[error("{0}")]
     Robot(String),
     #[error("{0}")]
-    Terrain(String),
+    Terrain(sim::SimError),
     /// The worlds: too many for the memory, or a model MuJoCo cannot step.
     #[error("{0}")]
-    Worlds(String),
+    Worlds(sim::SimError),
     /// Commands or episode progress of the wrong size or out of range.
     #[error("{0}")]
     Input(String),
-}
-
-impl From<EnvError> for String {
-    fn from(e: EnvError) -> String {
-        e.to_string()
-    }
 }
 
 /// The environment.
@@ -179,7 +173,7 @@ impl LocomotionEnv {
         let feet = (!cfg.robot.feet.is_empty()).then(|| cfg.robot.feet.clone());
         let robot = Robot::load_on(&cfg.robot.model, &RobotOptions { feet, passive: Vec::new() }, ground)
             .map_err(|e| EnvError::Robot(e.to_string()))?;
-        let layout = Layout::new(&robot, &cfg).map_err(EnvError::Robot)?;
+        let layout = Layout::new(&robot, &cfg)?;
         let table = RewardTable::new(&cfg.rewards, cfg.sim.control_dt());
         let n = cfg.env.num_worlds;
         let worlds = Worlds::new(robot, n, cfg.sim.clone(), cfg.domain_rand.clone(), cfg.env.seed)
@@ -454,14 +448,14 @@ impl LocomotionEnv {
 }
 
 impl Layout {
-    fn new(robot: &Robot, cfg: &TaskConfig) -> Result<Self, String> {
+    fn new(robot: &Robot, cfg: &TaskConfig) -> Result<Self, EnvError> {
         let m = &robot.model;
         let default_qpos = robot.keyframe(&cfg.robot.default_pose).ok_or_else(|| {
-            format!(
+            EnvError::Robot(format!(
                 "{}: no keyframe named '{}' (robot.default_pose)",
                 robot.path.display(),
                 cfg.robot.default_pose
-            )
+            ))
         })?;
         let qpos_adr: Vec<usize> = robot.joints.iter().map(|j| j.qpos_adr).collect();
         let dof_adr: Vec<usize> = robot.joints.iter().map(|j| j.dof_adr).collect();
@@ -486,18 +480,19 @@ impl Layout {
             .collect();
         // A pattern matches every body whose name contains it; one that matches none is a typo
         // that would silently switch a penalty or a termination off.
-        let names = |field: &str, patterns: &[String]| -> Result<Vec<bool>, String> {
+        let names = |field: &str, patterns: &[String]| -> Result<Vec<bool>, EnvError> {
             if let Some(p) = patterns.iter().find(|p| !body_names.iter().any(|n| n.contains(p.as_str()))) {
-                return Err(format!(
+                return Err(EnvError::Robot(format!(
                     "robot.{field}: \"{p}\" matches no body of {} (bodies: {})",
                     cfg.robot.model.display(),
                     body_names.iter().filter(|n| !n.is_empty()).copied().collect::<Vec<_>>().join(", ")
-                ));
+                )));
             }
             Ok(body_names.iter().map(|name| patterns.iter().any(|p| name.contains(p.as_str()))).collect())
         };
-        let ground_geom =
-            m.name_to_id(MjtObjBase::mjOBJ_GEOM, sim::scene::GROUND).ok_or("the scene has no ground geom")?;
+        let ground_geom = m
+            .name_to_id(MjtObjBase::mjOBJ_GEOM, sim::scene::GROUND)
+            .ok_or_else(|| EnvError::Robot("the scene has no ground geom".into()))?;
         // Stand height: base z minus the lowest foot in the default pose.
         let mut d = m.make_data();
         d.qpos_mut().copy_from_slice(&default_qpos);

@@ -32,12 +32,23 @@ pub enum TensorError {
     /// A NaN or infinity: a diverged training's state.
     #[error("tensor '{name}' holds a non-finite value ({value}) at index {index}")]
     NonFinite { name: String, value: String, index: usize },
+    /// A non-finite value in a tensor about to be written (a diverged training).
+    #[error("tensor '{name}' holds a non-finite value at index {index} (training diverged); not written")]
+    Diverged { name: String, index: usize },
+    /// Bytes that are not safetensors, or a tensor safetensors cannot encode.
+    #[error("{0}")]
+    Format(String),
 }
 
-impl From<TensorError> for String {
-    fn from(e: TensorError) -> String {
-        e.to_string()
-    }
+/// A file whose checksum does not match the one it was written with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ChecksumError {
+    #[error(
+        "header checksum {got} does not match the {want} it was written with: its config or counters were changed"
+    )]
+    Header { got: String, want: String },
+    #[error("content checksum {got} does not match the {want} it was written with: the file is damaged")]
+    Content { got: String, want: String },
 }
 
 /// Reads tensor `name` into `target`, checking dtype and shape.
@@ -157,13 +168,11 @@ impl Integrity {
 pub fn verify_checksum(
     st: &safetensors::SafeTensors,
     metadata: &std::collections::HashMap<String, String>,
-) -> Result<Integrity, String> {
+) -> Result<Integrity, ChecksumError> {
     if let Some(want) = metadata.get(FILE_CHECKSUM_KEY) {
         let got = file_checksum(metadata);
         if &got != want {
-            return Err(format!(
-                "header checksum {got} does not match the {want} it was written with: its config or counters were changed"
-            ));
+            return Err(ChecksumError::Header { got, want: want.clone() });
         }
     }
     let Some(want) = metadata.get(CHECKSUM_KEY) else { return Ok(Integrity::Unchecked) };
@@ -173,9 +182,7 @@ pub fn verify_checksum(
         names.into_iter().filter_map(|n| st.tensor(&n).ok().map(|t| (n, t))).collect();
     let got = content_checksum(views.iter().map(|(n, t)| (n.as_str(), t.data())));
     if &got != want {
-        return Err(format!(
-            "content checksum {got} does not match the {want} it was written with: the file is damaged"
-        ));
+        return Err(ChecksumError::Content { got, want: want.clone() });
     }
     Ok(if metadata.contains_key(FILE_CHECKSUM_KEY) { Integrity::Whole } else { Integrity::TensorsOnly })
 }
@@ -185,17 +192,14 @@ pub fn verify_checksum(
 pub fn write_tensors(
     tensors: &[Tensor],
     metadata: Option<std::collections::HashMap<String, String>>,
-) -> Result<Vec<u8>, String> {
+) -> Result<Vec<u8>, TensorError> {
     for t in tensors {
         let bad = match &t.data {
             TensorData::F32(v) => v.iter().position(|x| !x.is_finite()),
             TensorData::F64(v) => v.iter().position(|x| !x.is_finite()),
         };
-        if let Some(i) = bad {
-            return Err(format!(
-                "tensor '{}' holds a non-finite value at index {i} (training diverged); not written",
-                t.name
-            ));
+        if let Some(index) = bad {
+            return Err(TensorError::Diverged { name: t.name.clone(), index });
         }
     }
     let encoded: Vec<(safetensors::Dtype, Vec<u8>)> = tensors
@@ -229,8 +233,8 @@ pub fn write_tensors(
         .map(|(t, (dtype, b))| {
             safetensors::tensor::TensorView::new(*dtype, t.shape.clone(), b)
                 .map(|v| (t.name.clone(), v))
-                .map_err(|e| format!("tensor '{}': {e}", t.name))
+                .map_err(|e| TensorError::Format(format!("tensor '{}': {e}", t.name)))
         })
         .collect::<Result<_, _>>()?;
-    safetensors::serialize(views, metadata).map_err(|e| e.to_string())
+    safetensors::serialize(views, metadata).map_err(|e| TensorError::Format(e.to_string()))
 }
