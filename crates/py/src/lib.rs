@@ -3,6 +3,7 @@
 //! (`experiment`) that the command line uses too. The Python package `imfloco` wraps these in
 //! its public API (`python/imfloco/__init__.py`).
 
+use learn::env::{TrainEnv, VecEnv, WorldExtras};
 use numpy::ndarray::{Array1, Array2, Array4};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyReadonlyArray3, PyReadonlyArray4,
@@ -162,7 +163,10 @@ fn experiment_config(config: &Path) -> PyResult<experiment::config::ExperimentCo
 /// episode ended is its reset observation, and `final_obs` holds the one it ended in.
 #[pyclass(module = "imfloco._imfloco", unsendable)]
 struct Env {
-    env: task::LocomotionEnv,
+    /// The environment as the learner sees it (`experiment::env::TaskEnv`, the adapter
+    /// imfloco's own trainer steps): the step's rewards, ends and episode sums are read from
+    /// it, as they are in training.
+    env: experiment::env::TaskEnv,
     /// No step or reset since the worlds were drawn: the first `reset` keeps them.
     fresh: bool,
 }
@@ -177,7 +181,7 @@ impl Env {
         let task = over.apply(experiment_config(&config)?).map_err(|e| value_error(format!("{e:#}")))?.task;
         let mut env = task::LocomotionEnv::new(task).map_err(value_error)?;
         env.record_final_observations(true);
-        Ok(Self { env, fresh: true })
+        Ok(Self { env: experiment::env::TaskEnv(env), fresh: true })
     }
 
     #[getter]
@@ -278,7 +282,7 @@ impl Env {
     /// The critic's own observations `[N, num_critic_obs]` where the config gives it one
     /// (`observations.critic`: rsl_rl's `critic` observation group, noise-free), else `None`.
     fn critic_observations<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f32>>> {
-        let (n, d) = (self.env.num_envs(), self.env.num_critic_obs());
+        let (n, d) = (self.env.num_envs(), self.env.0.num_critic_obs());
         let rows = self.env.critic_observations()?.to_vec();
         Some(Array2::from_shape_vec((n, d), rows).expect("n × d").into_pyarray(py))
     }
@@ -310,34 +314,34 @@ impl Env {
         }
         self.fresh = false;
         let env = &mut self.env;
-        py.detach(|| {
-            env.step(&a);
+        let (rewards, terminated, truncated) = py.detach(|| {
+            let step = VecEnv::step(env, &a);
+            let ended = step.dones.iter().zip(step.timeouts);
+            (
+                Array1::from(step.rewards.to_vec()),
+                Array1::from_iter(ended.map(|(done, timeout)| *done && !timeout)),
+                Array1::from(step.timeouts.to_vec()),
+            )
         });
+        let extras: Vec<WorldExtras<'_>> = (0..n).map(|i| self.env.world_extras(i)).collect();
         let tasks = &self.env.tasks;
         let d = self.env.num_obs();
-        let rewards = Array1::from_iter(tasks.iter().map(|t| t.reward as f32));
-        let terminated = Array1::from_iter(tasks.iter().map(|t| t.terminated));
-        let truncated = Array1::from_iter(tasks.iter().map(|t| t.timeout && !t.terminated));
         let info = PyDict::new(py);
-        let done: Vec<bool> = tasks.iter().map(|t| t.finished.is_some()).collect();
+        let done: Vec<bool> = extras.iter().map(|x| x.finished.is_some()).collect();
         let mut final_obs = Array2::from_elem((n, d), f32::NAN);
         for (i, t) in tasks.iter().enumerate().filter(|(i, _)| done[*i]) {
             final_obs.row_mut(i).as_slice_mut().expect("a standard layout").copy_from_slice(&t.final_obs);
         }
         info.set_item("final_obs", final_obs.into_pyarray(py))?;
         info.set_item("_final_obs", Array1::from(done.clone()).into_pyarray(py))?;
-        let length = Array1::from_iter(tasks.iter().map(|t| t.finished.as_ref().map_or(0, |f| f.1 as u64)));
+        let length = Array1::from_iter(extras.iter().map(|x| x.finished.map_or(0, |f| f.1 as u64)));
         info.set_item("episode_length", length.into_pyarray(py))?;
         for (k, name) in self.env.reward_names().iter().enumerate() {
-            let sums =
-                Array1::from_iter(tasks.iter().map(|t| t.finished.as_ref().map_or(f64::NAN, |f| f.0[k])));
+            let sums = Array1::from_iter(extras.iter().map(|x| x.finished.map_or(f64::NAN, |f| f.0[k])));
             info.set_item(format!("episode_{name}"), sums.into_pyarray(py))?;
         }
-        let nf = tasks.first().map_or(0, |t| t.metrics.xi.len());
-        info.set_item(
-            "xi",
-            Array2::from_shape_fn((n, nf), |(i, f)| tasks[i].metrics.xi[f]).into_pyarray(py),
-        )?;
+        let nf = extras.first().map_or(0, |x| x.xi.len());
+        info.set_item("xi", Array2::from_shape_fn((n, nf), |(i, f)| extras[i].xi[f]).into_pyarray(py))?;
         info.set_item(
             "contact",
             Array2::from_shape_fn((n, nf), |(i, f)| tasks[i].metrics.contact[f]).into_pyarray(py),
