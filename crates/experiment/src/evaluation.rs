@@ -258,7 +258,7 @@ pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) ->
     }
     write_atomic(&out.join("eval.md"), &md)?;
     if with_plots {
-        plots(out, &[("policy".to_string(), record.results.clone())])?;
+        plots(out, record.protocol.measure_s, &[("policy".to_string(), record.results.clone())])?;
     }
     Ok(())
 }
@@ -267,15 +267,20 @@ fn write_atomic(path: &Path, text: &str) -> Result<()> {
     Ok(sim::write_atomic(path, text)?)
 }
 
-/// Power over time (the paper's Fig. 4), CoT per speed, and ξ per foot over a gait cycle.
-pub(crate) fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)]) -> Result<()> {
-    let dt = 0.02;
-    let pick = |rs: &[SpeedResult]| rs.iter().position(|r| (r.speed - 1.5).abs() < 1e-9).unwrap_or(0);
+/// Power over time (the paper's Fig. 4), CoT per speed, and ξ per foot over a gait cycle, at
+/// the middle commanded speed (1.5 m/s of the paper's three); `measure_s` is the protocol's
+/// measured span, which the traces' control steps cover.
+pub(crate) fn plots(out: &Path, measure_s: f64, policies: &[(String, Vec<SpeedResult>)]) -> Result<()> {
+    let pick = |rs: &[SpeedResult]| rs.len() / 2;
+    let dt = |r: &SpeedResult| measure_s / r.power_trace.len().max(1) as f64;
     let power: Vec<Series> = policies
         .iter()
         .map(|(n, rs)| Series {
             name: format!("{n} @ {} m/s", rs[pick(rs)].speed),
-            points: rs[pick(rs)].power_trace.iter().enumerate().map(|(k, p)| (k as f64 * dt, *p)).collect(),
+            points: {
+                let r = &rs[pick(rs)];
+                r.power_trace.iter().enumerate().map(|(k, p)| (k as f64 * dt(r), *p)).collect()
+            },
             ..Default::default()
         })
         .collect();
@@ -294,7 +299,6 @@ pub(crate) fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)]) -> Resu
         })
         .collect();
     panels(&out.join("cot_per_speed.png"), "Cost of Transport", "commanded speed [m/s]", &[("CoT", cot)])?;
-    let window = (1.0 / dt) as usize;
     let labels = ["FL", "FR", "RL", "RR"];
     let titles: Vec<String> = policies.iter().map(|(name, _)| format!("ξ, {name}")).collect();
     let xi_panels: Vec<(&str, Vec<Series>)> = policies
@@ -302,7 +306,8 @@ pub(crate) fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)]) -> Resu
         .zip(&titles)
         .map(|((_, rs), title)| {
             let r = &rs[pick(rs)];
-            let feet = r.xi_trace.first().map_or(0, |x| x.len());
+            let (dt, feet) = (dt(r), r.xi_trace.first().map_or(0, |x| x.len()));
+            let window = (1.0 / dt).round() as usize;
             let series = (0..feet)
                 .map(|k| Series {
                     name: labels.get(k).map_or(format!("foot {k}"), |s| s.to_string()),
@@ -319,9 +324,10 @@ pub(crate) fn plots(out: &Path, policies: &[(String, Vec<SpeedResult>)]) -> Resu
             (title.as_str(), series)
         })
         .collect();
+    let speed = policies.first().map_or(f64::NAN, |(_, rs)| rs[pick(rs)].speed);
     panels(
         &out.join("xi_gait.png"),
-        "ξ per foot over one second, world 0, 1.5 m/s command",
+        &format!("ξ per foot over one second, world 0, {speed} m/s command"),
         "time [s]",
         &xi_panels,
     )

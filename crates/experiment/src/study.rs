@@ -538,7 +538,7 @@ fn terrain_section(
     std::fs::create_dir_all(plot_dir).map_err(Error::io("create", plot_dir))?;
     let named: Vec<(String, Vec<SpeedResult>)> =
         all.iter().map(|p| (p.name.clone(), p.seeds[0].clone())).collect();
-    plots(plot_dir, &named)?;
+    plots(plot_dir, protocol.measure_s, &named)?;
     seed_points(&plot_dir.join("seeds_cot.png"), speeds, &all)?;
     md += &format!(
         "\nPlots, next to this report: `{terrain}/seeds_cot.png` (every seed's CoT per speed), `{terrain}/power_over_time.png`, `{terrain}/cot_per_speed.png`, `{terrain}/xi_gait.png` (first seed of each).\n"
