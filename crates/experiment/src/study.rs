@@ -753,11 +753,48 @@ fn seed_points(path: &Path, speeds: &[f64], all: &[PolicyResults]) -> Result<()>
 
 /// Runs every job of `jobs` that has not finished, in order, then writes `report.md` and
 /// `runs.md` into `out` and returns the report.
-pub fn reproduce(jobs: &[Job], out: &Path, include_flagged: bool, progress: bool) -> Result<StudyReport> {
-    for job in jobs {
-        run_job(job, progress)?;
-    }
+pub fn reproduce(
+    jobs: &[Job],
+    out: &Path,
+    include_flagged: bool,
+    progress: bool,
+    parallel: usize,
+) -> Result<StudyReport> {
+    run_jobs(jobs, parallel, progress)?;
     write_report(out, Some(jobs), include_flagged)
+}
+
+/// Runs the jobs on this machine, `parallel` at a time in plan order (each with the threads
+/// its plan line gives; one process, as the Ray driver's workers run one job each). One at a
+/// time, the first failure stops the rest; with more, a failed job does not stop the others and
+/// the first failure in plan order is returned once every job has ended. A job's figures do
+/// not depend on what runs beside it: the same config and seed give the same numbers.
+pub fn run_jobs(jobs: &[Job], parallel: usize, progress: bool) -> Result<()> {
+    if parallel <= 1 {
+        return jobs.iter().try_for_each(|job| run_job(job, progress).map(drop));
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let failed = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..parallel.min(jobs.len()) {
+            scope.spawn(|| {
+                while let Some(job) = jobs.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed)) {
+                    if let Err(e) = run_job(job, false) {
+                        eprintln!("{} {} seed {}: {e}", job.terrain, job.structure, job.seed);
+                        failed.lock().unwrap_or_else(|p| p.into_inner()).push((job, e));
+                    }
+                }
+            });
+        }
+    });
+    let mut failed = failed.into_inner().unwrap_or_else(|p| p.into_inner());
+    failed.sort_by_key(|(job, _)| jobs.iter().position(|j| std::ptr::eq(j, *job)));
+    match failed.into_iter().next() {
+        Some((job, e)) => {
+            Err(Error::Study(format!("{} {} seed {}: {e}", job.terrain, job.structure, job.seed)))
+        }
+        None => Ok(()),
+    }
 }
 
 /// Joins the report from `results` (with a plan: its jobs, the missing ones listed) and writes

@@ -95,6 +95,10 @@ pub struct ReproduceArgs {
     /// Cores each job uses.
     #[arg(long, default_value_t = default_cores())]
     pub cores_per_job: usize,
+    /// Jobs run at once on this machine, each with its own cores (e.g. `--parallel 2
+    /// --cores-per-job 1` on 2 cores: one run per core); a failed job does not stop the others.
+    #[arg(long, default_value_t = 1)]
+    pub parallel: usize,
     /// Write the study as a plan (one job per JSON line) to this file and stop.
     #[arg(long, conflicts_with_all = ["jobs", "report"])]
     pub plan: Option<PathBuf>,
@@ -189,7 +193,10 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
         }
         return Ok(out);
     }
-    Ok(study::reproduce(&jobs, &args.out, args.include_flagged, true)?.markdown)
+    if args.parallel == 0 {
+        bail!("--parallel 0: run at least one job at a time");
+    }
+    Ok(study::reproduce(&jobs, &args.out, args.include_flagged, true, args.parallel)?.markdown)
 }
 
 /// Every finished run's shipped policy (of seeds 1..=`max_seed`, if given) evaluated again,

@@ -643,3 +643,56 @@ fn a_study_of_any_named_setting_plans_from_its_configs() {
     ]);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("tiny_moon.toml"));
 }
+
+#[test]
+fn jobs_run_side_by_side_give_the_numbers_they_give_one_at_a_time() {
+    let dir = temp_dir("parallel");
+    let configs = dir.join("configs");
+    std::fs::create_dir_all(&configs).unwrap();
+    std::fs::copy(tiny_config(&dir), configs.join("tiny_flat.toml")).unwrap();
+    let run = |name: &str, parallel: &str| -> PathBuf {
+        let (plan, results) = (dir.join(format!("{name}.jsonl")), dir.join(name));
+        let _ = std::fs::remove_dir_all(&results);
+        let (c, r, p) = (configs.to_str().unwrap(), results.to_str().unwrap(), plan.to_str().unwrap());
+        let common =
+            ["--structures", "tiny", "--seeds", "2", "--budget", "32", "--eval-worlds", "4", "--configs", c];
+        let mut args = vec!["reproduce", "--out", r, "--cores-per-job", "1", "--plan", p];
+        args.extend_from_slice(&common);
+        let out = imfloco(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let out = imfloco(&["reproduce", "--jobs", p, "--out", r, "--parallel", parallel]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        results
+    };
+    let (alone, beside) = (run("alone", "1"), run("beside", "2"));
+    // Everything but the clocks: the training logs row for row, the evaluations' figures.
+    let without_time = |p: &Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(p)
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                for key in ["wall_s", "steps_per_s", "time_sim_s", "time_inference_s", "time_update_s"] {
+                    v.as_object_mut().unwrap().remove(key);
+                }
+                v
+            })
+            .collect()
+    };
+    let figures = |p: &Path| -> serde_json::Value {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+        v["results"].clone()
+    };
+    for seed in ["seed_1", "seed_2"] {
+        let (a, b) = (alone.join("flat/tiny").join(seed), beside.join("flat/tiny").join(seed));
+        assert_eq!(without_time(&a.join("log.jsonl")), without_time(&b.join("log.jsonl")), "{seed}");
+        assert_eq!(figures(&a.join("eval/eval.json")), figures(&b.join("eval/eval.json")), "{seed}");
+    }
+    // The two seeds differ: the comparison above could fail.
+    let (s1, s2) = (alone.join("flat/tiny/seed_1/log.jsonl"), alone.join("flat/tiny/seed_2/log.jsonl"));
+    assert_ne!(without_time(&s1), without_time(&s2));
+    assert!(beside.join("report.md").is_file());
+    let out =
+        imfloco(&["reproduce", "--jobs", dir.join("beside.jsonl").to_str().unwrap(), "--parallel", "0"]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--parallel 0"));
+}
