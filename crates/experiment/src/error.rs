@@ -28,7 +28,8 @@ pub enum Error {
     /// A file or folder the operating system refused: what was asked, the path, its reason.
     #[error("cannot {action} {}: {cause}", path.display())]
     Io { action: &'static str, path: PathBuf, cause: std::io::Error },
-    /// A config that does not parse, or settings and overrides that contradict each other.
+    /// A config that cannot be read or does not parse, or settings and overrides that
+    /// contradict each other.
     #[error("{0}")]
     Config(String),
     /// A run folder in a state the request cannot go on from: finished, without a sound
@@ -44,6 +45,9 @@ pub enum Error {
     /// A plot that could not be drawn (no font, the image not written).
     #[error("{0}")]
     Plot(String),
+    /// A study job's error, the job named ("terrain structure seed k").
+    #[error("{job}: {cause}")]
+    Job { job: String, cause: Box<Error> },
     /// An error inside the file `path`.
     #[error("{}: {cause}", path.display())]
     InFile { path: PathBuf, cause: Box<Error> },
@@ -53,7 +57,8 @@ pub enum Error {
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
-    /// `f` failed at `path` (`action`: "read", "create", "open", "write").
+    /// The operating system's error at `path`, as an [`Error::Io`] (`action`: "read", "create",
+    /// "open", "write").
     pub fn io(action: &'static str, path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Error {
         let path = path.into();
         move |cause| Error::Io { action, path, cause }

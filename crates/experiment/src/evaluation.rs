@@ -268,10 +268,15 @@ fn write_atomic(path: &Path, text: &str) -> Result<()> {
 }
 
 /// Power over time (the paper's Fig. 4), CoT per speed, and ξ per foot over a gait cycle, at
-/// the middle commanded speed (1.5 m/s of the paper's three); `measure_s` is the protocol's
+/// the median commanded speed (1.5 m/s of the paper's three); `measure_s` is the protocol's
 /// measured span, which the traces' control steps cover.
 pub(crate) fn plots(out: &Path, measure_s: f64, policies: &[(String, Vec<SpeedResult>)]) -> Result<()> {
-    let pick = |rs: &[SpeedResult]| rs.len() / 2;
+    // The median commanded speed, by value.
+    let pick = |rs: &[SpeedResult]| {
+        let mut by_speed: Vec<usize> = (0..rs.len()).collect();
+        by_speed.sort_by(|&a, &b| rs[a].speed.total_cmp(&rs[b].speed));
+        by_speed[rs.len() / 2]
+    };
     let dt = |r: &SpeedResult| measure_s / r.power_trace.len().max(1) as f64;
     let power: Vec<Series> = policies
         .iter()

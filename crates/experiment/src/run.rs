@@ -142,13 +142,16 @@ fn flat_toml(text: &str) -> std::collections::BTreeMap<String, String> {
     out
 }
 
-/// The keys whose values differ between two configs, except the budget (`train.iterations`),
-/// which a resume may extend.
+/// Keys a resume may change: the budget, which it may extend, and the worlds' thread count,
+/// which changes no figure.
+const RESUME_MAY_CHANGE: [&str; 2] = ["train.iterations", "sim.threads"];
+
+/// The keys whose values differ between two configs, except [`RESUME_MAY_CHANGE`].
 fn config_changes(old: &str, new: &str) -> Vec<String> {
     let (a, b) = (flat_toml(old), flat_toml(new));
     let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
     keys.into_iter()
-        .filter(|k| k.as_str() != "train.iterations" && a.get(*k) != b.get(*k))
+        .filter(|k| !RESUME_MAY_CHANGE.contains(&k.as_str()) && a.get(*k) != b.get(*k))
         .map(|k| {
             let show = |v: Option<&String>| v.cloned().unwrap_or_else(|| "(unset)".into());
             format!("{k}: {} → {}", show(a.get(k)), show(b.get(k)))

@@ -213,10 +213,33 @@ pub fn read_plan(path: &Path) -> Result<Vec<Job>> {
                 .map_err(|why| Error::Study(format!("{} line {}: {why}", path.display(), i + 1)))?;
             Ok(job)
         })
-        .collect()
+        .collect::<Result<Vec<Job>>>()
+        .and_then(|jobs| refuse_shared_run_dirs(path, jobs))
+}
+
+/// Two jobs of one plan in one run folder would train into each other (side by side with
+/// `--parallel`), so a plan that repeats a run folder is refused.
+fn refuse_shared_run_dirs(path: &Path, jobs: Vec<Job>) -> Result<Vec<Job>> {
+    for (k, job) in jobs.iter().enumerate() {
+        if let Some(j) = jobs[..k].iter().position(|other| other.run_dir == job.run_dir) {
+            return Err(Error::Study(format!(
+                "{}: jobs {} and {} both run in {}",
+                path.display(),
+                j + 1,
+                k + 1,
+                job.run_dir.display()
+            )));
+        }
+    }
+    Ok(jobs)
 }
 
 impl Job {
+    /// "terrain structure seed k", as messages name a job.
+    pub fn name(&self) -> String {
+        format!("{} {} seed {}", self.terrain, self.structure, self.seed)
+    }
+
     /// A plan line is input: its names are plain folder names, its run folder is
     /// `<results>/<terrain>/<structure>/seed_<seed>`, its counts are at least 1.
     pub fn validate(&self) -> Result<()> {
@@ -284,6 +307,10 @@ pub fn run_job(job: &Job, progress: bool) -> Result<EvalRecord> {
         "training {} on {} ground, seed {}: {} iterations",
         job.structure, job.terrain, job.seed, cfg.train.iterations
     );
+    // The worlds run on the job's cores (an execution setting: it changes no figure, and a
+    // resume does not count it as a config change).
+    let mut cfg = cfg;
+    cfg.task.sim.threads = job.cores;
     let resume = if latest_checkpoint(&job.run_dir).is_some() {
         Resume::Yes { allow_config_change: false, from_last_good: false }
     } else {
@@ -483,7 +510,8 @@ fn terrain_section(
     let speeds = &protocol.speeds;
     for s in &present {
         for r in &by_structure[s.as_str()] {
-            if r.record.protocol.speeds != *speeds || r.record.protocol.worlds != protocol.worlds {
+            let p = &r.record.protocol;
+            if p.speeds != *speeds || p.worlds != protocol.worlds || p.measure_s != protocol.measure_s {
                 return Err(Error::Study(format!(
                     "{}: evaluated with another protocol than {}",
                     r.dir.display(),
@@ -764,37 +792,55 @@ pub fn reproduce(
     write_report(out, Some(jobs), include_flagged)
 }
 
-/// Runs the jobs on this machine, `parallel` at a time in plan order (each with the threads
-/// its plan line gives; one process, as the Ray driver's workers run one job each). One at a
-/// time, the first failure stops the rest; with more, a failed job does not stop the others and
-/// the first failure in plan order is returned once every job has ended. A job's figures do
-/// not depend on what runs beside it: the same config and seed give the same numbers.
+/// Runs the jobs on this machine, `parallel` at a time in plan order, each on as many threads as
+/// its plan line gives (`cores`: its learner's and its worlds'). One at a time (`parallel` 1),
+/// the first failure stops the rest; with more, a failed job is named on stderr when it fails,
+/// the others go on, and the error names every job that failed. Progress bars are drawn one at
+/// a time only. A job's figures do not depend on what runs beside it or on its thread count:
+/// the same config and seed give the same numbers.
 pub fn run_jobs(jobs: &[Job], parallel: usize, progress: bool) -> Result<()> {
     if parallel <= 1 {
-        return jobs.iter().try_for_each(|job| run_job(job, progress).map(drop));
+        return jobs.iter().try_for_each(|job| run_job_on_its_cores(job, progress).map(drop));
     }
     let next = std::sync::atomic::AtomicUsize::new(0);
     let failed = std::sync::Mutex::new(Vec::new());
     std::thread::scope(|scope| {
         for _ in 0..parallel.min(jobs.len()) {
             scope.spawn(|| {
-                while let Some(job) = jobs.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed)) {
-                    if let Err(e) = run_job(job, false) {
-                        eprintln!("{} {} seed {}: {e}", job.terrain, job.structure, job.seed);
-                        failed.lock().unwrap_or_else(|p| p.into_inner()).push((job, e));
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(job) = jobs.get(k) else { break };
+                    if let Err(e) = run_job_on_its_cores(job, false) {
+                        eprintln!("{e}");
+                        failed.lock().unwrap_or_else(|p| p.into_inner()).push(k);
                     }
                 }
             });
         }
     });
     let mut failed = failed.into_inner().unwrap_or_else(|p| p.into_inner());
-    failed.sort_by_key(|(job, _)| jobs.iter().position(|j| std::ptr::eq(j, *job)));
-    match failed.into_iter().next() {
-        Some((job, e)) => {
-            Err(Error::Study(format!("{} {} seed {}: {e}", job.terrain, job.structure, job.seed)))
-        }
-        None => Ok(()),
+    if failed.is_empty() {
+        return Ok(());
     }
+    failed.sort_unstable();
+    let names: Vec<String> = failed.iter().map(|&k| jobs[k].name()).collect();
+    Err(Error::Study(format!(
+        "{} of {} jobs failed (each said why above): {}",
+        failed.len(),
+        jobs.len(),
+        names.join(", ")
+    )))
+}
+
+/// [`run_job`] on a thread pool of the job's `cores` (the learner's parallel loops; its worlds
+/// get the same count), the error naming the job.
+fn run_job_on_its_cores(job: &Job, progress: bool) -> Result<EvalRecord> {
+    let named = |e: Error| Error::Job { job: job.name(), cause: Box::new(e) };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(job.cores)
+        .build()
+        .map_err(|e| named(Error::Study(format!("cannot start {} threads: {e}", job.cores))))?;
+    pool.install(|| run_job(job, progress)).map_err(named)
 }
 
 /// Joins the report from `results` (with a plan: its jobs, the missing ones listed) and writes

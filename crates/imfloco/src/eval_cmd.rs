@@ -95,8 +95,9 @@ pub struct ReproduceArgs {
     /// Cores each job uses.
     #[arg(long, default_value_t = default_cores())]
     pub cores_per_job: usize,
-    /// Jobs run at once on this machine, each with its own cores (e.g. `--parallel 2
-    /// --cores-per-job 1` on 2 cores: one run per core); a failed job does not stop the others.
+    /// Jobs run at once on this machine, each on its plan line's cores (e.g. `--parallel 2
+    /// --cores-per-job 1` on 2 cores: one run per core). With 1, the first failure stops the
+    /// rest; with more, a failed job does not stop the others.
     #[arg(long, default_value_t = 1)]
     pub parallel: usize,
     /// Write the study as a plan (one job per JSON line) to this file and stop.

@@ -650,13 +650,13 @@ fn jobs_run_side_by_side_give_the_numbers_they_give_one_at_a_time() {
     let configs = dir.join("configs");
     std::fs::create_dir_all(&configs).unwrap();
     std::fs::copy(tiny_config(&dir), configs.join("tiny_flat.toml")).unwrap();
-    let run = |name: &str, parallel: &str| -> PathBuf {
+    let run = |name: &str, parallel: &str, cores: &str| -> PathBuf {
         let (plan, results) = (dir.join(format!("{name}.jsonl")), dir.join(name));
         let _ = std::fs::remove_dir_all(&results);
         let (c, r, p) = (configs.to_str().unwrap(), results.to_str().unwrap(), plan.to_str().unwrap());
         let common =
             ["--structures", "tiny", "--seeds", "2", "--budget", "32", "--eval-worlds", "4", "--configs", c];
-        let mut args = vec!["reproduce", "--out", r, "--cores-per-job", "1", "--plan", p];
+        let mut args = vec!["reproduce", "--out", r, "--cores-per-job", cores, "--plan", p];
         args.extend_from_slice(&common);
         let out = imfloco(&args);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -664,7 +664,8 @@ fn jobs_run_side_by_side_give_the_numbers_they_give_one_at_a_time() {
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         results
     };
-    let (alone, beside) = (run("alone", "1"), run("beside", "2"));
+    // One at a time on 2 threads each, against side by side on one thread each.
+    let (alone, beside) = (run("alone", "1", "2"), run("beside", "2", "1"));
     // Everything but the clocks: the training logs row for row, the evaluations' figures.
     let without_time = |p: &Path| -> Vec<serde_json::Value> {
         std::fs::read_to_string(p)
@@ -692,6 +693,15 @@ fn jobs_run_side_by_side_give_the_numbers_they_give_one_at_a_time() {
     let (s1, s2) = (alone.join("flat/tiny/seed_1/log.jsonl"), alone.join("flat/tiny/seed_2/log.jsonl"));
     assert_ne!(without_time(&s1), without_time(&s2));
     assert!(beside.join("report.md").is_file());
+    let config = |dir: &Path| std::fs::read_to_string(dir.join("flat/tiny/seed_1/config.toml")).unwrap();
+    assert!(config(&alone).contains("threads = 2") && config(&beside).contains("threads = 1"));
+    // A plan that puts two jobs in one run folder is refused before anything runs.
+    let twice = dir.join("twice.jsonl");
+    let line = std::fs::read_to_string(dir.join("beside.jsonl")).unwrap().lines().next().unwrap().to_string();
+    std::fs::write(&twice, format!("{line}\n{line}\n")).unwrap();
+    let out = imfloco(&["reproduce", "--jobs", twice.to_str().unwrap(), "--parallel", "2"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("jobs 1 and 2 both run in"), "{err}");
     let out =
         imfloco(&["reproduce", "--jobs", dir.join("beside.jsonl").to_str().unwrap(), "--parallel", "0"]);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--parallel 0"));

@@ -82,8 +82,9 @@ pub enum UrdfError {
     /// A link or joint element that is incomplete or unsupported.
     #[error("{0}")]
     Element(String),
-    /// The kinematic tree: no root or several, loops, unconnected links, massless bodies MuJoCo
-    /// cannot simulate.
+    /// The document and its kinematic tree: a root element other than `<robot>`, no link or a
+    /// link defined twice, no root link or several, loops, unconnected links, a floating joint
+    /// below the root, massless bodies MuJoCo cannot simulate.
     #[error("{0}")]
     Tree(String),
 }
