@@ -201,14 +201,20 @@ pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
 }
 
 /// Every finished run's shipped policy (of seeds 1..=`max_seed`, if given) evaluated again,
-/// against its recorded evaluation.
+/// against its recorded evaluation. A run folder without `policy.safetensors` (the runs trained
+/// on the CC BY-NC dog clips ship none) gets a row saying so.
 fn verify(results: &Path, max_seed: Option<u64>) -> Result<String> {
     let mut out = String::from(
         "\n## Re-evaluated now\n\nEach run's shipped `policy.safetensors` evaluated again with its recorded protocol, against the evaluation recorded for its final checkpoint:\n\n| run | CoT recorded | CoT now | largest relative difference |\n|---|---|---|---|\n",
     );
     for run in study::finished_runs(results)?.into_iter().filter(|r| max_seed.is_none_or(|m| r.seed <= m)) {
-        let v = study::verify_run(&run)?;
         let show = |c: &[f64]| c.iter().map(|x| format!("{x:.4}")).collect::<Vec<_>>().join(" / ");
+        if !run.dir.join("policy.safetensors").is_file() {
+            let recorded: Vec<f64> = run.record.results.iter().map(|r| r.cost_of_transport).collect();
+            out += &format!("| {} | {} | no policy shipped | — |\n", run.dir.display(), show(&recorded));
+            continue;
+        }
+        let v = study::verify_run(&run)?;
         out += &format!(
             "| {} | {} | {} | {:.1e} |\n",
             run.dir.display(),

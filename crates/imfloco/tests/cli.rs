@@ -556,6 +556,16 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
         onnx.to_str().unwrap(),
     ]);
     assert!(export.status.success() && onnx.is_file(), "{}", String::from_utf8_lossy(&export.stderr));
+    // A run that ships no policy (those trained on the CC BY-NC dog clips) is listed as such by
+    // --verify, which re-evaluates the others.
+    std::fs::remove_file(seed_2.join("policy.safetensors")).unwrap();
+    let out = imfloco(&["reproduce", "--report", "--results", results.to_str().unwrap(), "--verify"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let row =
+        |s: &str| text.lines().find(|l| l.contains(&format!("flat/tiny/{s} |"))).unwrap_or("").to_string();
+    assert!(row("seed_2").ends_with("| no policy shipped | — |"), "{text}");
+    assert!(row("seed_1").ends_with("| 0.0e0 |"), "{text}");
 }
 
 #[test]
