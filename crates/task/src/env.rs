@@ -460,21 +460,7 @@ impl Layout {
         let qpos_adr: Vec<usize> = robot.joints.iter().map(|j| j.qpos_adr).collect();
         let dof_adr: Vec<usize> = robot.joints.iter().map(|j| j.dof_adr).collect();
         let default_dof_pos: Vec<f64> = qpos_adr.iter().map(|&a| default_qpos[a]).collect();
-        let soft = cfg.rewards.soft_dof_pos_limit;
-        let soft_limits = robot
-            .joints
-            .iter()
-            .map(|j| {
-                let jid = m.name_to_id(MjtObjBase::mjOBJ_JOINT, &j.name).expect("the joint is in the model");
-                let [lo, hi] = m.jnt_range()[jid];
-                if m.jnt_limited()[jid] {
-                    let (mid, half) = ((lo + hi) / 2.0, (hi - lo) / 2.0 * soft);
-                    [mid - half, mid + half]
-                } else {
-                    [f64::NEG_INFINITY, f64::INFINITY]
-                }
-            })
-            .collect();
+        let soft_limits = soft_limits(robot, cfg.rewards.soft_dof_pos_limit);
         let body_names: Vec<&str> = (0..m.ffi().nbody as usize)
             .map(|b| m.id_to_name(MjtObjBase::mjOBJ_BODY, b).unwrap_or(""))
             .collect();
@@ -520,6 +506,26 @@ impl Layout {
             default_qpos,
         })
     }
+}
+
+/// Each joint's range shrunk about its middle to `soft` of its width (legged_gym's
+/// `soft_dof_pos_limit`); unbounded where the joint has no range.
+fn soft_limits(robot: &Robot, soft: f64) -> Vec<[f64; 2]> {
+    let m = &robot.model;
+    robot
+        .joints
+        .iter()
+        .map(|j| {
+            let jid = m.name_to_id(MjtObjBase::mjOBJ_JOINT, &j.name).expect("the joint is in the model");
+            let [lo, hi] = m.jnt_range()[jid];
+            if m.jnt_limited()[jid] {
+                let (mid, half) = ((lo + hi) / 2.0, (hi - lo) / 2.0 * soft);
+                [mid - half, mid + half]
+            } else {
+                [f64::NEG_INFINITY, f64::INFINITY]
+            }
+        })
+        .collect()
 }
 
 /// Height of the lowest sole above the ground at a reset, m.
