@@ -68,6 +68,17 @@ pub struct StudySpec {
     pub cores: usize,
 }
 
+/// The heading of a setting's section of the report: its ground, and what else its configs
+/// change (the setting's name in brackets where it is not the ground's).
+pub fn setting_title(setting: &str) -> String {
+    match setting {
+        "flat" | "rough" => format!("{setting} ground"),
+        "flat_dc" => "flat ground, the servos' torque–speed limit (flat_dc)".into(),
+        "flat_dog" => "flat ground, AMP on the retargeted real dog clips (flat_dog)".into(),
+        other => other.into(),
+    }
+}
+
 /// The display name of a structure id, as the paper's Table II writes it.
 pub fn pretty(structure: &str) -> String {
     match structure {
@@ -524,8 +535,9 @@ fn terrain_section(
         present.iter().map(|s| results_of(pretty(s), &by_structure[s.as_str()])).collect();
     let seeds_of =
         |s: &str| by_structure[s].iter().map(|r| r.seed.to_string()).collect::<Vec<_>>().join(", ");
+    let title = setting_title(terrain);
     let mut md = format!(
-        "\n## {terrain} ground\n\nEvaluation: {} worlds at {:?} m/s, settle {} s, measure {} s, domain randomisation off; each run's figures are the mean over its last {} checkpoints. Seeds: {}.\n\nCost of Transport (Σ|τ q̇| over m g v with the measured speed) and velocity RMSE (rad/s; v_x in m/s), mean ± sd over seeds:\n\n",
+        "\n## {title}\n\nEvaluation: {} worlds at {:?} m/s, settle {} s, measure {} s, domain randomisation off; each run's figures are the mean over its last {} checkpoints. Seeds: {}.\n\nCost of Transport (Σ|τ q̇| over m g v with the measured speed) and velocity RMSE (rad/s; v_x in m/s), mean ± sd over seeds:\n\n",
         protocol.worlds,
         speeds,
         protocol.settle_s,
