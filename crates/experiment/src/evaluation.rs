@@ -19,6 +19,11 @@ pub struct EvalRecord {
     pub terrain: TerrainKind,
     pub protocol: EvalConfig,
     pub joints: Vec<String>,
+    /// The robot's feet, in the order of the per-foot figures (ξ, touchdowns); empty in
+    /// records written before it was recorded (`study::finished_runs` reads them from the
+    /// run's config).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub feet: Vec<String>,
     pub results: Vec<SpeedResult>,
     /// Training budget of the checkpoint: environment steps and wall seconds.
     pub train_env_steps: u64,
@@ -133,14 +138,16 @@ pub fn evaluate_policy(
         task.terrain.kind = t;
     }
     let results = evaluate(&mut policy, &task, protocol)?;
-    let robot = sim::Robot::load(&task.robot.model, &sim::RobotOptions::default())?;
+    let robot = robot_of(&task)?;
     let joints = robot.actuators.iter().map(|&j| robot.joints[j].name.clone()).collect();
+    let feet = robot.feet.iter().map(|f| f.name.clone()).collect();
     let (train_env_steps, train_wall_s) = checkpoint_meta(checkpoint);
     Ok(EvalRecord {
         checkpoint: checkpoint.to_path_buf(),
         terrain: task.terrain.kind,
         protocol: protocol.clone(),
         joints,
+        feet,
         results,
         train_env_steps,
         train_wall_s,
@@ -148,6 +155,12 @@ pub fn evaluate_policy(
         machine: crate::machine(),
         final_policy: None,
     })
+}
+
+/// The task's robot with the feet its config names (the environment's), as evaluated.
+pub(crate) fn robot_of(task: &task::TaskConfig) -> Result<sim::Robot> {
+    let feet = (!task.robot.feet.is_empty()).then(|| task.robot.feet.clone());
+    Ok(sim::Robot::load(&task.robot.model, &sim::RobotOptions { feet, passive: Vec::new() })?)
 }
 
 /// Evaluates one checkpoint and writes `eval.json`, `eval.md` and plots into `out`.
@@ -258,7 +271,7 @@ pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) ->
     }
     write_atomic(&out.join("eval.md"), &md)?;
     if with_plots {
-        plots(out, record.protocol.measure_s, &[("policy".to_string(), record.results.clone())])?;
+        plots(out, record.protocol.measure_s, &record.feet, &[("policy".to_string(), record.results.clone())])?;
     }
     Ok(())
 }
@@ -270,7 +283,12 @@ fn write_atomic(path: &Path, text: &str) -> Result<()> {
 /// Power over time (the paper's Fig. 4), CoT per speed, and ξ per foot over a gait cycle, at
 /// the median commanded speed (1.5 m/s of the paper's three); `measure_s` is the protocol's
 /// measured span, which the traces' control steps cover.
-pub(crate) fn plots(out: &Path, measure_s: f64, policies: &[(String, Vec<SpeedResult>)]) -> Result<()> {
+pub(crate) fn plots(
+    out: &Path,
+    measure_s: f64,
+    feet: &[String],
+    policies: &[(String, Vec<SpeedResult>)],
+) -> Result<()> {
     // The median commanded speed, by value.
     let pick = |rs: &[SpeedResult]| {
         let mut by_speed: Vec<usize> = (0..rs.len()).collect();
@@ -304,18 +322,17 @@ pub(crate) fn plots(out: &Path, measure_s: f64, policies: &[(String, Vec<SpeedRe
         })
         .collect();
     panels(&out.join("cot_per_speed.png"), "Cost of Transport", "commanded speed [m/s]", &[("CoT", cot)])?;
-    let labels = ["FL", "FR", "RL", "RR"];
     let titles: Vec<String> = policies.iter().map(|(name, _)| format!("ξ, {name}")).collect();
     let xi_panels: Vec<(&str, Vec<Series>)> = policies
         .iter()
         .zip(&titles)
         .map(|((_, rs), title)| {
             let r = &rs[pick(rs)];
-            let (dt, feet) = (dt(r), r.xi_trace.first().map_or(0, |x| x.len()));
+            let (dt, nfeet) = (dt(r), r.xi_trace.first().map_or(0, |x| x.len()));
             let window = (1.0 / dt).round() as usize;
-            let series = (0..feet)
+            let series = (0..nfeet)
                 .map(|k| Series {
-                    name: labels.get(k).map_or(format!("foot {k}"), |s| s.to_string()),
+                    name: foot_label(feet, k),
                     points: r
                         .xi_trace
                         .iter()
@@ -336,4 +353,9 @@ pub(crate) fn plots(out: &Path, measure_s: f64, policies: &[(String, Vec<SpeedRe
         "time [s]",
         &xi_panels,
     )
+}
+
+/// Foot `k`'s name for a plot or table: the robot's, or "foot k" where the record has none.
+pub(crate) fn foot_label(feet: &[String], k: usize) -> String {
+    feet.get(k).cloned().unwrap_or_else(|| format!("foot {k}"))
 }

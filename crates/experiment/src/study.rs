@@ -375,7 +375,10 @@ pub fn finished_runs(results: &Path) -> Result<Vec<FinishedRun>> {
         for (structure, s) in dirs(&t) {
             for (name, dir) in dirs(&s) {
                 let Some(seed) = name.strip_prefix("seed_").and_then(|k| k.parse().ok()) else { continue };
-                if let Some(record) = read_record(&dir.join("eval").join("eval.json"))? {
+                if let Some(mut record) = read_record(&dir.join("eval").join("eval.json"))? {
+                    if record.feet.is_empty() {
+                        record.feet = feet_of_run(&dir);
+                    }
                     runs.push(FinishedRun {
                         terrain: terrain.clone(),
                         structure: structure.clone(),
@@ -389,6 +392,13 @@ pub fn finished_runs(results: &Path) -> Result<Vec<FinishedRun>> {
     }
     runs.sort_by(|a, b| (&a.terrain, &a.structure, a.seed).cmp(&(&b.terrain, &b.structure, b.seed)));
     Ok(runs)
+}
+
+/// The feet of a run's robot as its `config.toml` names them (for records written before the
+/// feet were recorded); empty where the config or the model cannot be read.
+fn feet_of_run(dir: &Path) -> Vec<String> {
+    let Ok(task) = task::TaskConfig::from_file(&dir.join("config.toml")) else { return Vec::new() };
+    crate::evaluation::robot_of(&task).map_or(Vec::new(), |r| r.feet.iter().map(|f| f.name.clone()).collect())
 }
 
 /// Structure ids in the order reports list them: the paper's first, others after, by name.
@@ -573,12 +583,12 @@ fn terrain_section(
     md += "\nPower and mean |τ| per joint, means over seeds:\n\n";
     md += &power_table(speeds, &all, &first.joints);
     md += &extra_sections(speeds, &present, by_structure, include_flagged, &first.joints);
-    md += &xi_table(speeds, &all);
-    md += &phase_table(speeds, &all);
+    md += &xi_table(speeds, &all, &first.feet);
+    md += &phase_table(speeds, &all, &first.feet);
     std::fs::create_dir_all(plot_dir).map_err(Error::io("create", plot_dir))?;
     let named: Vec<(String, Vec<SpeedResult>)> =
         all.iter().map(|p| (p.name.clone(), p.seeds[0].clone())).collect();
-    plots(plot_dir, protocol.measure_s, &named)?;
+    plots(plot_dir, protocol.measure_s, &first.feet, &named)?;
     seed_points(&plot_dir.join("seeds_cot.png"), speeds, &all)?;
     md += &format!(
         "\nPlots, next to this report: `{terrain}/seeds_cot.png` (every seed's CoT per speed), `{terrain}/power_over_time.png`, `{terrain}/cot_per_speed.png`, `{terrain}/xi_gait.png` (first seed of each).\n"
@@ -691,10 +701,13 @@ fn extra_sections(
     [electrical, impacts].iter().map(|e| extra_section(present, by_structure, include_flagged, e)).collect()
 }
 
-/// Mean ξ per foot (FL, FR, RL, RR) at each speed, mean over seeds.
-fn xi_table(speeds: &[f64], all: &[PolicyResults]) -> String {
-    let mut s = String::from(
-        "\nMean ξ per foot over worlds and measured steps (FL / FR / RL / RR), mean over seeds:\n\n| policy | ",
+/// Mean ξ per foot (in the order of `feet`) at each speed, mean over seeds.
+fn xi_table(speeds: &[f64], all: &[PolicyResults], feet: &[String]) -> String {
+    let nf = all.iter().flat_map(|p| p.seeds.iter().flat_map(|sd| sd.iter().map(|r| r.mean_xi.len()))).max();
+    let names: Vec<String> = (0..nf.unwrap_or(0)).map(|k| crate::evaluation::foot_label(feet, k)).collect();
+    let mut s = format!(
+        "\nMean ξ per foot over worlds and measured steps ({}), mean over seeds:\n\n| policy | ",
+        names.join(" / ")
     );
     s += &speeds.iter().map(|v| format!("{v} m/s")).collect::<Vec<_>>().join(" | ");
     s += &format!(" |\n|---|{}\n", "---|".repeat(speeds.len()));
@@ -718,19 +731,18 @@ fn xi_table(speeds: &[f64], all: &[PolicyResults]) -> String {
 
 /// ξ per foot by gait phase — stance, swing, touchdown — and the duty factor, per policy and
 /// speed, means over seeds (left out when no run recorded them).
-fn phase_table(speeds: &[f64], all: &[PolicyResults]) -> String {
+fn phase_table(speeds: &[f64], all: &[PolicyResults], feet: &[String]) -> String {
     let recorded =
         |p: &PolicyResults| p.seeds.iter().all(|sd| sd.iter().all(|r| !r.mean_xi_touchdown.is_empty()));
     if !all.iter().all(recorded) {
         return String::new();
     }
-    let feet = ["FL", "FR", "RL", "RR"];
     let nf = all[0].seeds[0][0].mean_xi_touchdown.len();
     let mut s = String::from(
         "\nξ by gait phase, per foot: stance / swing / touchdown (the first step of a contact), and the duty factor; means over worlds, steps and seeds:\n\n| policy | speed |",
     );
     for f in 0..nf {
-        s += &format!(" {} |", feet.get(f).copied().unwrap_or("foot"));
+        s += &format!(" {} |", crate::evaluation::foot_label(feet, f));
     }
     s += &format!("\n|---|---|{}\n", "---|".repeat(nf));
     for p in all {

@@ -39,6 +39,7 @@ fn finished_run(results_dir: &Path, structure: &str, seed: u64, cot: &[f64]) {
         terrain: sim::TerrainKind::Flat,
         protocol: EvalConfig::default(),
         joints: (0..12).map(|j| format!("joint_{j}")).collect(),
+        feet: Vec::new(),
         results: results(cot),
         train_env_steps: 1000,
         train_wall_s: 10.0,

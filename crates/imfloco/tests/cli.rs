@@ -482,6 +482,8 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
     let record: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(seed_1.join("eval/eval.json")).unwrap()).unwrap();
     assert_eq!(record["averaged_checkpoints"].as_array().unwrap().len(), 2);
+    // The per-foot figures are labelled with the model's foot frames, in their order.
+    assert_eq!(record["feet"], serde_json::json!(["FL_foot", "FR_foot", "RL_foot", "RR_foot"]));
     // The join lists the job that did not run, and the shipped policy evaluates as recorded.
     let report = imfloco(&[
         "reproduce",
