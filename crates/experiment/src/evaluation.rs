@@ -271,7 +271,12 @@ pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) ->
     }
     write_atomic(&out.join("eval.md"), &md)?;
     if with_plots {
-        plots(out, record.protocol.measure_s, &record.feet, &[("policy".to_string(), record.results.clone())])?;
+        plots(
+            out,
+            record.protocol.measure_s,
+            &record.feet,
+            &[("policy".to_string(), record.results.clone())],
+        )?;
     }
     Ok(())
 }
