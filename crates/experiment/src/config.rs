@@ -31,10 +31,8 @@ impl ExperimentConfig {
     }
 
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|cause| Error::InFile {
-            path: path.into(),
-            cause: Box::new(Error::Config(format!("cannot read: {cause}"))),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|cause| Error::Config(format!("cannot read: {cause}")).in_file(path))?;
         Self::from_toml(&text).map_err(|e| e.in_file(path))
     }
 

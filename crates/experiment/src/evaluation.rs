@@ -207,7 +207,7 @@ pub fn eval_run(dir: &Path, protocol: &EvalConfig) -> Result<EvalRecord> {
 pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) -> Result<()> {
     let protocol = &record.protocol;
     std::fs::create_dir_all(out).map_err(Error::io("create", out))?;
-    write_atomic(&out.join("eval.json"), &serde_json::to_string_pretty(record).map_err(Error::json)?)?;
+    sim::write_atomic(&out.join("eval.json"), &serde_json::to_string_pretty(record).map_err(Error::json)?)?;
     let name = record.checkpoint.display().to_string();
     let policies =
         [PolicyResults { name: name.clone(), seeds: vec![record.results.clone()], seed_ids: vec![] }];
@@ -269,7 +269,7 @@ pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) ->
             impact_table(&protocol.speeds, &named(results))
         );
     }
-    write_atomic(&out.join("eval.md"), &md)?;
+    sim::write_atomic(&out.join("eval.md"), &md)?;
     if with_plots {
         plots(
             out,
@@ -279,10 +279,6 @@ pub(crate) fn write_record(record: &EvalRecord, out: &Path, with_plots: bool) ->
         )?;
     }
     Ok(())
-}
-
-fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    Ok(sim::write_atomic(path, text)?)
 }
 
 /// Power over time (the paper's Fig. 4), CoT per speed, and ξ per foot over a gait cycle, at

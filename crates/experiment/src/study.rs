@@ -300,12 +300,24 @@ impl Job {
 
 /// Runs one job: nothing where its evaluation is there; else trains (resuming from the run's
 /// newest checkpoint), writes its final actor as `policy.safetensors` and evaluates its last
-/// checkpoints. Refuses where the config file no longer gives the job's config.
+/// checkpoints, all on the job's `cores` threads. Refuses where the config file no longer gives
+/// the job's config.
 pub fn run_job(job: &Job, progress: bool) -> Result<EvalRecord> {
     if let Some(record) = finished(job)? {
         return Ok(record);
     }
-    let cfg = job_config(job)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(job.cores)
+        .build()
+        .map_err(|e| Error::Study(format!("cannot start {} threads: {e}", job.cores)))?;
+    pool.install(|| train_and_evaluate(job, progress))
+}
+
+/// [`run_job`]'s work, on the job's thread pool: its learner's parallel loops there, its
+/// worlds on as many threads (`sim.threads`; an execution setting: it changes no figure, and a
+/// resume does not count it as a config change).
+fn train_and_evaluate(job: &Job, progress: bool) -> Result<EvalRecord> {
+    let mut cfg = job_config(job)?;
     let hash = config_hash(&cfg);
     if hash != job.config_hash {
         return Err(Error::Study(format!(
@@ -318,9 +330,6 @@ pub fn run_job(job: &Job, progress: bool) -> Result<EvalRecord> {
         "training {} on {} ground, seed {}: {} iterations",
         job.structure, job.terrain, job.seed, cfg.train.iterations
     );
-    // The worlds run on the job's cores (an execution setting: it changes no figure, and a
-    // resume does not count it as a config change).
-    let mut cfg = cfg;
     cfg.task.sim.threads = job.cores;
     let resume = if latest_checkpoint(&job.run_dir).is_some() {
         Resume::Yes { allow_config_change: false, from_last_good: false }
@@ -824,7 +833,7 @@ pub fn reproduce(
 /// the same config and seed give the same numbers.
 pub fn run_jobs(jobs: &[Job], parallel: usize, progress: bool) -> Result<()> {
     if parallel <= 1 {
-        return jobs.iter().try_for_each(|job| run_job_on_its_cores(job, progress).map(drop));
+        return jobs.iter().try_for_each(|job| run_named(job, progress).map(drop));
     }
     let next = std::sync::atomic::AtomicUsize::new(0);
     let failed = std::sync::Mutex::new(Vec::new());
@@ -834,7 +843,7 @@ pub fn run_jobs(jobs: &[Job], parallel: usize, progress: bool) -> Result<()> {
                 loop {
                     let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     let Some(job) = jobs.get(k) else { break };
-                    if let Err(e) = run_job_on_its_cores(job, false) {
+                    if let Err(e) = run_named(job, false) {
                         eprintln!("{e}");
                         failed.lock().unwrap_or_else(|p| p.into_inner()).push(k);
                     }
@@ -856,15 +865,9 @@ pub fn run_jobs(jobs: &[Job], parallel: usize, progress: bool) -> Result<()> {
     )))
 }
 
-/// [`run_job`] on a thread pool of the job's `cores` (the learner's parallel loops; its worlds
-/// get the same count), the error naming the job.
-fn run_job_on_its_cores(job: &Job, progress: bool) -> Result<EvalRecord> {
-    let named = |e: Error| Error::Job { job: job.name(), cause: Box::new(e) };
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(job.cores)
-        .build()
-        .map_err(|e| named(Error::Study(format!("cannot start {} threads: {e}", job.cores))))?;
-    pool.install(|| run_job(job, progress)).map_err(named)
+/// [`run_job`], its error naming the job.
+fn run_named(job: &Job, progress: bool) -> Result<EvalRecord> {
+    run_job(job, progress).map_err(|e| Error::Job { job: job.name(), cause: Box::new(e) })
 }
 
 /// Joins the report from `results` (with a plan: its jobs, the missing ones listed) and writes
@@ -888,15 +891,19 @@ pub struct Verification {
 }
 
 /// Evaluates `run`'s `policy.safetensors` with the protocol its final checkpoint was
-/// evaluated with and compares the two. Same machine, same build: the same numbers.
-pub fn verify_run(run: &FinishedRun) -> Result<Verification> {
+/// evaluated with and compares the two. Same machine, same build: the same numbers. None where
+/// the run folder ships no policy (the runs trained on the CC BY-NC dog clips).
+pub fn verify_run(run: &FinishedRun) -> Result<Option<Verification>> {
+    if !run.dir.join("policy.safetensors").is_file() {
+        return Ok(None);
+    }
     let (recorded, live, max_relative_difference) = evaluate_final(run)?;
     let cot = |r: &[SpeedResult]| r.iter().map(|s| s.cost_of_transport).collect();
-    Ok(Verification {
+    Ok(Some(Verification {
         recorded_cot: cot(&recorded.results),
         live_cot: cot(&live.results),
         max_relative_difference,
-    })
+    }))
 }
 
 /// `run`'s final policy evaluated now, with the evaluation recorded for its final checkpoint

@@ -209,12 +209,11 @@ fn verify(results: &Path, max_seed: Option<u64>) -> Result<String> {
     );
     for run in study::finished_runs(results)?.into_iter().filter(|r| max_seed.is_none_or(|m| r.seed <= m)) {
         let show = |c: &[f64]| c.iter().map(|x| format!("{x:.4}")).collect::<Vec<_>>().join(" / ");
-        if !run.dir.join("policy.safetensors").is_file() {
+        let Some(v) = study::verify_run(&run)? else {
             let recorded: Vec<f64> = run.record.results.iter().map(|r| r.cost_of_transport).collect();
             out += &format!("| {} | {} | no policy shipped | — |\n", run.dir.display(), show(&recorded));
             continue;
-        }
-        let v = study::verify_run(&run)?;
+        };
         out += &format!(
             "| {} | {} | {} | {:.1e} |\n",
             run.dir.display(),
@@ -248,7 +247,7 @@ pub struct JobArgs {
     pub eval_worlds: usize,
     #[arg(long, default_value_t = EvalConfig::default().last_checkpoints)]
     pub last_checkpoints: usize,
-    /// Threads of the job (rayon).
+    /// Threads of the job: its learner's thread pool and its worlds' `sim.threads`.
     #[arg(long, default_value_t = default_cores())]
     pub threads: usize,
     #[arg(long)]
@@ -263,10 +262,6 @@ pub fn run_job(args: &JobArgs) -> Result<()> {
     if args.threads == 0 || args.eval_worlds == 0 || args.last_checkpoints == 0 {
         bail!("--threads, --eval-worlds and --last-checkpoints must be >= 1");
     }
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads)
-        .build_global()
-        .map_err(|e| anyhow::anyhow!("--threads {}: {e}", args.threads))?;
     let mut job = Job {
         structure: args.structure.clone(),
         terrain: args.terrain.clone(),

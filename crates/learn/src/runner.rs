@@ -521,8 +521,8 @@ pub enum CheckpointError {
     #[error("{}: metadata '{key}' is missing", path.display())]
     MissingKey { path: std::path::PathBuf, key: String },
     /// The content or header checksum does not match: damaged, or its config edited.
-    #[error("{}: {msg}", path.display())]
-    Checksum { path: std::path::PathBuf, msg: String },
+    #[error("{}: {cause}", path.display())]
+    Checksum { path: std::path::PathBuf, cause: crate::nn::ChecksumError },
     /// A tensor missing, of the wrong shape or dtype, or not finite.
     #[error("{}: {cause}", path.display())]
     Tensor { path: std::path::PathBuf, cause: crate::nn::TensorError },
@@ -560,7 +560,7 @@ impl TensorFile {
         let meta = header.metadata().clone().unwrap_or_default();
         let st = safetensors::SafeTensors::deserialize(&bytes).map_err(format)?;
         let integrity = crate::nn::verify_checksum(&st, &meta)
-            .map_err(|e| CheckpointError::Checksum { path: path_buf.clone(), msg: e.to_string() })?;
+            .map_err(|cause| CheckpointError::Checksum { path: path_buf.clone(), cause })?;
         Ok(Self { path: path_buf, bytes, meta, integrity })
     }
 
