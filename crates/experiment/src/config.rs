@@ -24,7 +24,7 @@ impl ExperimentConfig {
         let parse = |e: toml::de::Error| Error::Config(e.to_string());
         let mut table: toml::Table = text.parse().map_err(parse)?;
         let LearnConfig { ppo, amp, train } = LearnConfig::take_from(&mut table)?;
-        let task: TaskConfig = toml::Value::Table(table).try_into().map_err(parse)?;
+        let task = TaskConfig::from_table(table, amp.enabled)?;
         let cfg = Self { task, ppo, amp, train };
         cfg.validate()?;
         Ok(cfg)

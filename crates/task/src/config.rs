@@ -36,12 +36,33 @@ impl TaskConfig {
     /// Parses TOML text and checks every section. The learner's sections of an experiment
     /// file (`[ppo]`, `[amp]`, `[train]`) are not the task's and are skipped here.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let parse = |e: toml::de::Error| ConfigError::Parse(e.to_string());
-        let mut table: toml::Table = text.parse().map_err(parse)?;
+        let mut table: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?;
+        let amp =
+            table.get("amp").and_then(|a| a.get("enabled")).and_then(toml::Value::as_bool).unwrap_or(false);
         for key in LEARNER_SECTIONS {
             table.remove(key);
         }
-        let cfg: Self = toml::Value::Table(table).try_into().map_err(parse)?;
+        Self::from_table(table, amp)
+    }
+
+    /// Parses the task's sections of a config table (the learner's removed). `[rewards.weights]`
+    /// is merged over the structure's own weights ([`RewardConfig::base_weights`]: eq. 15's for
+    /// an AMP experiment, Table I's otherwise), so a file lists only the weights it changes and a
+    /// weight of 0 removes a term — legged_gym's `rewards.scales` inheritance.
+    pub fn from_table(mut table: toml::Table, amp: bool) -> Result<Self, ConfigError> {
+        let parse = |e: toml::de::Error| ConfigError::Parse(e.to_string());
+        let listed = match table.get_mut("rewards").and_then(toml::Value::as_table_mut) {
+            Some(rewards) => rewards.remove("weights"),
+            None => None,
+        };
+        let mut cfg: Self = toml::Value::Table(table).try_into().map_err(parse)?;
+        cfg.rewards.weights = RewardConfig::base_weights(amp);
+        if let Some(listed) = listed {
+            let listed: BTreeMap<String, f64> =
+                listed.try_into().map_err(|e| ConfigError::Parse(format!("[rewards.weights]: {e}")))?;
+            cfg.rewards.weights.extend(listed);
+        }
         cfg.validate()?;
         Ok(cfg)
     }
@@ -466,6 +487,9 @@ pub const HAND_CRAFTED_WEIGHTS: [(&str, f64); 13] = [
     ("stand_still", -0.5),
 ];
 
+/// The AMP task reward's weights (eq. 15; the paper's Results: w_v = 2.5, w_ω = 1.5).
+pub const AMP_TASK_WEIGHTS: [(&str, f64); 2] = [("task_lin_vel", 2.5), ("task_ang_vel", 1.5)];
+
 /// The hand-crafted IMF weight on flat ground (the paper's Results; `configs/*.toml` carry
 /// every weight, tested against the paper in `tests/env.rs`).
 pub const IMF_WEIGHT_HAND_CRAFTED_FLAT: f64 = 0.15;
@@ -473,7 +497,7 @@ pub const IMF_WEIGHT_HAND_CRAFTED_FLAT: f64 = 0.15;
 impl Default for RewardConfig {
     fn default() -> Self {
         Self {
-            weights: HAND_CRAFTED_WEIGHTS.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+            weights: Self::base_weights(false),
             scale_by_dt: true,
             tracking_sigma: 0.25,
             task_tracking_sigma: None,
@@ -491,6 +515,14 @@ impl Default for RewardConfig {
 }
 
 impl RewardConfig {
+    /// The weights a structure starts from before a config's `[rewards.weights]`: the AMP task
+    /// reward's (eq. 15) for an AMP experiment, whose style reward the learner adds; Table I's
+    /// for a hand-crafted one. Neither holds the IMF term.
+    pub fn base_weights(amp: bool) -> BTreeMap<String, f64> {
+        let table: &[(&str, f64)] = if amp { &AMP_TASK_WEIGHTS } else { &HAND_CRAFTED_WEIGHTS };
+        table.iter().map(|(k, v)| (k.to_string(), *v)).collect()
+    }
+
     fn validate(&self) -> Result<(), ConfigError> {
         for (name, w) in &self.weights {
             if !crate::rewards::TERMS.iter().any(|t| t.0 == name) {

@@ -361,6 +361,47 @@ fn energy_metrics_of_a_known_power_history() {
     assert!(cost_of_transport(10.0, 6.7, 0.0).is_nan());
 }
 
+/// Table I of the paper, transcribed from the paper (not from `task::config`).
+const TABLE_I: [(&str, f64); 13] = [
+    ("tracking_lin_vel", 1.5),
+    ("tracking_ang_vel", 0.75),
+    ("lin_vel_z", -2.0),
+    ("ang_vel_xy", -0.05),
+    ("orientation", -0.5),
+    ("base_height", -2.0),
+    ("torques", -1e-5),
+    ("dof_acc", -1e-7),
+    ("dof_pos_limits", -2.0),
+    ("action_rate", -0.01),
+    ("collision", -1.0),
+    ("feet_air_time", 0.01),
+    ("stand_still", -0.5),
+];
+
+#[test]
+fn listed_weights_merge_over_the_structures_own() {
+    let w = |text: &str| TaskConfig::from_toml(text).unwrap().rewards.weights;
+    // Hand-crafted: Table I, with one term changed, one removed (weight 0) and the IMF added.
+    let hand = w("[rewards.weights]\ntorques = 0.0\norientation = -1.0\nimf = 0.15\n");
+    assert_eq!(hand.len(), TABLE_I.len() + 1);
+    for (k, v) in TABLE_I {
+        let expected = match k {
+            "torques" => 0.0,
+            "orientation" => -1.0,
+            _ => v,
+        };
+        assert_eq!(hand[k], expected, "{k}");
+    }
+    assert_eq!(hand["imf"], 0.15);
+    // AMP: eq. 15's two task terms, not Table I's, whether or not the file lists weights.
+    let amp = w("[amp]\nenabled = true\n[rewards.weights]\nimf = 10.0\n");
+    let expected = [("imf", 10.0), ("task_ang_vel", 1.5), ("task_lin_vel", 2.5)];
+    assert_eq!(amp.into_iter().collect::<Vec<_>>(), expected.map(|(k, v)| (k.to_string(), v)));
+    assert_eq!(w("[amp]\nenabled = true\n").len(), 2);
+    let bad = TaskConfig::from_toml("[rewards.weights]\nimf = \"high\"\n").unwrap_err().to_string();
+    assert!(bad.contains("rewards.weights"), "{bad}");
+}
+
 #[test]
 fn the_papers_configs_parse_with_the_papers_weights() {
     let dir = std::path::Path::new(ROOT).join("configs");
@@ -371,14 +412,18 @@ fn the_papers_configs_parse_with_the_papers_weights() {
         let hand_imf = load(&format!("hand_crafted_imf_{terrain}"));
         let amp = load(&format!("amp_{terrain}"));
         let amp_imf = load(&format!("amp_imf_{terrain}"));
-        for (k, v) in task::config::HAND_CRAFTED_WEIGHTS {
-            assert_eq!(w(&hand, k), v);
-            assert_eq!(w(&hand_imf, k), v);
+        for (k, v) in TABLE_I {
+            assert_eq!(w(&hand, k), v, "{k}");
+            assert_eq!(w(&hand_imf, k), v, "{k}");
         }
+        assert_eq!(hand.rewards.weights.len(), TABLE_I.len());
         assert_eq!(w(&hand, "imf"), 0.0);
         let expected = if terrain == "flat" { 0.15 } else { 1.5 };
         assert_eq!(w(&hand_imf, "imf"), expected);
+        // The AMP structure is eq. 16: task (eq. 15) + style + IMF, none of Table I's terms.
+        assert_eq!(amp.rewards.weights.len(), 2);
         assert_eq!((w(&amp, "task_lin_vel"), w(&amp, "task_ang_vel"), w(&amp, "imf")), (2.5, 1.5, 0.0));
+        assert_eq!(amp_imf.rewards.weights.len(), 3);
         assert_eq!(w(&amp_imf, "imf"), 10.0);
         assert_eq!(amp.observations.policy, PolicyObservation::Amp);
         assert_eq!(hand.terrain.kind == sim::TerrainKind::Rough, terrain == "rough");
