@@ -160,6 +160,61 @@ pub struct LocomotionEnv {
     metrics: MetricsAccumulator,
 }
 
+/// The sizes of a world's observation buffers.
+#[derive(Clone, Copy)]
+struct BufferDims {
+    obs: usize,
+    critic: usize,
+    amp: usize,
+}
+
+impl WorldTask {
+    /// World `i`'s task state before its first reset: buffers sized for the layout and its
+    /// terrain cell — column `i mod columns`, levels 0..=`max_initial_level` in turn per row of
+    /// columns (legged_gym's `_get_env_origins` draws the initial level at random).
+    fn new(i: usize, cfg: &TaskConfig, table: &RewardTable, layout: &Layout, dims: BufferDims) -> Self {
+        let (nj, na, nf) = (layout.qpos_adr.len(), layout.actuated.len(), layout.foot_bodies.len());
+        let (levels, columns) = (cfg.terrain.levels, cfg.terrain.columns);
+        let (obs_dim, critic_dim, amp_dim) = (dims.obs, dims.critic, dims.amp);
+        WorldTask {
+            command: [0.0; 3],
+            command_clock: 0.0,
+            actions: vec![0.0; na],
+            last_actions: vec![0.0; na],
+            last_dof_vel: vec![0.0; nj],
+            air_time: vec![0.0; nf],
+            last_contact: vec![false; nf],
+            episode_steps: 0,
+            episode_sums: vec![0.0; table.names().len()],
+            per_term: vec![0.0; table.names().len()],
+            term_names: table.names().to_vec(),
+            level: (i / columns) % (cfg.env.max_initial_level.min(levels - 1) + 1),
+            column: i % columns,
+            spawn: Vector3::zeros(),
+            obs: vec![0.0; obs_dim],
+            final_obs: vec![0.0; obs_dim],
+            record_final_obs: false,
+            critic_obs: vec![0.0; critic_dim],
+            amp_state: vec![0.0; amp_dim],
+            amp_now: vec![0.0; amp_dim],
+            reward: 0.0,
+            terminated: false,
+            timeout: false,
+            blew_up: false,
+            metrics: StepMetrics {
+                contact: vec![false; nf],
+                xi: vec![f64::NAN; nf],
+                torque_abs: vec![0.0; na],
+                servo: sim::ServoStep::new(na),
+                ..Default::default()
+            },
+            imf: Vec::with_capacity(nf),
+            finished: None,
+            scratch: Scratch::new(nj, na, nf, layout.undesired_bodies.len()),
+        }
+    }
+}
+
 impl LocomotionEnv {
     /// Builds the worlds from the config (the robot file is read relative to the working
     /// directory) and resets every world.
@@ -183,46 +238,8 @@ impl LocomotionEnv {
         let critic_dim =
             cfg.observations.separate_critic().map_or(0, |kind| observations::policy_dim(kind, nj, na));
         let amp_dim = observations::amp_state_dim(nj, nf);
-        let levels = cfg.terrain.levels;
-        let columns = cfg.terrain.columns;
-        let tasks = (0..n)
-            .map(|i| WorldTask {
-                command: [0.0; 3],
-                command_clock: 0.0,
-                actions: vec![0.0; na],
-                last_actions: vec![0.0; na],
-                last_dof_vel: vec![0.0; nj],
-                air_time: vec![0.0; nf],
-                last_contact: vec![false; nf],
-                episode_steps: 0,
-                episode_sums: vec![0.0; table.names().len()],
-                per_term: vec![0.0; table.names().len()],
-                term_names: table.names().to_vec(),
-                level: (i / columns) % (cfg.env.max_initial_level.min(levels - 1) + 1),
-                column: i % columns,
-                spawn: Vector3::zeros(),
-                obs: vec![0.0; obs_dim],
-                final_obs: vec![0.0; obs_dim],
-                record_final_obs: false,
-                critic_obs: vec![0.0; critic_dim],
-                amp_state: vec![0.0; amp_dim],
-                amp_now: vec![0.0; amp_dim],
-                reward: 0.0,
-                terminated: false,
-                timeout: false,
-                blew_up: false,
-                metrics: StepMetrics {
-                    contact: vec![false; nf],
-                    xi: vec![f64::NAN; nf],
-                    torque_abs: vec![0.0; na],
-                    servo: sim::ServoStep::new(na),
-                    ..Default::default()
-                },
-                imf: Vec::with_capacity(nf),
-                finished: None,
-                scratch: Scratch::new(nj, na, nf, layout.undesired_bodies.len()),
-            })
-            .collect();
+        let dims = BufferDims { obs: obs_dim, critic: critic_dim, amp: amp_dim };
+        let tasks = (0..n).map(|i| WorldTask::new(i, &cfg, &table, &layout, dims)).collect();
         let mut env = Self {
             cfg,
             worlds,
