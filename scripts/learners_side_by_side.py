@@ -1,0 +1,154 @@
+#!/usr/bin/env python3
+"""imfloco's PPO against rsl_rl's (rsl-rl-lib 5.x ``OnPolicyRunner`` on ``imfloco.rsl_rl``), on
+one config at the same settings, seed by seed: iterations to walking, final tracking and CoT,
+and the wall time of an iteration split into environment, inference and update.
+
+    python scripts/learners_side_by_side.py configs/hand_crafted_flat.toml --seeds 1 2 3 \\
+        --iterations 245 --out runs/learners
+
+Each learner trains on one core (``sim.threads = 1``; imfloco's learner on a one-thread pool,
+rsl_rl with ``torch.set_num_threads(1)``), one run after the other, so the two see the same
+machine. The effective config (``OUT/config.toml``) is the given one with ``sim.threads = 1``
+and ``train.save_interval`` = ``--save-interval``; nothing else changes. Every checkpoint is
+evaluated at 1 m/s (``imfloco eval``, 100 worlds; rsl_rl's ``model_<it>.pt`` converted to an
+imfloco policy file first), the last at 1, 1.5 and 2 m/s. "Walking": measured speed within
+10 % of 1 m/s and v_x RMSE ≤ 0.15 m/s (the issue's criterion). Runs and evaluations already
+in OUT are kept (re-running continues where it stopped; a cut-off run restarts from scratch
+for rsl_rl, from its checkpoint for imfloco). Writes ``OUT/summary.json`` and prints the table.
+"""
+
+import argparse
+import json
+import os
+import re
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BIN = ROOT / "target/release/imfloco"
+ONE_CORE = {**os.environ, "RAYON_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
+def effective_config(config: Path, save_interval: int, out: Path) -> Path:
+    """The config's full effective TOML with one world thread and the checkpoint interval set."""
+    text = subprocess.run([str(BIN), "train", "--config", str(config), "--print-config"], check=True,
+                          capture_output=True, text=True).stdout
+    section = None
+    lines = []
+    for line in text.splitlines():
+        m = re.match(r"^\[(.+)\]$", line)
+        section = m.group(1) if m else section
+        if section == "sim" and line.startswith("threads ="):
+            line = "threads = 1"
+        if section == "train" and line.startswith("save_interval ="):
+            line = f"save_interval = {save_interval}"
+        lines.append(line)
+    path = out / "config.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def train_imfloco(config: Path, seed: int, iterations: int, run: Path) -> None:
+    if (run / "checkpoints" / f"iter_{iterations:06d}.safetensors").exists():
+        return
+    cmd = [str(BIN), "train", "--config", str(config), "--seed", str(seed), "--iterations", str(iterations),
+           "--out", str(run), "--quiet"]
+    if (run / "checkpoints").exists():
+        cmd.append("--resume")
+    subprocess.run(cmd, check=True, env=ONE_CORE)
+
+
+def train_rsl_rl(config: Path, seed: int, iterations: int, run: Path) -> None:
+    if (run / "policy.safetensors").exists():
+        return
+    run.mkdir(parents=True, exist_ok=True)
+    with open(run / "train.out", "w") as out:
+        subprocess.run([sys.executable, str(ROOT / "scripts/train_rsl_rl.py"), str(config), "--seed", str(seed),
+                        "--iterations", str(iterations), "--threads", "1", "--out", str(run),
+                        "--export-checkpoints"], check=True, env=ONE_CORE, stdout=out)
+
+
+def checkpoints(run: Path, learner: str) -> list[tuple[int, Path]]:
+    """(iteration, policy or checkpoint file) of a run, in order."""
+    folder = run / ("checkpoints" if learner == "imfloco" else "policies")
+    found = [(int(re.search(r"iter_(\d+)", p.name).group(1)), p) for p in folder.glob("iter_*.safetensors")]
+    return sorted(found)
+
+
+def evaluate(policy: Path, out: Path, speeds: list[float]) -> list[dict]:
+    if not (out / "eval.json").exists():
+        subprocess.run([str(BIN), "eval", "--checkpoint", str(policy), "--worlds", "100", "--speeds",
+                        ",".join(f"{s:g}" for s in speeds), "--out", str(out)], check=True, capture_output=True,
+                       env=ONE_CORE)
+    return json.loads((out / "eval.json").read_text())["results"]
+
+
+def walks(r: dict) -> bool:
+    return abs(r["mean_speed"] - r["speed"]) <= 0.10 * r["speed"] and r["rmse"][0] <= 0.15
+
+
+def timing(run: Path, learner: str) -> dict:
+    """Mean seconds per iteration: environment, inference, update, all."""
+    if learner == "imfloco":
+        rows = [json.loads(l) for l in (run / "log.jsonl").read_text().splitlines()]
+        rows = [r for r in rows if "time_sim_s" in r]
+        env = [r["time_sim_s"] for r in rows]
+        inf = [r["time_inference_s"] for r in rows]
+        upd = [r["time_update_s"] for r in rows]
+    else:
+        rows = [json.loads(l) for l in (run / "timing.jsonl").read_text().splitlines()]
+        env = [r["env_s"] for r in rows]
+        inf = [r["collect_s"] - r["env_s"] for r in rows]
+        upd = [r["learn_s"] for r in rows]
+    m = statistics.fmean
+    return {"env_s": m(env), "inference_s": m(inf), "update_s": m(upd), "iteration_s": m(env) + m(inf) + m(upd)}
+
+
+def summarise(run: Path, learner: str) -> dict:
+    steps = []
+    found = checkpoints(run, learner)
+    for it, policy in found:
+        r = evaluate(policy, run / "walk" / f"iter_{it:06d}", [1.0])[0]
+        steps.append({"iteration": it, "speed": r["mean_speed"], "rmse": r["rmse"][0], "walks": walks(r)})
+    first = next((s["iteration"] for s in steps if s["walks"]), None)
+    final = evaluate(found[-1][1], run / "eval", [1.0, 1.5, 2.0])
+    return {"checkpoints": steps, "first_walking": first, "timing": timing(run, learner),
+            "final": [{"speed": r["speed"], "mean_speed": r["mean_speed"], "rmse": r["rmse"][0],
+                       "cot": r["cost_of_transport"], "falls": r["falls"]} for r in final]}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("config", type=Path)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--iterations", type=int, default=245, help="PPO iterations (245 × 512 × 24 ≈ 3.0 M steps)")
+    ap.add_argument("--save-interval", type=int, default=25)
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    config = effective_config(args.config, args.save_interval, args.out)
+    summary = {"config": str(args.config), "iterations": args.iterations, "runs": {}}
+    for seed in args.seeds:
+        for learner, train in (("imfloco", train_imfloco), ("rsl_rl", train_rsl_rl)):
+            run = args.out / learner / f"seed_{seed}"
+            train(config, seed, args.iterations, run)
+            summary["runs"][f"{learner}/seed_{seed}"] = summarise(run, learner)
+            (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print_table(summary)
+
+
+def print_table(summary: dict) -> None:
+    print("| learner, seed | first walking checkpoint | speed at 1 / 1.5 / 2 m/s | v_x RMSE | CoT | "
+          "s / iteration: env + inference + update = all |")
+    print("|---|---|---|---|---|---|")
+    for name, s in summary["runs"].items():
+        f, t = s["final"], s["timing"]
+        cells = [" / ".join(f"{r[key]:.{digits}f}" for r in f) for key, digits in
+                 (("mean_speed", 2), ("rmse", 3), ("cot", 3))]
+        print(f"| {name} | {s['first_walking'] or 'none'} | {' | '.join(cells)} | "
+              f"{t['env_s']:.2f} + {t['inference_s']:.2f} + {t['update_s']:.2f} = {t['iteration_s']:.2f} |")
+
+if __name__ == "__main__":
+    main()
