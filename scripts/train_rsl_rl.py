@@ -45,6 +45,9 @@ def main(argv=None):
     cfg = train_cfg(env.cfg)
     iterations = args.iterations or env.cfg["train"]["iterations"]
     args.out.mkdir(parents=True, exist_ok=True)
+    # rsl_rl leaves torch's generator to the caller (IsaacLab's train.py seeds it): seeded here, so the
+    # same config and seed train the same actor.
+    torch.manual_seed(cfg["seed"])
     runner = OnPolicyRunner(env, cfg, log_dir=str(args.out), device="cpu")
     steps = env.num_envs * cfg["num_steps_per_env"]
     timing = open(args.out / "timing.jsonl", "w")
