@@ -23,14 +23,15 @@ def tiny_configs(dst: Path) -> Path:
     configs = dst / "configs"
     configs.mkdir(parents=True)
     text = (ROOT / "configs" / "hand_crafted_flat.toml").read_text()
-    assert "num_worlds = 512" in text and "mini_batches = 2" in text and "stand_still = -0.5\n" in text
+    assert "num_worlds = 512" in text and "mini_batches = 2" in text and "[rewards.weights]" not in text
     text = text.replace("num_worlds = 512", "num_worlds = 4").replace("mini_batches = 2", "mini_batches = 1")
     text = text.replace(
         "[ppo]\n", "[ppo]\nsteps_per_env = 8\nlearning_epochs = 1\nactor_hidden = [16]\ncritic_hidden = [16]\n"
     )
     text += f'\n[robot]\nmodel = "{ROOT}/models/husky/husky.xml"\n\n[sim]\nthreads = 2\n\n[train]\nsave_interval = 1000000\n'
     (configs / "tiny_flat.toml").write_text(text)
-    (configs / "tiny_imf_flat.toml").write_text(text.replace("stand_still = -0.5\n", "stand_still = -0.5\nimf = 0.15\n"))
+    # `[rewards.weights]` merges over Table I: the IMF structure lists its one extra term.
+    (configs / "tiny_imf_flat.toml").write_text(text + "\n[rewards.weights]\nimf = 0.15\n")
     return configs
 
 

@@ -128,9 +128,9 @@ fn a_plan_lists_every_job_with_its_folder_and_round_trips_through_jsonl() {
     let dir = temp_dir("plan");
     let mut s = spec(&dir);
     s.structures = vec!["tiny".into(), "tiny_imf".into()];
-    let imf = std::fs::read_to_string(s.configs.join("tiny_flat.toml"))
-        .unwrap()
-        .replace("stand_still = -0.5\n", "stand_still = -0.5\nimf = 0.15\n");
+    // `[rewards.weights]` merges over Table I: the IMF structure lists its one extra term.
+    let imf = std::fs::read_to_string(s.configs.join("tiny_flat.toml")).unwrap()
+        + "\n[rewards.weights]\nimf = 0.15\n";
     std::fs::write(s.configs.join("tiny_imf_flat.toml"), imf).unwrap();
     let jobs = study::plan(&s).unwrap();
     let order: Vec<(&str, u64)> = jobs.iter().map(|j| (j.structure.as_str(), j.seed)).collect();
@@ -138,6 +138,7 @@ fn a_plan_lists_every_job_with_its_folder_and_round_trips_through_jsonl() {
     assert_eq!(jobs[3].run_dir, dir.join("results/flat/tiny_imf/seed_2"));
     // The hash is of the effective config: another seed is another config.
     assert_ne!(jobs[0].config_hash, jobs[2].config_hash);
+    assert_ne!(jobs[0].config_hash, jobs[1].config_hash);
     let path = dir.join("plan.jsonl");
     std::fs::write(&path, study::plan_jsonl(&jobs).unwrap()).unwrap();
     assert_eq!(study::read_plan(&path).unwrap(), jobs);
