@@ -54,3 +54,66 @@ impl ExperimentConfig {
         toml::to_string_pretty(&table).expect("serialisable")
     }
 }
+
+/// A weight or factor as a reader writes it: up to 4 decimals, no trailing zeros, a minus sign.
+fn number(v: f64) -> String {
+    let s = format!("{v:.4}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    s.replacen('-', "−", 1)
+}
+
+impl ExperimentConfig {
+    /// The reward this config applies per control step, in the paper's terms: the environment's
+    /// weights against the structure's own (Table I, or eq. 15's task reward under AMP; only the
+    /// differences are named), × dt where `rewards.scale_by_dt`, the style reward's factor and
+    /// the task mix (`AmpConfig::style_factor`, `env_factor`), and the H and feet of the IMF
+    /// term — e.g. `1.4 r_style + 0.3 × (eq. 15 + 0.2 imf); ξ from H with armature 0 kg m², all feet`.
+    pub fn reward_formula(&self) -> String {
+        let r = &self.task.rewards;
+        let amp = self.amp.enabled;
+        let base = task::config::RewardConfig::base_weights(amp);
+        let (removed, changed): (Vec<_>, Vec<_>) = base
+            .iter()
+            .filter(|(k, v)| r.weights.get(*k).copied().unwrap_or(0.0) != **v)
+            .partition(|(k, _)| r.weights.get(*k).copied().unwrap_or(0.0) == 0.0);
+        let mut own = String::from(if amp { "eq. 15" } else { "Table I" });
+        let mut notes: Vec<String> = Vec::new();
+        if !removed.is_empty() {
+            notes.push(format!(
+                "without {}",
+                removed.iter().map(|(k, _)| k.as_str()).collect::<Vec<_>>().join(", ")
+            ));
+        }
+        notes.extend(changed.iter().map(|(k, _)| format!("{k} {}", number(r.weights[k.as_str()]))));
+        if !notes.is_empty() {
+            own += &format!(" ({})", notes.join("; "));
+        }
+        let mut terms = vec![own];
+        terms.extend(
+            r.weights
+                .iter()
+                .filter(|(k, w)| **w != 0.0 && !base.contains_key(*k))
+                .map(|(k, w)| format!("{} {k}", number(*w))),
+        );
+        let dt = self.task.sim.control_dt();
+        let env = match r.scale_by_dt {
+            true => format!("{} × ({})", number(dt), terms.join(" + ")),
+            false => format!("({})", terms.join(" + ")),
+        };
+        let style = number(self.amp.style_factor(r.scale_by_dt, dt));
+        let mut formula = match (amp, self.amp.env_factor()) {
+            (false, _) => env,
+            (true, 1.0) => format!("{style} r_style + {env}"),
+            (true, mix) => format!("{style} r_style + {} × {env}", number(mix)),
+        };
+        if r.weights.get("imf").copied().unwrap_or(0.0) != 0.0 {
+            let h = match r.imf_armature {
+                task::config::ImfArmature::Model => "the model's H".to_string(),
+                task::config::ImfArmature::Value(a) => format!("H with armature {} kg m²", number(a)),
+            };
+            let feet = format!("{:?}", r.imf_feet).to_lowercase();
+            formula += &format!("; ξ from {h}, {feet} feet");
+        }
+        formula
+    }
+}

@@ -565,6 +565,10 @@ fn terrain_section(
         present.iter().map(|s| format!("{} {}", pretty(s), seeds_of(s))).collect::<Vec<_>>().join("; ")
     );
     md += &table(speeds, &all);
+    md += &format!(
+        "\nThe reward per control step as each structure's runs applied it (their `config.toml`):\n\n{}",
+        reward_table(&present, by_structure)
+    );
     let tiles = tile_table(speeds, &all);
     if !tiles.is_empty() {
         md += &format!(
@@ -603,6 +607,29 @@ fn terrain_section(
         "\nPlots, next to this report: `{terrain}/seeds_cot.png` (every seed's CoT per speed), `{terrain}/power_over_time.png`, `{terrain}/cot_per_speed.png`, `{terrain}/xi_gait.png` (first seed of each).\n"
     );
     Ok(md)
+}
+
+/// Each structure's reward as its runs' configs apply it ([`ExperimentConfig::reward_formula`]);
+/// a structure whose seeds differ in it gets a row per formula, with its seeds.
+fn reward_table(present: &[&String], by_structure: &BTreeMap<&str, Vec<&FinishedRun>>) -> String {
+    let mut md = String::from("| policy | reward per control step |\n|---|---|\n");
+    for s in present {
+        let mut formulas: Vec<(String, Vec<String>)> = Vec::new();
+        for r in &by_structure[s.as_str()] {
+            let f = ExperimentConfig::from_file(&r.dir.join("config.toml"))
+                .map_or_else(|e| format!("(its config cannot be read: {e})"), |c| c.reward_formula());
+            match formulas.iter_mut().find(|(g, _)| *g == f) {
+                Some((_, seeds)) => seeds.push(r.seed.to_string()),
+                None => formulas.push((f, vec![r.seed.to_string()])),
+            }
+        }
+        let several = formulas.len() > 1;
+        for (f, seeds) in &formulas {
+            let who = if several { format!("{}, seeds {}", pretty(s), seeds.join(", ")) } else { pretty(s) };
+            md += &format!("| {who} | {f} |\n");
+        }
+    }
+    md
 }
 
 /// A table of several policies' results, and a line on one pair (base, with IMF).
