@@ -10,8 +10,8 @@ Each learner trains on one core (``sim.threads = 1``; imfloco's learner on a one
 rsl_rl with ``torch.set_num_threads(1)``), one run after the other, so the two see the same
 machine. The effective config (``OUT/config.toml``) is the given one with ``sim.threads = 1``
 and ``train.save_interval`` = ``--save-interval``; nothing else changes. Every checkpoint is
-evaluated at 1 m/s (``imfloco eval``, 100 worlds; rsl_rl's ``model_<it>.pt`` converted to an
-imfloco policy file first), the last at 1, 1.5 and 2 m/s. "Walking": measured speed within
+evaluated at 1 m/s (``imfloco eval``, 100 worlds; rsl_rl's actor written as an imfloco policy
+file after the same iterations, ``train_rsl_rl.py --export-every``), the last at 1, 1.5 and 2 m/s. "Walking": measured speed within
 10 % of 1 m/s and v_x RMSE ≤ 0.15 m/s (the issue's criterion). Runs and evaluations already
 in OUT are kept (re-running continues where it stopped; a cut-off run restarts from scratch
 for rsl_rl, from its checkpoint for imfloco). Writes ``OUT/summary.json`` and prints the table.
@@ -50,7 +50,7 @@ def effective_config(config: Path, save_interval: int, out: Path) -> Path:
     return path
 
 
-def train_imfloco(config: Path, seed: int, iterations: int, run: Path) -> None:
+def train_imfloco(config: Path, seed: int, iterations: int, run: Path, save_interval: int) -> None:
     if (run / "checkpoints" / f"iter_{iterations:06d}.safetensors").exists():
         return
     cmd = [str(BIN), "train", "--config", str(config), "--seed", str(seed), "--iterations", str(iterations),
@@ -60,14 +60,14 @@ def train_imfloco(config: Path, seed: int, iterations: int, run: Path) -> None:
     subprocess.run(cmd, check=True, env=ONE_CORE)
 
 
-def train_rsl_rl(config: Path, seed: int, iterations: int, run: Path) -> None:
+def train_rsl_rl(config: Path, seed: int, iterations: int, run: Path, save_interval: int) -> None:
     if (run / "policy.safetensors").exists():
         return
     run.mkdir(parents=True, exist_ok=True)
     with open(run / "train.out", "w") as out:
         subprocess.run([sys.executable, str(ROOT / "scripts/train_rsl_rl.py"), str(config), "--seed", str(seed),
                         "--iterations", str(iterations), "--threads", "1", "--out", str(run),
-                        "--export-checkpoints"], check=True, env=ONE_CORE, stdout=out)
+                        "--export-every", str(save_interval)], check=True, env=ONE_CORE, stdout=out)
 
 
 def checkpoints(run: Path, learner: str) -> list[tuple[int, Path]]:
@@ -133,7 +133,7 @@ def main():
     for seed in args.seeds:
         for learner, train in (("imfloco", train_imfloco), ("rsl_rl", train_rsl_rl)):
             run = args.out / learner / f"seed_{seed}"
-            train(config, seed, args.iterations, run)
+            train(config, seed, args.iterations, run, args.save_interval)
             summary["runs"][f"{learner}/seed_{seed}"] = summarise(run, learner)
             (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
     print_table(summary)

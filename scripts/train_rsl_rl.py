@@ -33,8 +33,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, help="overrides train.seed and env.seed")
     ap.add_argument("--num-envs", type=int, help="overrides env.num_worlds")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
-    ap.add_argument("--export-checkpoints", action="store_true",
-                    help="also write every saved model_<it>.pt as OUT/policies/iter_<it>.safetensors")
+    ap.add_argument("--export-every", type=int, default=0, metavar="N",
+                    help="also write the actor after every N-th iteration (and the last) as "
+                         "OUT/policies/iter_<iterations done>.safetensors, on imfloco's checkpoint grid")
     args = ap.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -70,6 +71,12 @@ def main(argv=None):
                                  "learn_s": kw["learn_time"], "env_s": env_s[0]}) + "\n")
         timing.flush()
         env_s[0] = 0.0
+        done = kw["it"] + 1
+        if args.export_every and (done % args.export_every == 0 or done == kw["total_it"]):
+            # After the update: the actor the iteration's checkpoint would hold.
+            (args.out / "policies").mkdir(exist_ok=True)
+            save_policy(runner.alg.actor, args.config, args.out / "policies" / f"iter_{done:06d}.safetensors",
+                        iteration=done, env_steps=done * steps)
         return log(**kw)
 
     runner.logger.log = log_and_time
@@ -79,21 +86,8 @@ def main(argv=None):
     done = runner.current_learning_iteration + 1
     save_policy(runner.alg.actor, args.config, args.out / "policy.safetensors", iteration=done,
                 env_steps=done * steps)
-    if args.export_checkpoints:
-        export_checkpoints(runner, args.config, args.out, steps)
     print(f"{args.out / 'policy.safetensors'}: {done} iterations, {done * steps:,} environment steps, "
           f"{time.time() - t0:.1f} s")
-
-
-def export_checkpoints(runner, config, out: Path, steps_per_iteration: int) -> None:
-    """Each of rsl_rl's `model_<it>.pt` in OUT as an imfloco policy file named by the iterations
-    done, OUT/policies/iter_<it + 1> (rsl_rl numbers its iterations from 0)."""
-    (out / "policies").mkdir(exist_ok=True)
-    for path in sorted(out.glob("model_*.pt")):
-        done = int(path.stem.split("_")[1]) + 1
-        runner.load(str(path))
-        save_policy(runner.alg.actor, config, out / "policies" / f"iter_{done:06d}.safetensors", iteration=done,
-                    env_steps=done * steps_per_iteration)
 
 
 if __name__ == "__main__":

@@ -55,10 +55,17 @@ impl ExperimentConfig {
     }
 }
 
-/// A weight or factor as a reader writes it: up to 4 decimals, no trailing zeros, a minus sign.
+/// A weight or factor as a reader writes it: up to 4 decimals without trailing zeros, or 3
+/// significant digits in powers of ten below 10⁻³ (Table I's 1e-5 and 1e-7), a minus sign.
 fn number(v: f64) -> String {
-    let s = format!("{v:.4}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
+    let s = if v != 0.0 && v.abs() < 1e-3 {
+        let e = format!("{v:.2e}");
+        let (m, exp) = e.split_once('e').unwrap_or((&e, "0"));
+        format!("{}e{exp}", m.trim_end_matches('0').trim_end_matches('.'))
+    } else {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    };
     s.replacen('-', "−", 1)
 }
 
@@ -67,7 +74,7 @@ impl ExperimentConfig {
     /// weights against the structure's own (Table I, or eq. 15's task reward under AMP; only the
     /// differences are named), × dt where `rewards.scale_by_dt`, the style reward's factor and
     /// the task mix (`AmpConfig::style_factor`, `env_factor`), and the H and feet of the IMF
-    /// term — e.g. `1.4 r_style + 0.3 × (eq. 15 + 0.2 imf); ξ from H with armature 0 kg m², all feet`.
+    /// term — e.g. `1.4 r_style + 0.3 × (eq. 15 + 0.2 imf); ξ from H with armature 0 kg m², mean over all feet`.
     pub fn reward_formula(&self) -> String {
         let r = &self.task.rewards;
         let amp = self.amp.enabled;
@@ -76,7 +83,11 @@ impl ExperimentConfig {
             .iter()
             .filter(|(k, v)| r.weights.get(*k).copied().unwrap_or(0.0) != **v)
             .partition(|(k, _)| r.weights.get(*k).copied().unwrap_or(0.0) == 0.0);
-        let mut own = String::from(if amp { "eq. 15" } else { "Table I" });
+        let mut own = match (amp, r.task_tracking_sigma) {
+            (false, _) => "Table I".to_string(),
+            (true, None) => "eq. 15".to_string(),
+            (true, Some(s)) => format!("eq. 15 with exp(−‖e‖² / {})", number(s)),
+        };
         let mut notes: Vec<String> = Vec::new();
         if !removed.is_empty() {
             notes.push(format!(
@@ -111,8 +122,12 @@ impl ExperimentConfig {
                 task::config::ImfArmature::Model => "the model's H".to_string(),
                 task::config::ImfArmature::Value(a) => format!("H with armature {} kg m²", number(a)),
             };
-            let feet = format!("{:?}", r.imf_feet).to_lowercase();
-            formula += &format!("; ξ from {h}, {feet} feet");
+            let feet = match r.imf_feet {
+                task::config::ImfFeet::All => "mean over all feet",
+                task::config::ImfFeet::Swing => "mean over the swing feet",
+                task::config::ImfFeet::Touchdown => "summed over the feet touching down",
+            };
+            formula += &format!("; ξ from {h}, {feet}");
         }
         formula
     }

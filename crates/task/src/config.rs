@@ -59,9 +59,14 @@ impl TaskConfig {
         let mut cfg: Self = toml::Value::Table(table).try_into().map_err(parse)?;
         cfg.rewards.weights = RewardConfig::base_weights(amp);
         if let Some(listed) = listed {
-            let listed: BTreeMap<String, f64> =
-                listed.try_into().map_err(|e| ConfigError::Parse(format!("[rewards.weights]: {e}")))?;
-            cfg.rewards.weights.extend(listed);
+            let toml::Value::Table(listed) = listed else {
+                return Err(invalid("rewards.weights: expected a table of term = weight".into()));
+            };
+            for (name, w) in listed {
+                let w = w.as_float().or_else(|| w.as_integer().map(|i| i as f64));
+                let w = w.ok_or_else(|| invalid(format!("rewards.weights.{name}: expected a number")))?;
+                cfg.rewards.weights.insert(name, w);
+            }
         }
         cfg.validate()?;
         Ok(cfg)
@@ -130,7 +135,9 @@ impl TaskConfig {
         self.env.reset_xy_offset = 0.0;
     }
 
-    /// The effective configuration as TOML (`imfloco train --print-config`).
+    /// The task's sections as TOML, every weight written out. `ExperimentConfig::to_toml` adds
+    /// the learner's sections: read back without its `[amp]`, an AMP config's weights would merge
+    /// over Table I instead of eq. 15's.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("the config serialises")
     }
@@ -490,8 +497,8 @@ pub const HAND_CRAFTED_WEIGHTS: [(&str, f64); 13] = [
 /// The AMP task reward's weights (eq. 15; the paper's Results: w_v = 2.5, w_ω = 1.5).
 pub const AMP_TASK_WEIGHTS: [(&str, f64); 2] = [("task_lin_vel", 2.5), ("task_ang_vel", 1.5)];
 
-/// The hand-crafted IMF weight on flat ground (the paper's Results; `configs/*.toml` carry
-/// every weight, tested against the paper in `tests/env.rs`).
+/// The hand-crafted IMF weight on flat ground (the paper's Results; `tests/env.rs` checks the
+/// shipped configs' effective weights against the paper).
 pub const IMF_WEIGHT_HAND_CRAFTED_FLAT: f64 = 0.15;
 
 impl Default for RewardConfig {

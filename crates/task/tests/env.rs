@@ -399,7 +399,7 @@ fn listed_weights_merge_over_the_structures_own() {
     assert_eq!(amp.into_iter().collect::<Vec<_>>(), expected.map(|(k, v)| (k.to_string(), v)));
     assert_eq!(w("[amp]\nenabled = true\n").len(), 2);
     let bad = TaskConfig::from_toml("[rewards.weights]\nimf = \"high\"\n").unwrap_err().to_string();
-    assert!(bad.contains("rewards.weights"), "{bad}");
+    assert!(bad.contains("rewards.weights.imf: expected a number"), "{bad}");
 }
 
 #[test]
