@@ -111,6 +111,14 @@ impl TrainEnv for TaskEnv {
         let mean = e.tasks.iter().map(|t| t.level as f64).sum::<f64>() / n;
         Some((mean, e.tasks.iter().filter(|t| t.level == top).count() as f64 / n))
     }
+
+    fn curriculum_levels(&self) -> Vec<usize> {
+        self.0.curriculum_levels()
+    }
+
+    fn restore_curriculum_levels(&mut self, levels: &[usize]) -> bool {
+        self.0.restore_curriculum_levels(levels)
+    }
 }
 
 /// The reference motion clips as the discriminator's source of expert transitions.

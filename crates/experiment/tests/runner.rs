@@ -70,6 +70,36 @@ fn checkpoint_and_resume_give_the_same_next_actions() {
     let _ = std::fs::remove_file(path);
 }
 
+/// On rough ground a checkpoint keeps each world's curriculum level and a resume puts the
+/// worlds back there (legged_gym restarts the curriculum: a run cut by a session end would lose
+/// its levels at every resume); a checkpoint whose levels do not fit the worlds is refused.
+#[test]
+fn a_resume_continues_the_terrain_curriculum() {
+    let cfg = tiny("hand_crafted_rough");
+    let mut a = trainer::new(cfg.clone()).unwrap();
+    a.iteration();
+    let levels = [4, 3, 2, 1, 0, 4, 3, 2];
+    assert!(learn::env::TrainEnv::restore_curriculum_levels(&mut a.env, &levels));
+    let path = temp("curriculum");
+    a.save_checkpoint(&path).unwrap();
+    let b = trainer::resume(cfg.clone(), &path).unwrap();
+    assert_eq!(learn::env::TrainEnv::curriculum_levels(&b.env), levels);
+    // Each world starts its fresh episode on its own tile: the base within the reset offset
+    // of the tile's centre.
+    let terrain = b.env.0.terrain.as_ref().unwrap();
+    for (w, task) in b.env.0.worlds.worlds.iter().zip(&b.env.0.tasks) {
+        let [x, y, _] = terrain.tile_center(task.level, task.column);
+        let q = w.dynamics.data().qpos();
+        let off = cfg.task.env.reset_xy_offset + 1e-9;
+        assert!((q[0] - x).abs() <= off && (q[1] - y).abs() <= off, "({}, {}) vs ({x}, {y})", q[0], q[1]);
+    }
+    let mut fewer = cfg;
+    fewer.task.env.num_worlds = 4;
+    let err = trainer::resume(fewer, &path).err().expect("8 levels for 4 worlds").to_string();
+    assert!(err.contains("curriculum_levels") && err.contains("4 worlds"), "{err}");
+    let _ = std::fs::remove_file(path);
+}
+
 /// An AMP policy beside a critic that sees the base velocities (`observations.critic`,
 /// AMP_for_hardware's privileged observation): the critic and its own normaliser are in the
 /// checkpoint, resume gives the same values, and the policy loads for evaluation.

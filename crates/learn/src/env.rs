@@ -91,6 +91,16 @@ pub trait TrainEnv: VecEnv {
     fn terrain_levels(&self) -> Option<(f64, f64)> {
         None
     }
+    /// Each world's terrain-curriculum level, which a checkpoint keeps so that a resumed run
+    /// continues its curriculum (legged_gym restarts it); empty without a curriculum.
+    fn curriculum_levels(&self) -> Vec<usize> {
+        Vec::new()
+    }
+    /// Puts each world back on a checkpoint's level and starts fresh episodes there; false
+    /// (nothing changed) where the levels do not fit: not one per world, or no terrain.
+    fn restore_curriculum_levels(&mut self, _levels: &[usize]) -> bool {
+        false
+    }
 }
 
 /// Where AMP's reference transitions come from (the reference motion's sampler).

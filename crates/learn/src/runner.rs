@@ -435,6 +435,11 @@ impl<E: TrainEnv> Trainer<E> {
         meta.insert("adam_t".into(), self.ppo.adam.t.to_string());
         meta.insert("rng".into(), rng_state(&self.rng));
         meta.insert("config".into(), self.config_toml.clone());
+        let levels = self.env.curriculum_levels();
+        if !levels.is_empty() {
+            let levels: Vec<String> = levels.iter().map(usize::to_string).collect();
+            meta.insert(CURRICULUM_KEY.into(), levels.join(","));
+        }
         write_file(&tensors, meta, path)
     }
 
@@ -465,6 +470,17 @@ impl<E: TrainEnv> Trainer<E> {
                 "metadata 'rng': not a generator state (64 hex digits of seed, stream, position)".into(),
             )
         })?;
+        // Checkpoints written before the curriculum was kept have none: their worlds start over.
+        if let Some(levels) = file.meta.get(CURRICULUM_KEY) {
+            let levels: Option<Vec<usize>> = levels.split(',').map(|l| l.parse().ok()).collect();
+            let fits = levels.is_some_and(|l| t.env.restore_curriculum_levels(&l));
+            if !fits {
+                return Err(file.format(format!(
+                    "metadata '{CURRICULUM_KEY}': not one terrain level per world of this environment ({} worlds)",
+                    t.env.num_envs()
+                )));
+            }
+        }
         Ok(())
     }
 }
@@ -476,6 +492,9 @@ fn disc_entries(amp: &AmpConfig, env: &impl TrainEnv) -> Vec<usize> {
     let passive = if amp.exclude_passive_joints { env.passive_joints() } else { Vec::new() };
     (0..dim).filter(|&i| !(i < 2 * joints && passive.contains(&(i % joints)))).collect()
 }
+
+/// The checkpoint's metadata entry of each world's terrain-curriculum level, comma-separated.
+const CURRICULUM_KEY: &str = "curriculum_levels";
 
 fn rng_state(rng: &ChaCha8Rng) -> String {
     let seed: String = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();

@@ -380,6 +380,30 @@ impl LocomotionEnv {
         (self.critic_dim > 0).then_some(self.critic_obs.as_slice())
     }
 
+    /// Each world's terrain-curriculum level (legged_gym's `terrain_levels`); empty on flat
+    /// ground.
+    pub fn curriculum_levels(&self) -> Vec<usize> {
+        match self.terrain {
+            Some(_) => self.tasks.iter().map(|t| t.level).collect(),
+            None => Vec::new(),
+        }
+    }
+
+    /// Puts world `i` on level `levels[i]` (at most the top level) and resets every world
+    /// there, as a resumed run continues its curriculum; false, changing nothing, on flat
+    /// ground or where `levels` is not one level per world.
+    pub fn restore_curriculum_levels(&mut self, levels: &[usize]) -> bool {
+        let Some(top) = self.terrain.as_ref().map(|t| t.config.levels - 1) else { return false };
+        if levels.len() != self.tasks.len() {
+            return false;
+        }
+        for (task, &level) in self.tasks.iter_mut().zip(levels) {
+            task.level = level.min(top);
+        }
+        self.reset_all();
+        true
+    }
+
     /// Resets every world and writes the first observations.
     pub fn reset_all(&mut self) {
         let (cfg, layout, terrain, table) = (&self.cfg, &self.layout, self.terrain.as_ref(), &self.table);
