@@ -11,8 +11,9 @@ rsl_rl with ``torch.set_num_threads(1)``), one run after the other, so the two s
 machine. The effective config (``OUT/config.toml``) is the given one with ``sim.threads = 1``
 and ``train.save_interval`` = ``--save-interval``; nothing else changes. Every checkpoint is
 evaluated at 1 m/s (``imfloco eval``, 100 worlds; rsl_rl's actor written as an imfloco policy
-file after the same iterations, ``train_rsl_rl.py --export-every``), the last at 1, 1.5 and 2 m/s. "Walking": measured speed within
-10 % of 1 m/s and v_x RMSE ≤ 0.15 m/s (the issue's criterion). Runs and evaluations already
+file after the same iterations, ``train_rsl_rl.py --export-every``), the last at 1, 1.5 and
+2 m/s. "Walking" is ``time_to_walk.walks``: measured speed within 10 % of 1 m/s, v_x RMSE
+≤ 0.15 m/s, no falls. Runs and evaluations already
 in OUT are kept (re-running continues where it stopped; a cut-off run restarts from scratch
 for rsl_rl, from its checkpoint for imfloco). Writes ``OUT/summary.json`` and prints the table.
 """
@@ -25,6 +26,8 @@ import statistics
 import subprocess
 import sys
 from pathlib import Path
+
+from time_to_walk import walks  # the walking criterion of the AMP issue, one definition (scripts/)
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = ROOT / "target/release/imfloco"
@@ -50,7 +53,7 @@ def effective_config(config: Path, save_interval: int, out: Path) -> Path:
     return path
 
 
-def train_imfloco(config: Path, seed: int, iterations: int, run: Path, save_interval: int) -> None:
+def train_imfloco(config: Path, seed: int, iterations: int, run: Path) -> None:
     if (run / "checkpoints" / f"iter_{iterations:06d}.safetensors").exists():
         return
     cmd = [str(BIN), "train", "--config", str(config), "--seed", str(seed), "--iterations", str(iterations),
@@ -85,10 +88,6 @@ def evaluate(policy: Path, out: Path, speeds: list[float]) -> list[dict]:
     return json.loads((out / "eval.json").read_text())["results"]
 
 
-def walks(r: dict) -> bool:
-    return abs(r["mean_speed"] - r["speed"]) <= 0.10 * r["speed"] and r["rmse"][0] <= 0.15
-
-
 def timing(run: Path, learner: str) -> dict:
     """Mean seconds per iteration: environment, inference, update, all."""
     if learner == "imfloco":
@@ -111,7 +110,7 @@ def summarise(run: Path, learner: str) -> dict:
     found = checkpoints(run, learner)
     for it, policy in found:
         r = evaluate(policy, run / "walk" / f"iter_{it:06d}", [1.0])[0]
-        steps.append({"iteration": it, "speed": r["mean_speed"], "rmse": r["rmse"][0], "walks": walks(r)})
+        steps.append({"iteration": it, "speed": r["mean_speed"], "rmse": r["rmse"][0], "walks": walks([r], 100, False)})
     first = next((s["iteration"] for s in steps if s["walks"]), None)
     final = evaluate(found[-1][1], run / "eval", [1.0, 1.5, 2.0])
     return {"checkpoints": steps, "first_walking": first, "timing": timing(run, learner),
@@ -131,9 +130,10 @@ def main():
     config = effective_config(args.config, args.save_interval, args.out)
     summary = {"config": str(args.config), "iterations": args.iterations, "runs": {}}
     for seed in args.seeds:
-        for learner, train in (("imfloco", train_imfloco), ("rsl_rl", train_rsl_rl)):
-            run = args.out / learner / f"seed_{seed}"
-            train(config, seed, args.iterations, run, args.save_interval)
+        runs = {learner: args.out / learner / f"seed_{seed}" for learner in ("imfloco", "rsl_rl")}
+        train_imfloco(config, seed, args.iterations, runs["imfloco"])
+        train_rsl_rl(config, seed, args.iterations, runs["rsl_rl"], args.save_interval)
+        for learner, run in runs.items():
             summary["runs"][f"{learner}/seed_{seed}"] = summarise(run, learner)
             (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
     print_table(summary)

@@ -77,12 +77,32 @@ impl ExperimentConfig {
     /// term — e.g. `1.4 r_style + 0.3 × (eq. 15 + 0.2 imf); ξ from H with armature 0 kg m², mean over all feet`.
     pub fn reward_formula(&self) -> String {
         let r = &self.task.rewards;
+        let dt = self.task.sim.control_dt();
+        let env = match r.scale_by_dt {
+            true => format!("{} × ({})", number(dt), self.env_terms()),
+            false => format!("({})", self.env_terms()),
+        };
+        let style = number(self.amp.style_factor(r.scale_by_dt, dt));
+        let formula = match (self.amp.enabled, self.amp.env_factor()) {
+            (false, _) => env,
+            (true, 1.0) => format!("{style} r_style + {env}"),
+            (true, mix) => format!("{style} r_style + {} × {env}", number(mix)),
+        };
+        match self.imf_source() {
+            Some(imf) => format!("{formula}; {imf}"),
+            None => formula,
+        }
+    }
+
+    /// The environment's weighted terms: the structure's own (Table I, eq. 15) with what this
+    /// config removes or changes in brackets, then the terms it adds.
+    fn env_terms(&self) -> String {
+        let r = &self.task.rewards;
         let amp = self.amp.enabled;
+        let weight = |k: &str| r.weights.get(k).copied().unwrap_or(0.0);
         let base = task::config::RewardConfig::base_weights(amp);
-        let (removed, changed): (Vec<_>, Vec<_>) = base
-            .iter()
-            .filter(|(k, v)| r.weights.get(*k).copied().unwrap_or(0.0) != **v)
-            .partition(|(k, _)| r.weights.get(*k).copied().unwrap_or(0.0) == 0.0);
+        let (removed, changed): (Vec<&String>, Vec<&String>) =
+            base.iter().filter(|(k, v)| weight(k) != **v).map(|(k, _)| k).partition(|k| weight(k) == 0.0);
         let mut own = match (amp, r.task_tracking_sigma) {
             (false, _) => "Table I".to_string(),
             (true, None) => "eq. 15".to_string(),
@@ -92,43 +112,35 @@ impl ExperimentConfig {
         if !removed.is_empty() {
             notes.push(format!(
                 "without {}",
-                removed.iter().map(|(k, _)| k.as_str()).collect::<Vec<_>>().join(", ")
+                removed.iter().map(|k| k.as_str()).collect::<Vec<_>>().join(", ")
             ));
         }
-        notes.extend(changed.iter().map(|(k, _)| format!("{k} {}", number(r.weights[k.as_str()]))));
+        notes.extend(changed.iter().map(|k| format!("{k} {}", number(weight(k)))));
         if !notes.is_empty() {
             own += &format!(" ({})", notes.join("; "));
         }
-        let mut terms = vec![own];
-        terms.extend(
-            r.weights
-                .iter()
-                .filter(|(k, w)| **w != 0.0 && !base.contains_key(*k))
-                .map(|(k, w)| format!("{} {k}", number(*w))),
-        );
-        let dt = self.task.sim.control_dt();
-        let env = match r.scale_by_dt {
-            true => format!("{} × ({})", number(dt), terms.join(" + ")),
-            false => format!("({})", terms.join(" + ")),
-        };
-        let style = number(self.amp.style_factor(r.scale_by_dt, dt));
-        let mut formula = match (amp, self.amp.env_factor()) {
-            (false, _) => env,
-            (true, 1.0) => format!("{style} r_style + {env}"),
-            (true, mix) => format!("{style} r_style + {} × {env}", number(mix)),
-        };
-        if r.weights.get("imf").copied().unwrap_or(0.0) != 0.0 {
-            let h = match r.imf_armature {
-                task::config::ImfArmature::Model => "the model's H".to_string(),
-                task::config::ImfArmature::Value(a) => format!("H with armature {} kg m²", number(a)),
-            };
-            let feet = match r.imf_feet {
-                task::config::ImfFeet::All => "mean over all feet",
-                task::config::ImfFeet::Swing => "mean over the swing feet",
-                task::config::ImfFeet::Touchdown => "summed over the feet touching down",
-            };
-            formula += &format!("; ξ from {h}, {feet}");
+        let added = r.weights.iter().filter(|(k, w)| **w != 0.0 && !base.contains_key(*k));
+        std::iter::once(own)
+            .chain(added.map(|(k, w)| format!("{} {k}", number(*w))))
+            .collect::<Vec<_>>()
+            .join(" + ")
+    }
+
+    /// Where the IMF term's ξ comes from (its H) and over which feet; None without the term.
+    fn imf_source(&self) -> Option<String> {
+        let r = &self.task.rewards;
+        if r.weights.get("imf").copied().unwrap_or(0.0) == 0.0 {
+            return None;
         }
-        formula
+        let h = match r.imf_armature {
+            task::config::ImfArmature::Model => "the model's H".to_string(),
+            task::config::ImfArmature::Value(a) => format!("H with armature {} kg m²", number(a)),
+        };
+        let feet = match r.imf_feet {
+            task::config::ImfFeet::All => "mean over all feet",
+            task::config::ImfFeet::Swing => "mean over the swing feet",
+            task::config::ImfFeet::Touchdown => "summed over the feet touching down",
+        };
+        Some(format!("ξ from {h}, {feet}"))
     }
 }

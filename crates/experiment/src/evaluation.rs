@@ -159,8 +159,7 @@ pub fn evaluate_policy(
 
 /// The task's robot with the feet its config names (the environment's), as evaluated.
 pub(crate) fn robot_of(task: &task::TaskConfig) -> Result<sim::Robot> {
-    let feet = (!task.robot.feet.is_empty()).then(|| task.robot.feet.clone());
-    Ok(sim::Robot::load(&task.robot.model, &sim::RobotOptions { feet, passive: Vec::new() })?)
+    Ok(sim::Robot::load(&task.robot.model, &task.robot.options())?)
 }
 
 /// Evaluates one checkpoint and writes `eval.json`, `eval.md` and plots into `out`.

@@ -364,6 +364,8 @@ pub struct FinishedRun {
     pub seed: u64,
     pub dir: PathBuf,
     pub record: EvalRecord,
+    /// The run's `config.toml`, read once; None where it cannot be read.
+    pub config: Option<ExperimentConfig>,
 }
 
 /// Every finished run under `results` (`<terrain>/<structure>/seed_<k>/eval/eval.json`),
@@ -385,8 +387,9 @@ pub fn finished_runs(results: &Path) -> Result<Vec<FinishedRun>> {
             for (name, dir) in dirs(&s) {
                 let Some(seed) = name.strip_prefix("seed_").and_then(|k| k.parse().ok()) else { continue };
                 if let Some(mut record) = read_record(&dir.join("eval").join("eval.json"))? {
+                    let config = ExperimentConfig::from_file(&dir.join("config.toml")).ok();
                     if record.feet.is_empty() {
-                        record.feet = feet_of_run(&dir);
+                        record.feet = config.as_ref().map_or(Vec::new(), feet_of);
                     }
                     runs.push(FinishedRun {
                         terrain: terrain.clone(),
@@ -394,6 +397,7 @@ pub fn finished_runs(results: &Path) -> Result<Vec<FinishedRun>> {
                         seed,
                         dir,
                         record,
+                        config,
                     });
                 }
             }
@@ -403,11 +407,11 @@ pub fn finished_runs(results: &Path) -> Result<Vec<FinishedRun>> {
     Ok(runs)
 }
 
-/// The feet of a run's robot as its `config.toml` names them (for records written before the
-/// feet were recorded); empty where the config or the model cannot be read.
-fn feet_of_run(dir: &Path) -> Vec<String> {
-    let Ok(task) = task::TaskConfig::from_file(&dir.join("config.toml")) else { return Vec::new() };
-    crate::evaluation::robot_of(&task).map_or(Vec::new(), |r| r.feet.iter().map(|f| f.name.clone()).collect())
+/// The feet of a run's robot as its config names them (for records written before the feet
+/// were recorded); empty where the model cannot be read.
+fn feet_of(config: &ExperimentConfig) -> Vec<String> {
+    crate::evaluation::robot_of(&config.task)
+        .map_or(Vec::new(), |r| r.feet.iter().map(|f| f.name.clone()).collect())
 }
 
 /// Structure ids in the order reports list them: the paper's first, others after, by name.
@@ -616,8 +620,8 @@ fn reward_table(present: &[&String], by_structure: &BTreeMap<&str, Vec<&Finished
     for s in present {
         let mut formulas: Vec<(String, Vec<String>)> = Vec::new();
         for r in &by_structure[s.as_str()] {
-            let f = ExperimentConfig::from_file(&r.dir.join("config.toml"))
-                .map_or_else(|e| format!("(its config cannot be read: {e})"), |c| c.reward_formula());
+            let f =
+                r.config.as_ref().map_or("(its config.toml cannot be read)".into(), |c| c.reward_formula());
             match formulas.iter_mut().find(|(g, _)| *g == f) {
                 Some((_, seeds)) => seeds.push(r.seed.to_string()),
                 None => formulas.push((f, vec![r.seed.to_string()])),

@@ -194,6 +194,13 @@ impl Default for RobotConfig {
     }
 }
 
+impl RobotConfig {
+    /// How the model is loaded: the feet named here, or the model's `*foot` frames.
+    pub fn options(&self) -> sim::RobotOptions {
+        sim::RobotOptions { feet: (!self.feet.is_empty()).then(|| self.feet.clone()), passive: Vec::new() }
+    }
+}
+
 /// Worlds, episodes and seeds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

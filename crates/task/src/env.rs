@@ -9,7 +9,7 @@ use imf::FootImf;
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
 use sim::mujoco_rs::prelude::*;
-use sim::{Ground, Robot, RobotOptions, Terrain, TerrainKind, World, Worlds};
+use sim::{Ground, Robot, Terrain, TerrainKind, World, Worlds};
 
 /// Fixed facts about the robot the task needs, gathered once.
 struct Layout {
@@ -175,7 +175,6 @@ impl WorldTask {
     fn new(i: usize, cfg: &TaskConfig, table: &RewardTable, layout: &Layout, dims: BufferDims) -> Self {
         let (nj, na, nf) = (layout.qpos_adr.len(), layout.actuated.len(), layout.foot_bodies.len());
         let (levels, columns) = (cfg.terrain.levels, cfg.terrain.columns);
-        let (obs_dim, critic_dim, amp_dim) = (dims.obs, dims.critic, dims.amp);
         WorldTask {
             command: [0.0; 3],
             command_clock: 0.0,
@@ -191,12 +190,12 @@ impl WorldTask {
             level: (i / columns) % (cfg.env.max_initial_level.min(levels - 1) + 1),
             column: i % columns,
             spawn: Vector3::zeros(),
-            obs: vec![0.0; obs_dim],
-            final_obs: vec![0.0; obs_dim],
+            obs: vec![0.0; dims.obs],
+            final_obs: vec![0.0; dims.obs],
             record_final_obs: false,
-            critic_obs: vec![0.0; critic_dim],
-            amp_state: vec![0.0; amp_dim],
-            amp_now: vec![0.0; amp_dim],
+            critic_obs: vec![0.0; dims.critic],
+            amp_state: vec![0.0; dims.amp],
+            amp_now: vec![0.0; dims.amp],
             reward: 0.0,
             terminated: false,
             timeout: false,
@@ -225,8 +224,7 @@ impl LocomotionEnv {
             TerrainKind::Rough => Some(Terrain::generate(&cfg.terrain).map_err(EnvError::Terrain)?),
         };
         let ground = terrain.as_ref().map_or(Ground::Flat, Ground::Terrain);
-        let feet = (!cfg.robot.feet.is_empty()).then(|| cfg.robot.feet.clone());
-        let robot = Robot::load_on(&cfg.robot.model, &RobotOptions { feet, passive: Vec::new() }, ground)
+        let robot = Robot::load_on(&cfg.robot.model, &cfg.robot.options(), ground)
             .map_err(|e| EnvError::Robot(e.to_string()))?;
         let layout = Layout::new(&robot, &cfg)?;
         let table = RewardTable::new(&cfg.rewards, cfg.sim.control_dt());
