@@ -8,10 +8,12 @@
 //! - [`protocol`]: the paper's evaluation protocol (worlds, speeds, windows, falls) on a policy;
 //! - [`evaluation`]: that protocol on checkpoints and shipped policies, written as records;
 //! - [`stats`] and [`report`]: the paired statistics and the report's tables;
+//! - [`dose`]: the IMF weight's dose–response, a section of the study's report;
 //! - [`study`]: the paper's study (structures × terrains × seeds) as a plan of independent
 //!   jobs, each runnable on any machine, and the report joined from whatever runs finished.
 
 pub mod config;
+pub mod dose;
 pub mod env;
 pub mod error;
 pub mod evaluation;

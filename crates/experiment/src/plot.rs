@@ -34,12 +34,17 @@ fn register_font() -> Result<()> {
     failed.clone().map_or(Ok(()), |msg| Err(Error::Plot(msg)))
 }
 
-/// One named series of (x, y) points, drawn as a line or as markers.
+/// One named series of (x, y) points, drawn as a line (dashed where `dashed`) or as markers,
+/// with vertical bars (x, low, high) where given (e.g. confidence intervals).
 #[derive(Default)]
 pub struct Series {
     pub name: String,
     pub points: Vec<(f64, f64)>,
     pub markers: bool,
+    pub dashed: bool,
+    pub bars: Vec<(f64, f64, f64)>,
+    /// Its colour's index in the palette (default: its position among the panel's series).
+    pub colour: Option<usize>,
 }
 
 /// Panels side by side, each with its own series, written as one PNG.
@@ -58,7 +63,14 @@ fn draw(path: &Path, title: &str, x_label: &str, panels: &[(&str, Vec<Series>)])
     let root = root.titled(title, ("sans-serif", 20))?;
     let areas = root.split_evenly((1, panels.len().max(1)));
     for (area, (y_label, series)) in areas.iter().zip(panels) {
-        let pts = series.iter().flat_map(|s| s.points.iter()).filter(|(x, y)| x.is_finite() && y.is_finite());
+        let bar_ends =
+            |s: &'_ Series| s.bars.iter().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]).collect::<Vec<_>>();
+        let ends: Vec<(f64, f64)> = series.iter().flat_map(bar_ends).collect();
+        let pts = series
+            .iter()
+            .flat_map(|s| s.points.iter())
+            .chain(&ends)
+            .filter(|(x, y)| x.is_finite() && y.is_finite());
         let (mut x0, mut x1, mut y0, mut y1) =
             (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         for (x, y) in pts {
@@ -81,17 +93,23 @@ fn draw(path: &Path, title: &str, x_label: &str, panels: &[(&str, Vec<Series>)])
             .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
         chart.configure_mesh().x_desc(x_label).y_desc(*y_label).label_style(("sans-serif", 13)).draw()?;
         for (k, s) in series.iter().enumerate() {
-            let color = Palette99::pick(k).to_rgba();
+            let color = Palette99::pick(s.colour.unwrap_or(k)).to_rgba();
             let pts: Vec<(f64, f64)> =
                 s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
             let drawn = if s.markers {
                 chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, color.filled())))?
+            } else if s.dashed {
+                chart.draw_series(DashedLineSeries::new(pts, 6, 4, color.stroke_width(1)))?
             } else {
                 chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?
             };
             drawn
                 .label(s.name.clone())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+            let bars = s.bars.iter().filter(|(x, lo, hi)| x.is_finite() && lo.is_finite() && hi.is_finite());
+            chart.draw_series(
+                bars.map(|&(x, lo, hi)| PathElement::new(vec![(x, lo), (x, hi)], color.stroke_width(1))),
+            )?;
         }
         chart
             .configure_series_labels()

@@ -479,7 +479,10 @@ pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Re
             .iter()
             .map(|s| (s.as_str(), here.iter().copied().filter(|r| &r.structure == s).collect()))
             .collect();
-        md += &terrain_section(terrain, &ids, &by_structure, include_flagged, &results.join(terrain))?;
+        md += &match crate::dose::dose_base(terrain) {
+            Some(_) => crate::dose::section(terrain, &runs, include_flagged, &results.join(terrain))?,
+            None => terrain_section(terrain, &ids, &by_structure, include_flagged, &results.join(terrain))?,
+        };
         for s in &ids {
             for r in &by_structure[s.as_str()] {
                 let resumed = resumes(&r.dir);
@@ -837,7 +840,12 @@ fn seed_points(path: &Path, speeds: &[f64], all: &[PolicyResults]) -> Result<()>
             let points = (0..speeds.len())
                 .flat_map(|k| p.values(Column::Cot(k)).into_iter().map(move |c| (speeds[k] + dx, c)))
                 .collect();
-            Series { name: format!("{} ({} seeds)", p.name, p.seeds.len()), points, markers: true }
+            Series {
+                name: format!("{} ({} seeds)", p.name, p.seeds.len()),
+                points,
+                markers: true,
+                ..Default::default()
+            }
         })
         .collect();
     panels(path, "Cost of Transport of every seed", "commanded speed [m/s]", &[("CoT", series)])

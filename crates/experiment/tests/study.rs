@@ -1,5 +1,6 @@
 //! The study as a plan of jobs, and the report joined from finished runs.
 
+use experiment::config::ExperimentConfig;
 use experiment::evaluation::EvalRecord;
 use experiment::protocol::{EvalConfig, SpeedResult};
 use experiment::study::{self, Job, StudySpec};
@@ -32,7 +33,12 @@ fn results(cot: &[f64]) -> Vec<SpeedResult> {
 
 /// Writes a finished run's `eval/eval.json` as `evaluation::eval_run` does.
 fn finished_run(results_dir: &Path, structure: &str, seed: u64, cot: &[f64]) {
-    let dir = results_dir.join("flat").join(structure).join(format!("seed_{seed}")).join("eval");
+    finished_run_in(results_dir, "flat", structure, seed, cot)
+}
+
+/// [`finished_run`] in the results' folder `setting` (e.g. `flat_dose`).
+fn finished_run_in(results_dir: &Path, setting: &str, structure: &str, seed: u64, cot: &[f64]) {
+    let dir = results_dir.join(setting).join(structure).join(format!("seed_{seed}")).join("eval");
     std::fs::create_dir_all(&dir).unwrap();
     let record = EvalRecord {
         checkpoint: dir.join("iter_000010.safetensors"),
@@ -240,4 +246,77 @@ fn one_override_path_for_the_cli_the_study_and_python() {
         let err = format!("{:#}", bad.apply(cfg.clone()).unwrap_err());
         assert!(err.contains(says), "{says}: {err}");
     }
+}
+
+/// A run's `config.toml`: the shipped `config` with the IMF weight `imf` where given and the
+/// seed `seed`, as a run writes its effective config.
+fn run_config(results_dir: &Path, setting: &str, structure: &str, seed: u64, config: &str, imf: Option<f64>) {
+    let mut cfg = ExperimentConfig::from_file(&Path::new(ROOT).join("configs").join(config)).unwrap();
+    if let Some(w) = imf {
+        cfg.task.rewards.weights.insert("imf".into(), w);
+    }
+    cfg.train.seed = seed;
+    cfg.task.env.seed = seed;
+    let dir = results_dir.join(setting).join(structure).join(format!("seed_{seed}"));
+    std::fs::write(dir.join("config.toml"), cfg.to_toml()).unwrap();
+}
+
+#[test]
+fn the_dose_response_pairs_every_weight_with_the_baseline_by_seed() {
+    let dir = temp_dir("dose");
+    let base = [1.0, 2.0, 4.0];
+    for (seed, c) in (1..=3).zip(base) {
+        finished_run(&dir, "hand_crafted", seed, &[c, c, c]);
+        run_config(&dir, "flat", "hand_crafted", seed, "hand_crafted_flat.toml", None);
+        finished_run(&dir, "hand_crafted_imf_arm0", seed, &[c, c, c]);
+        run_config(&dir, "flat", "hand_crafted_imf_arm0", seed, "hand_crafted_imf_arm0_flat.toml", None);
+    }
+    // Weight 0.5: −10, −12 and −8 % by seed at 1 m/s: mean −10 %, sd 2 %, so the 95 % t interval
+    // is −10 ± t(0.975, 2) · 2 / √3 = −10 ± 4.303 · 1.155 = [−15.0, −5.0].
+    for (seed, (c, d)) in (1..=3).zip(base.iter().zip([-0.10, -0.12, -0.08])) {
+        let v = c * (1.0 + d);
+        finished_run_in(&dir, "flat_dose", "w0.5", seed, &[v, *c, *c]);
+        run_config(&dir, "flat_dose", "w0.5", seed, "hand_crafted_imf_arm0_flat.toml", Some(0.5));
+    }
+    // Weight 5: seeds 1 and 3 only, where seed 3's ξ is higher.
+    for (seed, c) in [(1, 1.0), (3, 4.0)] {
+        finished_run_in(&dir, "flat_dose", "w5", seed, &[c, c, c]);
+        run_config(&dir, "flat_dose", "w5", seed, "hand_crafted_imf_arm0_flat.toml", Some(5.0));
+    }
+    let path = dir.join("flat_dose/w5/seed_3/eval/eval.json");
+    let mut record: EvalRecord = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    record.results[0].mean_xi = vec![0.4, 0.4, 0.3, 0.3];
+    std::fs::write(&path, serde_json::to_string(&record).unwrap()).unwrap();
+
+    let md = study::report(&dir, None, false).unwrap().markdown;
+    let section =
+        &md[md.find("## flat ground, the IMF weight's dose–response (flat_dose)").expect("a dose section")..];
+    let row = |w: &str, speed: &str| -> &str {
+        section
+            .lines()
+            .find(|l| l.starts_with(&format!("| {w} | {speed} |")))
+            .unwrap_or_else(|| panic!("no row {w} {speed}:\n{section}"))
+    };
+    assert!(row("0.5", "1").contains("| 3 |"), "{}", row("0.5", "1"));
+    assert!(row("0.5", "1").contains("-10.0 % [-15.0, -5.0], p = "), "{}", row("0.5", "1"));
+    assert!(row("0.5", "1.5").contains("+0.0 %"), "{}", row("0.5", "1.5"));
+    // The base setting's own IMF structure is weight 0.15, and weight 0 is the baseline.
+    assert!(row("0.15", "1").contains("| 3 |"), "{}", row("0.15", "1"));
+    assert!(row("0 (Hand-crafted w/o IMF)", "2").contains("| 3 |"));
+    // Weight 5 pairs seeds 1 and 3; its ξ at 1 m/s is (0.15 + 0.35) / 2 = 0.25 on average, with
+    // sd 0.2 / √2, so a standard error of 0.1 and a 95 % t interval of 0.25 ± 12.706 · 0.1.
+    let w5 = row("5", "1");
+    assert!(w5.contains("| 2 | 0.250 [-1.021, 1.521] |"), "{w5}");
+    assert!(dir.join("flat_dose/dose_response.png").is_file());
+    // The flat section is untouched by the dose runs.
+    assert!(
+        md.contains("Seeds: Hand-crafted w/o IMF 1, 2, 3; Hand-crafted w/ IMF (armature-free H) 1, 2, 3.")
+    );
+
+    // A dose run trained with more changed than the weight has no place on the curve.
+    let odd = dir.join("flat_dose/w0.5/seed_2/config.toml");
+    let text = std::fs::read_to_string(&odd).unwrap().replace("gamma = 0.99", "gamma = 0.98");
+    std::fs::write(&odd, text).unwrap();
+    let err = study::report(&dir, None, false).unwrap_err().to_string();
+    assert!(err.contains("flat_dose/w0.5/seed_2") && err.contains("more than the IMF weight"), "{err}");
 }
