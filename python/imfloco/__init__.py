@@ -182,7 +182,8 @@ def evaluate(checkpoint: str | PathLike, *, worlds: int | None = None, speeds: S
              seed: int | None = None, out: str | PathLike | None = None) -> dict:
     """The paper's evaluation protocol (``imfloco eval``) on a checkpoint or
     ``policy.safetensors``: CoT per speed, velocity RMSE, power, ξ. ``worlds``, ``speeds`` and
-    ``seed`` default to the protocol's (100 worlds; 1, 1.5, 2 m/s; seed 1). Returns the record
+    ``seed`` default to the policy's config's ``[eval]`` (the paper's unless it says otherwise:
+    100 worlds; 1, 1.5, 2 m/s; seed 1). Returns the record
     (``eval.json``'s content); with ``out`` also writes it, ``eval.md`` and plots there."""
     text = _imfloco.evaluate(str(checkpoint), None if worlds is None else int(worlds),
                              None if speeds is None else [float(s) for s in speeds],

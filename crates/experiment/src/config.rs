@@ -1,7 +1,8 @@
-//! One experiment's configuration: the task's sections (the environment's, `task::TaskConfig`)
-//! and the learner's `[ppo]`, `[amp]` and `[train]` (`learn::runner::LearnConfig`), read from
-//! one TOML file.
+//! One experiment's configuration: the task's sections (the environment's, `task::TaskConfig`),
+//! the learner's `[ppo]`, `[amp]` and `[train]` (`learn::runner::LearnConfig`) and the
+//! evaluation protocol's `[eval]` (`protocol::EvalConfig`), read from one TOML file.
 
+use crate::protocol::EvalConfig;
 use crate::{Error, Result};
 use learn::amp::AmpConfig;
 use learn::ppo::PpoConfig;
@@ -9,23 +10,31 @@ use learn::runner::{LearnConfig, TrainConfig};
 use std::path::Path;
 use task::TaskConfig;
 
-/// One experiment: the task sections plus `[ppo]`, `[amp]` and `[train]`.
+/// One experiment: the task sections plus `[ppo]`, `[amp]`, `[train]` and `[eval]`.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ExperimentConfig {
     pub task: TaskConfig,
     pub ppo: PpoConfig,
     pub amp: AmpConfig,
     pub train: TrainConfig,
+    /// How its policies are evaluated (`imfloco eval`, the study's jobs): the paper's protocol
+    /// unless the config says otherwise.
+    pub eval: EvalConfig,
 }
 
 impl ExperimentConfig {
-    /// Parses TOML: `[ppo]`, `[amp]`, `[train]` the learner's, every other section the task's.
+    /// Parses TOML: `[ppo]`, `[amp]`, `[train]` the learner's, `[eval]` the protocol's, every
+    /// other section the task's.
     pub fn from_toml(text: &str) -> Result<Self> {
         let parse = |e: toml::de::Error| Error::Config(e.to_string());
         let mut table: toml::Table = text.parse().map_err(parse)?;
+        let eval: EvalConfig = match table.remove("eval") {
+            Some(v) => v.try_into().map_err(|e: toml::de::Error| Error::Config(format!("[eval]: {e}")))?,
+            None => EvalConfig::default(),
+        };
         let LearnConfig { ppo, amp, train } = LearnConfig::take_from(&mut table)?;
         let task = TaskConfig::from_table(table, amp.enabled)?;
-        let cfg = Self { task, ppo, amp, train };
+        let cfg = Self { task, ppo, amp, train, eval };
         cfg.validate()?;
         Ok(cfg)
     }
@@ -38,6 +47,7 @@ impl ExperimentConfig {
 
     pub fn validate(&self) -> Result<()> {
         self.task.validate()?;
+        self.eval.validate()?;
         Ok(self.learn().validate(self.task.env.num_worlds)?)
     }
 
@@ -46,11 +56,16 @@ impl ExperimentConfig {
         LearnConfig { ppo: self.ppo.clone(), amp: self.amp.clone(), train: self.train.clone() }
     }
 
-    /// The full effective configuration as TOML.
+    /// The full effective configuration as TOML; `[eval]` only where it is not the paper's
+    /// protocol (`EvalConfig::default`), so a config's text, and its hash in a study's plan,
+    /// are the ones written before the protocol was configurable.
     pub fn to_toml(&self) -> String {
         let mut table: toml::Table =
             toml::from_str(&self.task.to_toml()).expect("the task config round-trips");
         self.learn().put_into(&mut table);
+        if self.eval != EvalConfig::default() {
+            table.insert("eval".into(), toml::Value::try_from(&self.eval).expect("serialisable"));
+        }
         toml::to_string_pretty(&table).expect("serialisable")
     }
 }

@@ -132,6 +132,7 @@ pub fn evaluate_policy(
     terrain: Option<TerrainKind>,
     protocol: &EvalConfig,
 ) -> Result<EvalRecord> {
+    protocol.validate()?;
     let (mut policy, cfg) = load_policy(checkpoint)?;
     let mut task = cfg.task.clone();
     if let Some(t) = terrain {
@@ -155,6 +156,12 @@ pub fn evaluate_policy(
         machine: crate::machine(),
         final_policy: None,
     })
+}
+
+/// The evaluation protocol of a checkpoint's or policy file's config (`[eval]`; the paper's
+/// where the config has none).
+pub fn checkpoint_protocol(checkpoint: &Path) -> Result<EvalConfig> {
+    Ok(crate::trainer::load_policy(checkpoint)?.1.eval)
 }
 
 /// The task's robot with the feet its config names (the environment's), as evaluated.

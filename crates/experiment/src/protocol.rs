@@ -32,6 +32,42 @@ pub struct EvalConfig {
     pub rough_terrain_seed: u64,
 }
 
+/// The largest commanded speed the protocol accepts, m/s (the husky runs up to about 2.5).
+pub const MAX_EVAL_SPEED: f64 = 10.0;
+
+impl EvalConfig {
+    /// Checks ranges; the message names the field (`eval.<field>`, as in a config's `[eval]`).
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |why: String| Err(crate::Error::Config(format!("eval.{why}")));
+        if self.worlds == 0 {
+            return bad("worlds must be >= 1".into());
+        }
+        if self.speeds.is_empty() {
+            return bad("speeds: give at least one commanded speed".into());
+        }
+        if let Some(v) = self.speeds.iter().find(|v| !(v.is_finite() && v.abs() <= MAX_EVAL_SPEED)) {
+            return bad(format!("speeds: {v} m/s is outside ±{MAX_EVAL_SPEED} m/s"));
+        }
+        if !(self.settle_s.is_finite() && self.settle_s >= 0.0) {
+            return bad(format!("settle_s = {}: must be >= 0 s", self.settle_s));
+        }
+        if !(self.measure_s.is_finite() && self.measure_s > 0.0) {
+            return bad(format!("measure_s = {}: must be > 0 s", self.measure_s));
+        }
+        if self.last_checkpoints == 0 {
+            return bad("last_checkpoints must be >= 1".into());
+        }
+        for (name, v) in
+            [("impact_window_s", self.impact_window_s), ("impact_min_air_s", self.impact_min_air_s)]
+        {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{name} = {v}: must be >= 0 s"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for EvalConfig {
     fn default() -> Self {
         Self {

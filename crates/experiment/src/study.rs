@@ -60,8 +60,10 @@ pub struct StudySpec {
     pub seeds: u64,
     pub budget: u64,
     pub worlds: Option<usize>,
-    pub eval_worlds: usize,
-    pub last_checkpoints: usize,
+    /// Worlds of the evaluation and the last checkpoints it averages; None: each config's
+    /// `[eval]` (the paper's 100 and 3 by default).
+    pub eval_worlds: Option<usize>,
+    pub last_checkpoints: Option<usize>,
     /// Folder of the configs (`<structure>_<terrain>.toml`) and of the results.
     pub configs: PathBuf,
     pub out: PathBuf,
@@ -154,9 +156,10 @@ pub fn job_command(job: &Job) -> String {
 }
 
 impl Job {
-    /// The evaluation protocol of the job: the paper's, with its worlds and checkpoints.
-    pub fn protocol(&self) -> EvalConfig {
-        EvalConfig { worlds: self.eval_worlds, last_checkpoints: self.last_checkpoints, ..Default::default() }
+    /// The evaluation protocol of the job: its config's (`[eval]`, the paper's by default) with
+    /// the job's worlds and checkpoints.
+    pub fn protocol(&self, cfg: &ExperimentConfig) -> EvalConfig {
+        EvalConfig { worlds: self.eval_worlds, last_checkpoints: self.last_checkpoints, ..cfg.eval.clone() }
     }
 
     fn eval_path(&self) -> PathBuf {
@@ -185,8 +188,8 @@ pub fn plan(spec: &StudySpec) -> Result<Vec<Job>> {
                     config: spec.configs.join(format!("{structure}_{terrain}.toml")),
                     config_hash: String::new(),
                     worlds: spec.worlds,
-                    eval_worlds: spec.eval_worlds,
-                    last_checkpoints: spec.last_checkpoints,
+                    eval_worlds: spec.eval_worlds.unwrap_or(1),
+                    last_checkpoints: spec.last_checkpoints.unwrap_or(1),
                     run_dir: spec.out.join(terrain).join(structure).join(format!("seed_{seed}")),
                     cores: spec.cores,
                     command: String::new(),
@@ -197,7 +200,10 @@ pub fn plan(spec: &StudySpec) -> Result<Vec<Job>> {
                         why.to_string().replace("`budget`", "--budget").replace("`cores`", "--cores-per-job"),
                     )
                 })?;
-                job.config_hash = config_hash(&job_config(&job)?);
+                let cfg = job_config(&job)?;
+                job.eval_worlds = spec.eval_worlds.unwrap_or(cfg.eval.worlds);
+                job.last_checkpoints = spec.last_checkpoints.unwrap_or(cfg.eval.last_checkpoints);
+                job.config_hash = config_hash(&cfg);
                 job.command = job_command(&job);
                 jobs.push(job);
             }
@@ -336,9 +342,10 @@ fn train_and_evaluate(job: &Job, progress: bool) -> Result<EvalRecord> {
     } else {
         Resume::No
     };
+    let protocol = job.protocol(&cfg);
     let ckpt = train(cfg, &job.run_dir, resume, progress)?;
     learn::runner::save_policy(&ckpt, &job.run_dir.join("policy.safetensors"))?;
-    eval_run(&job.run_dir, &job.protocol())
+    eval_run(&job.run_dir, &protocol)
 }
 
 /// The job's evaluation, if it finished.

@@ -35,3 +35,35 @@ fn the_reward_formula_names_what_each_structure_applies_per_step() {
         "0.02 × (Table I (without collision, torques; dof_acc −2e-7; orientation −1) + 1.5 imf); ξ from the model's H, mean over the swing feet"
     );
 }
+
+#[test]
+fn the_evaluation_protocol_is_the_papers_unless_eval_says_otherwise() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let shipped = ExperimentConfig::from_file(&root.join("configs/hand_crafted_flat.toml")).unwrap();
+    // The paper's protocol (Section V): 100 worlds at 1, 1.5 and 2 m/s; written out nowhere, so
+    // the config's text (and a plan's hash of it) is what it was before `[eval]` existed.
+    assert_eq!(shipped.eval.worlds, 100);
+    assert_eq!(shipped.eval.speeds, [1.0, 1.5, 2.0]);
+    assert!(!shipped.to_toml().contains("[eval]"));
+
+    let text = std::fs::read_to_string(root.join("configs/hand_crafted_flat.toml")).unwrap()
+        + "\n[eval]\nspeeds = [0.5, 0.75]\nmeasure_s = 4.0\n";
+    let cfg = ExperimentConfig::from_toml(&text).unwrap();
+    assert_eq!(cfg.eval.speeds, [0.5, 0.75]);
+    assert_eq!((cfg.eval.measure_s, cfg.eval.worlds, cfg.eval.settle_s), (4.0, 100, 2.0));
+    // Everything else as shipped, and the whole round-trips through its text.
+    assert_eq!(ExperimentConfig { eval: shipped.eval.clone(), ..cfg.clone() }, shipped);
+    assert!(cfg.to_toml().contains("[eval]"));
+    assert_eq!(ExperimentConfig::from_toml(&cfg.to_toml()).unwrap(), cfg);
+
+    for (bad, named) in [
+        ("[eval]\nspeeds = []\n", "eval.speeds"),
+        ("[eval]\nspeeds = [1e9]\n", "eval.speeds"),
+        ("[eval]\nworlds = 0\n", "eval.worlds"),
+        ("[eval]\nmeasure_s = 0.0\n", "eval.measure_s"),
+        ("[eval]\nspeed = [1.0]\n", "unknown field `speed`"),
+    ] {
+        let err = ExperimentConfig::from_toml(bad).unwrap_err().to_string();
+        assert!(err.contains(named), "{bad}: {err}");
+    }
+}

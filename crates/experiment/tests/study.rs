@@ -121,8 +121,8 @@ fn spec(dir: &Path) -> StudySpec {
         seeds: 2,
         budget: 1000,
         worlds: None,
-        eval_worlds: 4,
-        last_checkpoints: 1,
+        eval_worlds: Some(4),
+        last_checkpoints: Some(1),
         configs: tiny_configs(dir),
         out: dir.join("results"),
         cores: 2,
@@ -319,4 +319,26 @@ fn the_dose_response_pairs_every_weight_with_the_baseline_by_seed() {
     std::fs::write(&odd, text).unwrap();
     let err = study::report(&dir, None, false).unwrap_err().to_string();
     assert!(err.contains("flat_dose/w0.5/seed_2") && err.contains("more than the IMF weight"), "{err}");
+}
+
+#[test]
+fn a_job_evaluates_with_its_configs_protocol_unless_the_plan_says_otherwise() {
+    let dir = temp_dir("eval-section");
+    let mut s = spec(&dir);
+    let path = s.configs.join("tiny_flat.toml");
+    let text = std::fs::read_to_string(&path).unwrap()
+        + "\n[eval]\nworlds = 7\nlast_checkpoints = 2\nspeeds = [0.5]\n";
+    std::fs::write(&path, text).unwrap();
+    // The plan's own worlds and checkpoints win; the config gives the rest.
+    let jobs = study::plan(&s).unwrap();
+    let cfg = study::job_config(&jobs[0]).unwrap();
+    let p = jobs[0].protocol(&cfg);
+    assert_eq!((p.worlds, p.last_checkpoints, p.speeds.clone()), (4, 1, vec![0.5]));
+    // Left to the config, its `[eval]` decides, and the job's command line carries it.
+    (s.eval_worlds, s.last_checkpoints) = (None, None);
+    let jobs = study::plan(&s).unwrap();
+    assert_eq!((jobs[0].eval_worlds, jobs[0].last_checkpoints), (7, 2));
+    assert!(jobs[0].command.contains("--eval-worlds 7 --last-checkpoints 2"), "{}", jobs[0].command);
+    let p = jobs[0].protocol(&study::job_config(&jobs[0]).unwrap());
+    assert_eq!((p.worlds, p.speeds.clone(), p.settle_s), (7, vec![0.5], 2.0));
 }

@@ -2,8 +2,8 @@
 //! `experiment::evaluation` and `experiment::study`.
 
 use anyhow::{Result, bail};
-use experiment::evaluation::eval_checkpoint;
-use experiment::protocol::EvalConfig;
+use experiment::evaluation::{checkpoint_protocol, eval_checkpoint};
+use experiment::protocol::{EvalConfig, MAX_EVAL_SPEED};
 use experiment::study::{self, Job, StudySpec};
 use sim::TerrainKind;
 use std::path::{Path, PathBuf};
@@ -16,33 +16,32 @@ pub struct EvalArgs {
     /// Terrain to evaluate on (default: the one the policy trained on).
     #[arg(long)]
     pub terrain: Option<TerrainKind>,
-    /// Commanded speeds, m/s (default: the protocol's, `EvalConfig::default`).
-    #[arg(long, value_delimiter = ',', default_values_t = EvalConfig::default().speeds)]
-    pub speeds: Vec<f64>,
-    #[arg(long, default_value_t = EvalConfig::default().worlds)]
-    pub worlds: usize,
-    #[arg(long, default_value_t = EvalConfig::default().seed)]
-    pub seed: u64,
+    /// Commanded speeds, m/s (default: the policy's config's `[eval]`, the paper's 1, 1.5 and
+    /// 2 unless it says otherwise; so for `--worlds` and `--seed`).
+    #[arg(long, value_delimiter = ',')]
+    pub speeds: Option<Vec<f64>>,
+    #[arg(long)]
+    pub worlds: Option<usize>,
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Output folder; default: next to the checkpoint, eval_<terrain>.
     #[arg(long)]
     pub out: Option<PathBuf>,
 }
 
-/// The largest commanded speed `eval` accepts, m/s (the husky runs up to about 2.5).
-const MAX_EVAL_SPEED: f64 = 10.0;
-
 pub fn run_eval(args: &EvalArgs) -> Result<()> {
-    if let Some(v) = args.speeds.iter().find(|v| !(v.is_finite() && v.abs() <= MAX_EVAL_SPEED)) {
+    if let Some(v) = args.speeds.iter().flatten().find(|v| !(v.is_finite() && v.abs() <= MAX_EVAL_SPEED)) {
         bail!("--speeds: {v} m/s is outside ±{MAX_EVAL_SPEED} m/s");
     }
-    if args.worlds == 0 {
+    if args.worlds == Some(0) {
         bail!("--worlds must be >= 1");
     }
+    let own = checkpoint_protocol(&args.checkpoint)?;
     let protocol = EvalConfig {
-        worlds: args.worlds,
-        speeds: args.speeds.clone(),
-        seed: args.seed,
-        ..Default::default()
+        worlds: args.worlds.unwrap_or(own.worlds),
+        speeds: args.speeds.clone().unwrap_or(own.speeds.clone()),
+        seed: args.seed.unwrap_or(own.seed),
+        ..own
     };
     let out = match &args.out {
         Some(o) => o.clone(),
@@ -81,15 +80,17 @@ pub struct ReproduceArgs {
     /// Worlds in training (default: the configs').
     #[arg(long)]
     pub worlds: Option<usize>,
-    #[arg(long, default_value_t = EvalConfig::default().worlds)]
-    pub eval_worlds: usize,
+    /// Worlds of each run's evaluation (default: its config's `[eval]`, the paper's 100).
+    #[arg(long)]
+    pub eval_worlds: Option<usize>,
     /// Keep cells whose measured speed is more than 20 % off the command (or with falls) in the
     /// IMF-vs-baseline change (left out by default).
     #[arg(long)]
     pub include_flagged: bool,
-    /// Each run's figures are the mean over its last this many checkpoints.
-    #[arg(long, default_value_t = EvalConfig::default().last_checkpoints)]
-    pub last_checkpoints: usize,
+    /// Each run's figures are the mean over its last this many checkpoints (default: its
+    /// config's `[eval]`, 3).
+    #[arg(long)]
+    pub last_checkpoints: Option<usize>,
     #[arg(long, default_value = "configs")]
     pub configs: PathBuf,
     /// Cores each job uses.
@@ -160,7 +161,7 @@ fn spec(args: &ReproduceArgs) -> StudySpec {
 
 /// `imfloco reproduce`: plan, run or join the study; returns what to print.
 pub fn run_reproduce(args: &ReproduceArgs) -> Result<String> {
-    if args.eval_worlds == 0 || args.last_checkpoints == 0 {
+    if args.eval_worlds == Some(0) || args.last_checkpoints == Some(0) {
         bail!("--eval-worlds and --last-checkpoints must be >= 1");
     }
     let jobs = match &args.jobs {
@@ -243,10 +244,12 @@ pub struct JobArgs {
     pub config_hash: String,
     #[arg(long)]
     pub worlds: Option<usize>,
-    #[arg(long, default_value_t = EvalConfig::default().worlds)]
-    pub eval_worlds: usize,
-    #[arg(long, default_value_t = EvalConfig::default().last_checkpoints)]
-    pub last_checkpoints: usize,
+    /// Worlds of the evaluation and the last checkpoints it averages (default: the config's
+    /// `[eval]`).
+    #[arg(long)]
+    pub eval_worlds: Option<usize>,
+    #[arg(long)]
+    pub last_checkpoints: Option<usize>,
     /// Threads of the job: its learner's thread pool and its worlds' `sim.threads`.
     #[arg(long, default_value_t = default_cores())]
     pub threads: usize,
@@ -259,7 +262,7 @@ pub struct JobArgs {
 
 /// `imfloco job`: one line of a plan.
 pub fn run_job(args: &JobArgs) -> Result<()> {
-    if args.threads == 0 || args.eval_worlds == 0 || args.last_checkpoints == 0 {
+    if args.threads == 0 || args.eval_worlds == Some(0) || args.last_checkpoints == Some(0) {
         bail!("--threads, --eval-worlds and --last-checkpoints must be >= 1");
     }
     let mut job = Job {
@@ -270,12 +273,15 @@ pub fn run_job(args: &JobArgs) -> Result<()> {
         config: args.config.clone(),
         config_hash: args.config_hash.clone(),
         worlds: args.worlds,
-        eval_worlds: args.eval_worlds,
-        last_checkpoints: args.last_checkpoints,
+        eval_worlds: 1,
+        last_checkpoints: 1,
         run_dir: args.run_dir.clone(),
         cores: args.threads,
         command: String::new(),
     };
+    let own = study::job_config(&job)?.eval;
+    job.eval_worlds = args.eval_worlds.unwrap_or(own.worlds);
+    job.last_checkpoints = args.last_checkpoints.unwrap_or(own.last_checkpoints);
     job.command = study::job_command(&job);
     let record = study::run_job(&job, !args.quiet)?;
     let cot: Vec<String> = record.results.iter().map(|r| format!("{:.3}", r.cost_of_transport)).collect();

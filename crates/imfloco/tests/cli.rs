@@ -718,3 +718,34 @@ fn jobs_run_side_by_side_give_the_numbers_they_give_one_at_a_time() {
         imfloco(&["reproduce", "--jobs", dir.join("beside.jsonl").to_str().unwrap(), "--parallel", "0"]);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--parallel 0"));
 }
+
+#[test]
+fn eval_follows_the_policys_config_protocol_and_its_flags_win() {
+    let dir = temp_dir("eval-protocol");
+    let cfg = tiny_config(&dir);
+    let text = std::fs::read_to_string(&cfg).unwrap()
+        + "\n[eval]\nworlds = 2\nspeeds = [0.5]\nsettle_s = 0.1\nmeasure_s = 0.2\n";
+    std::fs::write(&cfg, text).unwrap();
+    let run = dir.join("run");
+    let _ = std::fs::remove_dir_all(&run);
+    let out =
+        imfloco(&["train", "--config", cfg.to_str().unwrap(), "--out", run.to_str().unwrap(), "--quiet"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let ckpt = run.join("checkpoints/iter_000002.safetensors");
+    let protocol = |flags: &[&str], name: &str| -> serde_json::Value {
+        let out_dir = dir.join(name);
+        let mut args =
+            vec!["eval", "--checkpoint", ckpt.to_str().unwrap(), "--out", out_dir.to_str().unwrap()];
+        args.extend_from_slice(flags);
+        let e = imfloco(&args);
+        assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+        let record: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out_dir.join("eval.json")).unwrap()).unwrap();
+        record["protocol"].clone()
+    };
+    let own = protocol(&[], "own");
+    assert_eq!((own["worlds"].as_u64(), own["speeds"].clone()), (Some(2), serde_json::json!([0.5])));
+    assert_eq!(own["measure_s"].as_f64(), Some(0.2));
+    let flagged = protocol(&["--speeds", "1.0"], "flagged");
+    assert_eq!((flagged["worlds"].as_u64(), flagged["speeds"].clone()), (Some(2), serde_json::json!([1.0])));
+}

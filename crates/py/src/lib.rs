@@ -409,14 +409,13 @@ fn evaluate(
     seed: Option<u64>,
     out: Option<PathBuf>,
 ) -> PyResult<String> {
-    // Unset: the protocol's own defaults (`EvalConfig::default`), as the command line's.
-    let d = experiment::protocol::EvalConfig::default();
+    // Unset: the policy's config's protocol (`[eval]`, the paper's by default), as the
+    // command line's.
+    let d = experiment::evaluation::checkpoint_protocol(&checkpoint).map_err(runtime_error)?;
     let (worlds, speeds, seed) =
         (worlds.unwrap_or(d.worlds), speeds.unwrap_or(d.speeds.clone()), seed.unwrap_or(d.seed));
-    if worlds == 0 || speeds.is_empty() {
-        return Err(value_error("worlds must be >= 1 and speeds not empty"));
-    }
     let protocol = experiment::protocol::EvalConfig { worlds, speeds, seed, ..d };
+    protocol.validate().map_err(value_error)?;
     let record = py
         .detach(|| match &out {
             Some(dir) => experiment::evaluation::eval_checkpoint(&checkpoint, None, &protocol, dir),
