@@ -14,7 +14,7 @@ use crate::evaluation::EvalRecord;
 use crate::plot::{Series, panels};
 use crate::protocol::SpeedResult;
 use crate::report::{Column, PolicyResults};
-use crate::stats::{PairedChange, holm, mean, paired_change, t_mean_ci};
+use crate::stats::{PairedChange, holm, mean, paired_change, short_cell, t_mean_ci};
 use crate::study::{FinishedRun, baseline_of, pretty};
 use crate::{Error, Result};
 use std::fmt::Write as _;
@@ -280,18 +280,10 @@ fn change_of(
     (!keep.is_empty()).then(|| paired_change(&kept(b.values(c)), &kept(w.values(c))))
 }
 
-/// `−3.1 % [−8.0, +1.8], p = 0.120 (Holm 0.960)`: the mean change, its t interval and p.
+/// [`short_cell`] of a paired change, "(1 seed)" without an interval.
 fn compact(ch: &PairedChange, holm_p: Option<f64>) -> String {
-    let p = |v: f64| if v.is_finite() { format!("{v:.3}") } else { "–".into() };
-    match ch.t_ci95 {
-        Some((lo, hi)) => format!(
-            "{:+.1} % [{lo:+.1}, {hi:+.1}], p = {}{}",
-            ch.mean_percent,
-            p(ch.p_value),
-            holm_p.filter(|h| h.is_finite()).map(|h| format!(" (Holm {})", p(h))).unwrap_or_default()
-        ),
-        None => format!("{:+.1} % (1 seed)", ch.mean_percent),
-    }
+    short_cell(ch.mean_percent, ch.t_ci95, ch.p_value, holm_p)
+        .unwrap_or_else(|| format!("{:+.1} % (1 seed)", ch.mean_percent))
 }
 
 /// Per run at speed `k`: ξ (mean over feet), v_x RMSE, measured speed.

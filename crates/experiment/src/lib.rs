@@ -9,6 +9,7 @@
 //! - [`evaluation`]: that protocol on checkpoints and shipped policies, written as records;
 //! - [`stats`] and [`report`]: the paired statistics and the report's tables;
 //! - [`dose`]: the IMF weight's dose–response, a section of the study's report;
+//! - [`variant`]: one-factor comparisons between settings (the reference clips, the actuator);
 //! - [`study`]: the paper's study (structures × terrains × seeds) as a plan of independent
 //!   jobs, each runnable on any machine, and the report joined from whatever runs finished.
 
@@ -24,6 +25,7 @@ pub mod run;
 pub mod stats;
 pub mod study;
 pub mod trainer;
+pub mod variant;
 
 pub use error::{Error, Result};
 

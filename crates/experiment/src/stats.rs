@@ -292,6 +292,71 @@ pub fn paired_t_p_value(d: &[f64]) -> f64 {
     2.0 * (1.0 - student_t_cdf(t.abs(), n - 1.0))
 }
 
+/// `−3.1 % [−8.0, +1.8], p = 0.120 (Holm 0.960)`: a change in percent, its 95 % t interval and
+/// its p-value, with the Holm-adjusted one where given; None without an interval.
+pub fn short_cell(
+    mean_percent: f64,
+    t_ci95: Option<(f64, f64)>,
+    p_value: f64,
+    holm_p: Option<f64>,
+) -> Option<String> {
+    let p = |v: f64| if v.is_finite() { format!("{v:.3}") } else { "–".into() };
+    let (lo, hi) = t_ci95?;
+    Some(format!(
+        "{mean_percent:+.1} % [{lo:+.1}, {hi:+.1}], p = {}{}",
+        p(p_value),
+        holm_p.filter(|h| h.is_finite()).map(|h| format!(" (Holm {})", p(h))).unwrap_or_default()
+    ))
+}
+
+/// One group against a reference group of independent runs (different settings share no
+/// trajectory, so nothing pairs them): Welch's unequal-variances t-test (Welch 1947).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WelchChange {
+    /// Runs in the reference group and in the other.
+    pub runs: (usize, usize),
+    /// 100 (mean of the other − mean of the reference) / mean of the reference.
+    pub mean_percent: f64,
+    /// Its 95 % Welch t interval (the difference's, over the reference's mean); None below two
+    /// runs in either group or without spread.
+    pub t_ci95: Option<(f64, f64)>,
+    /// Two-sided p-value of a difference of 0 (NaN where the interval is None).
+    pub p_value: f64,
+    /// The Welch–Satterthwaite degrees of freedom (NaN where the interval is None).
+    pub dof: f64,
+}
+
+/// Welch's t of `other` against `reference`: the difference of the means, its standard error
+/// √(s_r²/n_r + s_o²/n_o) and the Welch–Satterthwaite degrees of freedom
+/// (s_r²/n_r + s_o²/n_o)² / ((s_r²/n_r)²/(n_r − 1) + (s_o²/n_o)²/(n_o − 1)).
+pub fn welch_change(reference: &[f64], other: &[f64]) -> WelchChange {
+    let (nr, no) = (reference.len(), other.len());
+    let (mr, mo) = (mean(reference), mean(other));
+    let scale = 100.0 / mr;
+    let mut out = WelchChange {
+        runs: (nr, no),
+        mean_percent: (mo - mr) * scale,
+        t_ci95: None,
+        p_value: f64::NAN,
+        dof: f64::NAN,
+    };
+    if nr < 2 || no < 2 {
+        return out;
+    }
+    let (vr, vo) = (std(reference).powi(2) / nr as f64, std(other).powi(2) / no as f64);
+    let se = (vr + vo).sqrt();
+    if !(se.is_finite() && se > 0.0) {
+        return out;
+    }
+    let dof = (vr + vo).powi(2) / (vr.powi(2) / (nr - 1) as f64 + vo.powi(2) / (no - 1) as f64);
+    let half = student_t_quantile(0.975, dof) * se;
+    let d = mo - mr;
+    out.t_ci95 = Some(((d - half) * scale, (d + half) * scale));
+    out.p_value = 2.0 * (1.0 - student_t_cdf((d / se).abs(), dof));
+    out.dof = dof;
+    out
+}
+
 /// Holm's step-down adjustment of the p-values of a family of tests (Holm 1979): sorted
 /// ascending, the k-th (from 0) is multiplied by `m − k`, made non-decreasing, capped at 1;
 /// returned in the input's order. A NaN stays NaN and does not count in `m`.

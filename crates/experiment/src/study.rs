@@ -77,6 +77,9 @@ pub fn setting_title(setting: &str) -> String {
         "flat" | "rough" => format!("{setting} ground"),
         "flat_dc" => "flat ground, the servos' torque–speed limit (flat_dc)".into(),
         "flat_dog" => "flat ground, AMP on the retargeted real dog clips (flat_dog)".into(),
+        "flat_synthetic" => {
+            "flat ground, AMP on the shipped synthetic gaits, otherwise as flat_dog (flat_synthetic)".into()
+        }
         other => other.into(),
     }
 }
@@ -509,6 +512,7 @@ pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Re
             }
         }
     }
+    md += &crate::variant::section(&runs, |s| crate::dose::dose_base(s).is_some());
     if runs.is_empty() {
         md += "\nNo finished run yet.\n";
     }

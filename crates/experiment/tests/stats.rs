@@ -196,3 +196,24 @@ fn detectable_effect_and_seeds_needed_invert_the_power() {
     assert!(t_test_power(0.6, n, 0.05) >= 0.8 && t_test_power(0.6, n - 1, 0.05) < 0.8);
     assert_eq!(seeds_needed(5.0, 0.01, 0.05, 0.8, 50), None);
 }
+
+#[test]
+fn welchs_test_is_the_pooled_test_at_equal_spread_and_counts_satterthwaites_freedom() {
+    // Equal n and variance: Welch's t is Student's pooled t, df = 2 (n − 1). R:
+    // t.test(c(2, 3, 4), c(1, 2, 3), var.equal = TRUE): t = 1.2247, df = 4, p = 0.2879, and the
+    // difference's interval 1 ± t(0.975, 4) · √(2/3) = 1 ± 2.7764 · 0.8165 = [−1.267, 3.267],
+    // over the reference's mean 2: +50 % [−63.3, +163.3].
+    let w = experiment::stats::welch_change(&[1.0, 2.0, 3.0], &[2.0, 3.0, 4.0]);
+    assert_eq!(w.runs, (3, 3));
+    assert!((w.mean_percent - 50.0).abs() < 1e-12 && (w.dof - 4.0).abs() < 1e-12);
+    let (lo, hi) = w.t_ci95.unwrap();
+    assert!((lo + 63.35).abs() < 0.01 && (hi - 163.35).abs() < 0.01, "{lo} {hi}");
+    assert!((w.p_value - 0.2879).abs() < 5e-4, "{}", w.p_value);
+    // Unequal spread: variances 2.5 and 10 over 5 runs each, so the standard errors² 0.5 and 2
+    // and df = 2.5² / (0.5² / 4 + 2² / 4) = 6.25 / 1.0625 = 5.882.
+    let w = experiment::stats::welch_change(&[1.0, 2.0, 3.0, 4.0, 5.0], &[2.0, 4.0, 6.0, 8.0, 10.0]);
+    assert!((w.dof - 5.882_353).abs() < 1e-6, "{}", w.dof);
+    // One run on a side, or no spread: no interval, no test.
+    assert!(experiment::stats::welch_change(&[1.0], &[2.0, 3.0]).t_ci95.is_none());
+    assert!(experiment::stats::welch_change(&[1.0, 1.0], &[2.0, 2.0]).p_value.is_nan());
+}

@@ -342,3 +342,27 @@ fn a_job_evaluates_with_its_configs_protocol_unless_the_plan_says_otherwise() {
     let p = jobs[0].protocol(&study::job_config(&jobs[0]).unwrap());
     assert_eq!((p.worlds, p.speeds.clone(), p.settle_s), (7, vec![0.5], 2.0));
 }
+
+#[test]
+fn settings_one_field_apart_are_compared_unpaired() {
+    let dir = temp_dir("variant");
+    for (seed, c) in [(1, 1.0), (2, 2.0), (3, 3.0)] {
+        finished_run(&dir, "hand_crafted", seed, &[c, c, c]);
+        run_config(&dir, "flat", "hand_crafted", seed, "hand_crafted_flat.toml", None);
+        finished_run_in(&dir, "flat_dc", "hand_crafted", seed, &[c + 1.0, c + 1.0, c + 1.0]);
+        run_config(&dir, "flat_dc", "hand_crafted", seed, "hand_crafted_flat_dc.toml", None);
+        // Two fields apart from flat: not a one-factor comparison.
+        finished_run_in(&dir, "flat_other", "hand_crafted", seed, &[c, c, c]);
+        run_config(&dir, "flat_other", "hand_crafted", seed, "hand_crafted_imf_arm0_flat.toml", None);
+    }
+    let md = study::report(&dir, None, false).unwrap().markdown;
+    let section = &md[md.find("## One-factor comparisons between settings").expect("a comparison section")..];
+    assert!(section.contains("`flat_dc` (seeds 1, 2, 3) against `flat` (seeds 1, 2, 3), which differ in `sim.actuator` alone: (the default) → \"dc_motor\""), "{section}");
+    assert!(!section.contains("flat_other"), "{section}");
+    // CoT 1, 2, 3 against 2, 3, 4: Welch is the pooled t at equal spread, +50 % of the
+    // reference's mean 2 with the interval (1 ± 2.7764 · 0.8165) / 2 = [−63.3, +163.3] %,
+    // p = 0.288, and Holm over the three equal cells 3 × 0.288 = 0.864.
+    let row = section.lines().find(|l| l.starts_with("| 3 / 3 runs |")).expect("a row");
+    assert!(row.contains("+50.0 % [-63.3, +163.3], p = 0.288 (Holm 0.864)"), "{row}");
+    assert!(row.contains("| 1.000 → 1.000 |"), "{row}");
+}
