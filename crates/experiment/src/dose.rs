@@ -9,14 +9,15 @@
 //! its own runs are one more weight of the curve, and its baseline (`study::baseline_of`) is
 //! weight 0.
 
-use crate::config::ExperimentConfig;
 use crate::evaluation::EvalRecord;
 use crate::plot::{Series, panels};
 use crate::protocol::SpeedResult;
 use crate::report::{Column, PolicyResults};
 use crate::stats::{PairedChange, holm, mean, paired_change, short_cell, t_mean_ci};
 use crate::study::{FinishedRun, baseline_of, pretty};
+use crate::variant::{evaluated_alike, factors, flat_keys};
 use crate::{Error, Result};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -31,14 +32,23 @@ fn imf_weight(run: &FinishedRun) -> Option<f64> {
     run.config.as_ref().map(|c| c.task.rewards.weights.get("imf").copied().unwrap_or(0.0))
 }
 
-/// The config as text with the seed and the IMF weight left out: two runs whose texts agree
-/// trained the same structure but for those two.
-fn but_weight_and_seed(cfg: &ExperimentConfig) -> String {
-    let mut c = cfg.clone();
-    c.train.seed = 0;
-    c.task.env.seed = 0;
-    c.task.rewards.weights.remove("imf");
-    c.to_toml()
+/// The key of the IMF weight in a config's flattened TOML ([`flat_keys`]).
+const IMF_WEIGHT_KEY: &str = "rewards.weights.imf";
+
+/// Whether two configs differ in nothing but the IMF weight (seeds and threads aside).
+fn same_but_weight(a: &BTreeMap<String, String>, b: &BTreeMap<String, String>) -> bool {
+    factors(a, b).iter().all(|(k, _, _)| k == IMF_WEIGHT_KEY)
+}
+
+/// A run's flattened config; an error naming its `config.toml` where it cannot be read (the
+/// dose–response reads every run's weight from it).
+fn keys_of(run: &FinishedRun) -> Result<BTreeMap<String, String>> {
+    run.config.as_ref().map(flat_keys).ok_or_else(|| {
+        Error::Study(format!(
+            "{}: cannot be read, and the dose–response needs each run's IMF weight",
+            run.dir.join("config.toml").display()
+        ))
+    })
 }
 
 /// One weight of the curve: its runs (seed order).
@@ -97,17 +107,15 @@ pub fn section(
     let here: Vec<&FinishedRun> = runs.iter().filter(|r| r.terrain == setting).collect();
     let Some(first) = here.first() else { return Ok(String::new()) };
     let mut md = format!("\n## {base} ground, the IMF weight's dose–response ({setting})\n\n");
-    let Some(key) = first.config.as_ref().map(but_weight_and_seed) else {
-        return Ok(md + &format!("{}: its config.toml cannot be read.\n", first.dir.display()));
-    };
-    if let Some(other) =
-        here.iter().find(|r| r.config.as_ref().map(but_weight_and_seed).as_ref() != Some(&key))
-    {
-        return Err(Error::Study(format!(
-            "{}: its config differs from {}'s in more than the IMF weight and the seed",
-            other.dir.display(),
-            first.dir.display()
-        )));
+    let key = keys_of(first)?;
+    for r in &here {
+        if !same_but_weight(&key, &keys_of(r)?) {
+            return Err(Error::Study(format!(
+                "{}: its config differs from {}'s in more than the IMF weight and the seed",
+                r.dir.display(),
+                first.dir.display()
+            )));
+        }
     }
     let mut doses: Vec<Dose> = Vec::new();
     for r in &here {
@@ -124,10 +132,12 @@ pub fn section(
     let of_base = |s: &str| -> Vec<&FinishedRun> {
         runs.iter().filter(|r| r.terrain == base && r.structure == s).collect()
     };
+    // Candidates: an IMF structure (a weight above 0, a baseline to compare with).
     let structure = runs
         .iter()
-        .filter(|r| r.terrain == base)
-        .find(|r| r.config.as_ref().map(but_weight_and_seed).as_ref() == Some(&key))
+        .filter(|r| r.terrain == base && baseline_of(&r.structure).is_some())
+        .filter(|r| imf_weight(r).is_some_and(|w| w > 0.0))
+        .find(|r| r.config.as_ref().is_some_and(|c| same_but_weight(&key, &flat_keys(c))))
         .map(|r| r.structure.clone());
     let Some(structure) = structure else {
         return Ok(md
@@ -150,8 +160,18 @@ pub fn section(
         return Ok(md + &format!("No finished run of `{base}/{base_name}` to compare with.\n"));
     }
     let speeds: Vec<f64> = first.record.protocol.speeds.clone();
-    let later =
-        baseline.iter().chain(doses.iter().flat_map(|d| &d.runs)).filter(|r| r.record.final_policy.is_some());
+    let every = || baseline.iter().chain(doses.iter().flat_map(|d| &d.runs));
+    if let Some(odd) = every().find(|r| !evaluated_alike(first, r)) {
+        return Err(Error::Study(format!(
+            "{}: evaluated with another protocol than {}",
+            odd.dir.display(),
+            first.dir.display()
+        )));
+    }
+    // Runs recorded before the servos' and impacts' figures: those are their final policy's.
+    let lacks =
+        |r: &FinishedRun| !r.record.results.iter().all(|s| s.electrical.is_some() && s.impacts.is_some());
+    let later = every().filter(|r| lacks(r) && r.record.final_policy.is_some());
     let later: Vec<String> =
         later.map(|r| format!("`{}/{}` seed {}", r.terrain, r.structure, r.seed)).collect();
     let _ = write!(
@@ -280,10 +300,16 @@ fn change_of(
     (!keep.is_empty()).then(|| paired_change(&kept(b.values(c)), &kept(w.values(c))))
 }
 
-/// [`short_cell`] of a paired change, "(1 seed)" without an interval.
+/// [`short_cell`] of a paired change; without an interval its mean alone, with its seeds.
 fn compact(ch: &PairedChange, holm_p: Option<f64>) -> String {
-    short_cell(ch.mean_percent, ch.t_ci95, ch.p_value, holm_p)
-        .unwrap_or_else(|| format!("{:+.1} % (1 seed)", ch.mean_percent))
+    if !ch.mean_percent.is_finite() {
+        return "–".into();
+    }
+    short_cell(ch.mean_percent, ch.t_ci95, ch.p_value, holm_p).unwrap_or_else(|| {
+        let seeds =
+            if ch.seeds == 1 { "1 seed".to_string() } else { format!("{} seeds, no interval", ch.seeds) };
+        format!("{:+.1} % ({seeds})", ch.mean_percent)
+    })
 }
 
 /// Per run at speed `k`: ξ (mean over feet), v_x RMSE, measured speed.

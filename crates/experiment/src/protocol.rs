@@ -586,6 +586,12 @@ pub fn evaluate(
         let mut env = evaluation_env(task, cfg, speed, farthest)?;
         let dt = env.cfg.sim.control_dt();
         let (settle, measure) = ((cfg.settle_s / dt).round() as usize, (cfg.measure_s / dt).round() as usize);
+        if measure == 0 {
+            return Err(task::env::EnvError::Input(format!(
+                "eval.measure_s = {} s is under half a control step ({dt} s): nothing would be measured",
+                cfg.measure_s
+            )));
+        }
         let n = env.num_envs();
         for _ in 0..settle {
             let actions = policy.act_inference(env.observations(), n);

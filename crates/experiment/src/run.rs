@@ -121,7 +121,7 @@ fn resume_point(out: &Path, newest: PathBuf, from_last_good: bool) -> Result<Pat
 }
 
 /// Every leaf of a TOML document as `section.key = value`, sorted.
-fn flat_toml(text: &str) -> std::collections::BTreeMap<String, String> {
+pub(crate) fn flat_toml(text: &str) -> std::collections::BTreeMap<String, String> {
     fn walk(prefix: &str, v: &toml::Value, out: &mut std::collections::BTreeMap<String, String>) {
         match v {
             toml::Value::Table(t) => {
@@ -144,7 +144,10 @@ fn flat_toml(text: &str) -> std::collections::BTreeMap<String, String> {
 
 /// Keys a resume may change: the budget, which it may extend, and the worlds' thread count,
 /// which changes no figure.
-const RESUME_MAY_CHANGE: [&str; 2] = ["train.iterations", "sim.threads"];
+const RESUME_MAY_CHANGE: [&str; 2] = ["train.iterations", EXECUTION_KEYS[0]];
+
+/// Config keys that change no figure: the worlds' thread count (a job sets it to its cores).
+pub(crate) const EXECUTION_KEYS: [&str; 1] = ["sim.threads"];
 
 /// The keys whose values differ between two configs, except [`RESUME_MAY_CHANGE`].
 fn config_changes(old: &str, new: &str) -> Vec<String> {

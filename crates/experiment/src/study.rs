@@ -449,7 +449,10 @@ pub struct StudyReport {
 /// Builds the report from the finished runs under `results`; with a plan, only its jobs count
 /// and the missing ones are listed. Plots go to `results/<terrain>/`.
 pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Result<StudyReport> {
-    let mut runs = finished_runs(results)?;
+    // Every finished run: the dose–response's and the one-factor comparisons' references
+    // count even where a plan leaves their settings out.
+    let every = finished_runs(results)?;
+    let mut runs = every.clone();
     let mut missing = Vec::new();
     if let Some(jobs) = plan {
         runs.retain(|r| {
@@ -490,7 +493,7 @@ pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Re
             .map(|s| (s.as_str(), here.iter().copied().filter(|r| &r.structure == s).collect()))
             .collect();
         md += &match crate::dose::dose_base(terrain) {
-            Some(_) => crate::dose::section(terrain, &runs, include_flagged, &results.join(terrain))?,
+            Some(_) => crate::dose::section(terrain, &every, include_flagged, &results.join(terrain))?,
             None => terrain_section(terrain, &ids, &by_structure, include_flagged, &results.join(terrain))?,
         };
         for s in &ids {
@@ -512,7 +515,8 @@ pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Re
             }
         }
     }
-    md += &crate::variant::section(&runs, |s| crate::dose::dose_base(s).is_some());
+    md +=
+        &crate::variant::section(&every, &terrains, |s| crate::dose::dose_base(s).is_some(), include_flagged);
     if runs.is_empty() {
         md += "\nNo finished run yet.\n";
     }

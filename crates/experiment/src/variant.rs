@@ -5,103 +5,122 @@
 //! settings share no trajectory, so nothing pairs them by seed: Welch's t
 //! ([`crate::stats::welch_change`]). The setting first by name is the reference.
 
+use crate::config::ExperimentConfig;
 use crate::protocol::SpeedResult;
+use crate::run::{EXECUTION_KEYS, flat_toml};
 use crate::stats::{WelchChange, holm, mean, short_cell, welch_change};
 use crate::study::{FinishedRun, pretty};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 
-/// Config keys that name a run, not its experiment: its seeds.
-const NOT_A_FACTOR: [&str; 2] = ["train.seed", "env.seed"];
+/// Config keys that name a run or how it ran, not its experiment: its seeds and its threads.
+const NOT_A_FACTOR: [&str; 3] = ["train.seed", "env.seed", EXECUTION_KEYS[0]];
 
-/// A config's every value by its dotted key (`sim.actuator`), as its TOML writes it.
-fn flat_keys(cfg: &crate::config::ExperimentConfig) -> BTreeMap<String, String> {
-    fn walk(prefix: &str, table: &toml::Table, out: &mut BTreeMap<String, String>) {
-        for (k, v) in table {
-            let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
-            match v {
-                toml::Value::Table(t) => walk(&key, t, out),
-                other => {
-                    out.insert(key, other.to_string());
-                }
-            }
-        }
-    }
-    let table: toml::Table = cfg.to_toml().parse().expect("a config's own TOML parses");
-    let mut out = BTreeMap::new();
-    walk("", &table, &mut out);
+/// A config's every value by its dotted key (`sim.actuator`), as its TOML writes it, without
+/// the keys of [`NOT_A_FACTOR`].
+pub(crate) fn flat_keys(cfg: &ExperimentConfig) -> BTreeMap<String, String> {
+    let mut out = flat_toml(&cfg.to_toml());
     for k in NOT_A_FACTOR {
         out.remove(k);
     }
     out
 }
 
-/// The one key two configs differ in, with both values; None where they differ in none or
-/// in more than one.
-fn one_factor(
+/// Where two configs' keys differ: (key, value in `a`, value in `b`) by key, "(the default)"
+/// for a key one of them does not write.
+pub(crate) fn factors(
     a: &BTreeMap<String, String>,
     b: &BTreeMap<String, String>,
-) -> Option<(String, String, String)> {
+) -> Vec<(String, String, String)> {
     let missing = "(the default)".to_string();
-    let mut differ = a
-        .keys()
-        .chain(b.keys())
+    let keys: BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    keys.into_iter()
         .filter(|k| a.get(*k) != b.get(*k))
-        .map(|k| (k.clone(), a.get(k).unwrap_or(&missing).clone(), b.get(k).unwrap_or(&missing).clone()));
-    let first = differ.next()?;
-    let more = differ.any(|(k, _, _)| k != first.0);
-    (!more).then_some(first)
+        .map(|k| (k.clone(), a.get(k).unwrap_or(&missing).clone(), b.get(k).unwrap_or(&missing).clone()))
+        .collect()
 }
 
-/// One setting's runs of one structure.
+/// One setting's runs of one structure, all with the same config (seeds aside) and protocol.
 struct Group<'a> {
     setting: &'a str,
     structure: &'a str,
     runs: Vec<&'a FinishedRun>,
     keys: BTreeMap<String, String>,
+    /// False where its runs differ in config or protocol among themselves: not compared.
+    uniform: bool,
 }
 
-/// The report's section of every one-factor comparison among `runs` (settings for which
-/// `skip` holds left out); empty where there is none.
-pub fn section(runs: &[FinishedRun], skip: impl Fn(&str) -> bool) -> String {
+/// Whether two runs were evaluated alike: the same ground, speeds, worlds and windows, a
+/// result per speed.
+pub(crate) fn evaluated_alike(a: &FinishedRun, b: &FinishedRun) -> bool {
+    let (p, q) = (&a.record.protocol, &b.record.protocol);
+    a.record.terrain == b.record.terrain
+        && p.speeds == q.speeds
+        && (p.worlds, p.measure_s, p.settle_s) == (q.worlds, q.measure_s, q.settle_s)
+        && a.record.results.len() == p.speeds.len()
+        && b.record.results.len() == q.speeds.len()
+}
+
+/// The report's section of every one-factor comparison among `runs` that involves one of the
+/// settings `shown` (settings for which `skip` holds left out); empty where there is none.
+/// Cells whose run is flagged (`SpeedResult::flag`) are left out unless `include_flagged`.
+pub fn section(
+    runs: &[FinishedRun],
+    shown: &[String],
+    skip: impl Fn(&str) -> bool,
+    include_flagged: bool,
+) -> String {
     let mut groups: Vec<Group> = Vec::new();
     for r in runs.iter().filter(|r| !skip(&r.terrain)) {
         let Some(cfg) = &r.config else { continue };
+        let keys = flat_keys(cfg);
         match groups.iter_mut().find(|g| g.setting == r.terrain && g.structure == r.structure) {
-            Some(g) => g.runs.push(r),
+            Some(g) => {
+                g.uniform &= g.keys == keys && evaluated_alike(g.runs[0], r);
+                g.runs.push(r);
+            }
             None => groups.push(Group {
                 setting: &r.terrain,
                 structure: &r.structure,
+                uniform: evaluated_alike(r, r),
                 runs: vec![r],
-                keys: flat_keys(cfg),
+                keys,
             }),
         }
     }
+    groups.retain(|g| g.uniform);
     let mut md = String::new();
     for (i, reference) in groups.iter().enumerate() {
         for other in groups[i + 1..].iter().filter(|g| g.structure == reference.structure) {
-            let (Some((key, from, to)), true) =
-                (one_factor(&reference.keys, &other.keys), same_protocol(reference, other))
-            else {
-                continue;
-            };
-            md += &comparison(reference, other, &key, &from, &to);
+            let involved = shown.iter().any(|s| s == reference.setting || s == other.setting);
+            let differ = factors(&reference.keys, &other.keys);
+            if let ([(key, from, to)], true, true) =
+                (differ.as_slice(), involved, evaluated_alike(reference.runs[0], other.runs[0]))
+            {
+                md += &comparison(reference, other, key, from, to, include_flagged);
+            }
         }
     }
     if md.is_empty() {
         return md;
     }
     format!(
-        "\n## One-factor comparisons between settings\n\nA structure's runs in one setting against its runs in another whose configs differ in one field alone (the seeds aside). The runs of two settings share no trajectory, so the change is unpaired: the difference of the means over the reference's mean, with its 95 % Welch t interval and Welch's t-test (p Holm-adjusted over the row's CoT cells). The measured-speed and D columns are levels: reference → other, means over runs; D and the style reward are the mean over each run's last {LAST_LOGGED} logged iterations.\n{md}"
+        "\n## One-factor comparisons between settings\n\nA structure's runs in one setting against its runs in another whose configs differ in one field alone (the seeds and thread counts aside), evaluated alike. The runs of two settings share no trajectory, so the change is unpaired: the difference of the means over the reference's mean, with its 95 % Welch t interval and Welch's t-test (p Holm-adjusted over the row's CoT cells); a run's flagged cell is left out of it{}. The measured-speed and D columns are levels: reference → other, means over runs; D and the style reward (AMP only) are the mean over each run's last {LAST_LOGGED} logged iterations.\n{md}",
+        if include_flagged { " only without `--include-flagged` (given here)" } else { "" }
     )
 }
 
 /// The training log's figures a comparison shows: each run's mean over its last this many rows.
 const LAST_LOGGED: usize = 50;
 
-fn same_protocol(a: &Group, b: &Group) -> bool {
-    let (p, q) = (&a.runs[0].record.protocol, &b.runs[0].record.protocol);
-    p.speeds == q.speeds && p.worlds == q.worlds && p.measure_s == q.measure_s && p.settle_s == q.settle_s
+/// The runs whose cell at speed `k` (every speed, for `None`) is not flagged, unless
+/// `include_flagged`.
+fn kept<'a>(runs: &[&'a FinishedRun], k: Option<usize>, include_flagged: bool) -> Vec<&'a FinishedRun> {
+    let flagged = |r: &FinishedRun| match k {
+        Some(k) => r.record.results[k].flag().is_some(),
+        None => r.record.results.iter().any(|s| s.flag().is_some()),
+    };
+    runs.iter().filter(|r| include_flagged || !flagged(r)).copied().collect()
 }
 
 fn cot(runs: &[&FinishedRun], k: usize) -> Vec<f64> {
@@ -136,12 +155,25 @@ fn cell(w: &WelchChange, holm_p: Option<f64>) -> String {
     })
 }
 
-fn comparison(reference: &Group, other: &Group, key: &str, from: &str, to: &str) -> String {
+fn comparison(
+    reference: &Group,
+    other: &Group,
+    key: &str,
+    from: &str,
+    to: &str,
+    include_flagged: bool,
+) -> String {
     let speeds = &reference.runs[0].record.protocol.speeds;
     let (a, b) = (&reference.runs, &other.runs);
-    let changes: Vec<WelchChange> = (0..speeds.len()).map(|k| welch_change(&cot(a, k), &cot(b, k))).collect();
+    let changes: Vec<WelchChange> = (0..speeds.len())
+        .map(|k| {
+            let (x, y) = (kept(a, Some(k), include_flagged), kept(b, Some(k), include_flagged));
+            welch_change(&cot(&x, k), &cot(&y, k))
+        })
+        .collect();
     let adjusted = holm(&changes.iter().map(|c| c.p_value).collect::<Vec<_>>());
-    let rmse = welch_change(&of_speeds(a, |s| s.rmse[0]), &of_speeds(b, |s| s.rmse[0]));
+    let (x, y) = (kept(a, None, include_flagged), kept(b, None, include_flagged));
+    let rmse = welch_change(&of_speeds(&x, |s| s.rmse[0]), &of_speeds(&y, |s| s.rmse[0]));
     let mut cols: Vec<String> = speeds.iter().map(|s| format!("CoT {s} m/s")).collect();
     let mut cells: Vec<String> = changes.iter().zip(&adjusted).map(|(c, h)| cell(c, Some(*h))).collect();
     cols.push("v_x RMSE (mean over speeds)".into());
@@ -153,13 +185,19 @@ fn comparison(reference: &Group, other: &Group, key: &str, from: &str, to: &str)
         cols.push(format!("speed at {s} m/s"));
         cells.push(levels(&speed(a), &speed(b)));
     }
-    for (name, pointer) in [
-        ("D(expert)", "/disc/d_expert"),
-        ("D(policy)", "/disc/d_policy"),
-        ("style reward / step", "/mean_style_reward"),
-    ] {
+    let amp = reference.runs[0].config.as_ref().is_some_and(|c| c.amp.enabled);
+    let logged_figures: &[(&str, &str)] = if amp {
+        &[
+            ("D(expert)", "/disc/d_expert"),
+            ("D(policy)", "/disc/d_policy"),
+            ("style reward / step", "/mean_style_reward"),
+        ]
+    } else {
+        &[]
+    };
+    for (name, pointer) in logged_figures {
         if let (Some(x), Some(y)) = (logged(a, pointer), logged(b, pointer)) {
-            cols.push(name.into());
+            cols.push((*name).into());
             cells.push(levels(&x, &y));
         }
     }

@@ -249,7 +249,8 @@ fn one_override_path_for_the_cli_the_study_and_python() {
 }
 
 /// A run's `config.toml`: the shipped `config` with the IMF weight `imf` where given and the
-/// seed `seed`, as a run writes its effective config.
+/// seed `seed`, as a run writes its effective config — a job's with its cores as `sim.threads`
+/// (here 1 in every setting but `flat`, whose committed runs have 0).
 fn run_config(results_dir: &Path, setting: &str, structure: &str, seed: u64, config: &str, imf: Option<f64>) {
     let mut cfg = ExperimentConfig::from_file(&Path::new(ROOT).join("configs").join(config)).unwrap();
     if let Some(w) = imf {
@@ -257,6 +258,7 @@ fn run_config(results_dir: &Path, setting: &str, structure: &str, seed: u64, con
     }
     cfg.train.seed = seed;
     cfg.task.env.seed = seed;
+    cfg.task.sim.threads = usize::from(setting != "flat");
     let dir = results_dir.join(setting).join(structure).join(format!("seed_{seed}"));
     std::fs::write(dir.join("config.toml"), cfg.to_toml()).unwrap();
 }
@@ -268,6 +270,9 @@ fn the_dose_response_pairs_every_weight_with_the_baseline_by_seed() {
     for (seed, c) in (1..=3).zip(base) {
         finished_run(&dir, "hand_crafted", seed, &[c, c, c]);
         run_config(&dir, "flat", "hand_crafted", seed, "hand_crafted_flat.toml", None);
+        // Weight 0.15 with the model's armature: the dose's structure is not this one.
+        finished_run(&dir, "hand_crafted_imf", seed, &[c, c, c]);
+        run_config(&dir, "flat", "hand_crafted_imf", seed, "hand_crafted_imf_flat.toml", None);
         finished_run(&dir, "hand_crafted_imf_arm0", seed, &[c, c, c]);
         run_config(&dir, "flat", "hand_crafted_imf_arm0", seed, "hand_crafted_imf_arm0_flat.toml", None);
     }
@@ -302,6 +307,7 @@ fn the_dose_response_pairs_every_weight_with_the_baseline_by_seed() {
     assert!(row("0.5", "1.5").contains("+0.0 %"), "{}", row("0.5", "1.5"));
     // The base setting's own IMF structure is weight 0.15, and weight 0 is the baseline.
     assert!(row("0.15", "1").contains("| 3 |"), "{}", row("0.15", "1"));
+    assert!(section.contains("weight 0.15 is `flat/hand_crafted_imf_arm0`"), "{section}");
     assert!(row("0 (Hand-crafted w/o IMF)", "2").contains("| 3 |"));
     // Weight 5 pairs seeds 1 and 3; its ξ at 1 m/s is (0.15 + 0.35) / 2 = 0.25 on average, with
     // sd 0.2 / √2, so a standard error of 0.1 and a 95 % t interval of 0.25 ± 12.706 · 0.1.
@@ -310,7 +316,8 @@ fn the_dose_response_pairs_every_weight_with_the_baseline_by_seed() {
     assert!(dir.join("flat_dose/dose_response.png").is_file());
     // The flat section is untouched by the dose runs.
     assert!(
-        md.contains("Seeds: Hand-crafted w/o IMF 1, 2, 3; Hand-crafted w/ IMF (armature-free H) 1, 2, 3.")
+        md.contains("Seeds: Hand-crafted w/o IMF 1, 2, 3; Hand-crafted w/ IMF 1, 2, 3; Hand-crafted w/ IMF (armature-free H) 1, 2, 3."),
+        "{md}"
     );
 
     // A dose run trained with more changed than the weight has no place on the curve.
