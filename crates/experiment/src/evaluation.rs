@@ -65,7 +65,8 @@ impl EvalRecord {
 
     /// The results whose every speed satisfies `has`: `results`, or the final policy's.
     pub fn results_with(&self, has: impl Fn(&SpeedResult) -> bool) -> Option<&[SpeedResult]> {
-        let all = |r: &[SpeedResult]| !r.is_empty() && r.iter().all(&has);
+        let all =
+            |r: &[SpeedResult]| r.len() == self.protocol.speeds.len() && !r.is_empty() && r.iter().all(&has);
         if all(&self.results) {
             return Some(&self.results);
         }

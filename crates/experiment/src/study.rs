@@ -560,14 +560,14 @@ fn terrain_section(
     };
     let protocol = &first.protocol;
     let speeds = &protocol.speeds;
+    let first_run = by_structure[present[0].as_str()][0];
     for s in &present {
         for r in &by_structure[s.as_str()] {
-            let p = &r.record.protocol;
-            if p.speeds != *speeds || p.worlds != protocol.worlds || p.measure_s != protocol.measure_s {
+            if !crate::variant::evaluated_alike(first_run, r) {
                 return Err(Error::Study(format!(
-                    "{}: evaluated with another protocol than {}",
+                    "{}: evaluated with another protocol than {} (or its record lacks a speed's result)",
                     r.dir.display(),
-                    by_structure[present[0].as_str()][0].dir.display()
+                    first_run.dir.display()
                 )));
             }
         }

@@ -373,3 +373,19 @@ fn settings_one_field_apart_are_compared_unpaired() {
     assert!(row.contains("+50.0 % [-63.3, +163.3], p = 0.288 (Holm 0.864)"), "{row}");
     assert!(row.contains("| 1.000 → 1.000 |"), "{row}");
 }
+
+#[test]
+fn a_record_short_of_a_speed_is_an_error_not_a_panic() {
+    let dir = temp_dir("short-record");
+    for seed in 1..=2 {
+        finished_run(&dir, "hand_crafted", seed, &[1.0, 1.0, 1.0]);
+        finished_run(&dir, "hand_crafted_imf", seed, &[0.9, 0.9, 0.9]);
+    }
+    // A hand-edited record that lost its 2 m/s result but still names the three speeds.
+    let path = dir.join("flat/hand_crafted_imf/seed_2/eval/eval.json");
+    let mut record: EvalRecord = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    record.results.pop();
+    std::fs::write(&path, serde_json::to_string(&record).unwrap()).unwrap();
+    let err = study::report(&dir, None, false).unwrap_err().to_string();
+    assert!(err.contains("hand_crafted_imf/seed_2") && err.contains("lacks a speed's result"), "{err}");
+}
