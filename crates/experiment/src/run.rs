@@ -143,18 +143,21 @@ pub(crate) fn flat_toml(text: &str) -> std::collections::BTreeMap<String, String
 }
 
 /// Keys a resume may change: the budget, which it may extend, and the worlds' thread count,
-/// which changes no figure.
+/// which changes no figure; and every key of `[eval]` (a run's evaluation, not its training:
+/// a setting's speeds may be chosen once a policy shows what the robot can reach).
 const RESUME_MAY_CHANGE: [&str; 2] = ["train.iterations", EXECUTION_KEYS[0]];
+const RESUME_MAY_CHANGE_SECTION: &str = "eval.";
 
 /// Config keys that change no figure: the worlds' thread count (a job sets it to its cores).
 pub(crate) const EXECUTION_KEYS: [&str; 1] = ["sim.threads"];
 
-/// The keys whose values differ between two configs, except [`RESUME_MAY_CHANGE`].
+/// The keys whose values differ between two configs, except [`RESUME_MAY_CHANGE`] and `[eval]`'s.
 fn config_changes(old: &str, new: &str) -> Vec<String> {
     let (a, b) = (flat_toml(old), flat_toml(new));
     let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
     keys.into_iter()
-        .filter(|k| !RESUME_MAY_CHANGE.contains(&k.as_str()) && a.get(*k) != b.get(*k))
+        .filter(|k| !RESUME_MAY_CHANGE.contains(&k.as_str()) && !k.starts_with(RESUME_MAY_CHANGE_SECTION))
+        .filter(|k| a.get(*k) != b.get(*k))
         .map(|k| {
             let show = |v: Option<&String>| v.cloned().unwrap_or_else(|| "(unset)".into());
             format!("{k}: {} → {}", show(a.get(k)), show(b.get(k)))

@@ -748,4 +748,12 @@ fn eval_follows_the_policys_config_protocol_and_its_flags_win() {
     assert_eq!(own["measure_s"].as_f64(), Some(0.2));
     let flagged = protocol(&["--speeds", "1.0"], "flagged");
     assert_eq!((flagged["worlds"].as_u64(), flagged["speeds"].clone()), (Some(2), serde_json::json!([1.0])));
+    // The protocol is no part of training: a resume may change it without --allow-config-change.
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("speeds = [0.5]", "speeds = [0.25]");
+    std::fs::write(&cfg, text).unwrap();
+    let (c, r) = (cfg.to_str().unwrap(), run.to_str().unwrap());
+    let more = imfloco(&["train", "--config", c, "--out", r, "--quiet", "--resume", "--iterations", "3"]);
+    assert!(more.status.success(), "{}", String::from_utf8_lossy(&more.stderr));
+    let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    assert!(!log.contains("config_change"), "{log}");
 }
