@@ -620,6 +620,7 @@ fn terrain_section(
     md += &extra_sections(speeds, &present, by_structure, include_flagged, &first.joints);
     md += &xi_table(speeds, &all, &first.feet);
     md += &phase_table(speeds, &all, &first.feet);
+    md += &crate::variant::discriminator_table(&present, by_structure);
     std::fs::create_dir_all(plot_dir).map_err(Error::io("create", plot_dir))?;
     let named: Vec<(String, Vec<SpeedResult>)> =
         all.iter().map(|p| (p.name.clone(), p.seeds[0].clone())).collect();

@@ -113,6 +113,52 @@ pub fn section(
 /// The training log's figures a comparison shows: each run's mean over its last this many rows.
 const LAST_LOGGED: usize = 50;
 
+/// The AMP discriminator's figures a training log holds (JSON pointers into its rows).
+const DISCRIMINATOR: [(&str, &str); 3] = [
+    ("D(expert)", "/disc/d_expert"),
+    ("D(policy)", "/disc/d_policy"),
+    ("style reward / step", "/mean_style_reward"),
+];
+
+/// The AMP structures' discriminator at the end of training — D on expert and on policy pairs
+/// (LSGAN targets +1 and −1) and the style reward per step, each run's mean over its last
+/// [`LAST_LOGGED`] iterations, mean ± sd over seeds — for a setting's report; empty without
+/// AMP runs.
+pub(crate) fn discriminator_table(
+    present: &[&String],
+    by_structure: &BTreeMap<&str, Vec<&FinishedRun>>,
+) -> String {
+    let mut rows = String::new();
+    for s in present {
+        let runs = &by_structure[s.as_str()];
+        if !runs.iter().all(|r| r.config.as_ref().is_some_and(|c| c.amp.enabled)) {
+            continue;
+        }
+        let cells: Option<Vec<String>> = DISCRIMINATOR
+            .iter()
+            .map(|(_, pointer)| {
+                let v = logged(runs, pointer)?;
+                Some(if v.len() > 1 {
+                    format!("{:.2} ± {:.2}", mean(&v), crate::stats::std(&v))
+                } else {
+                    format!("{:.2}", mean(&v))
+                })
+            })
+            .collect();
+        if let Some(cells) = cells {
+            let _ = writeln!(rows, "| {} | {} |", pretty(s), cells.join(" | "));
+        }
+    }
+    if rows.is_empty() {
+        return rows;
+    }
+    format!(
+        "\nThe discriminator at the end of training (each run's mean over its last {LAST_LOGGED} logged iterations; mean ± sd over seeds; LSGAN targets +1 on expert and −1 on policy pairs):\n\n| policy | {} |\n|---|{}\n{rows}",
+        DISCRIMINATOR.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(DISCRIMINATOR.len())
+    )
+}
+
 /// The runs whose cell at speed `k` (every speed, for `None`) is not flagged, unless
 /// `include_flagged`.
 fn kept<'a>(runs: &[&'a FinishedRun], k: Option<usize>, include_flagged: bool) -> Vec<&'a FinishedRun> {
@@ -186,15 +232,7 @@ fn comparison(
         cells.push(levels(&speed(a), &speed(b)));
     }
     let amp = reference.runs[0].config.as_ref().is_some_and(|c| c.amp.enabled);
-    let logged_figures: &[(&str, &str)] = if amp {
-        &[
-            ("D(expert)", "/disc/d_expert"),
-            ("D(policy)", "/disc/d_policy"),
-            ("style reward / step", "/mean_style_reward"),
-        ]
-    } else {
-        &[]
-    };
+    let logged_figures: &[(&str, &str)] = if amp { &DISCRIMINATOR } else { &[] };
     for (name, pointer) in logged_figures {
         if let (Some(x), Some(y)) = (logged(a, pointer), logged(b, pointer)) {
             cols.push((*name).into());

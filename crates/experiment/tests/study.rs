@@ -389,3 +389,34 @@ fn a_record_short_of_a_speed_is_an_error_not_a_panic() {
     let err = study::report(&dir, None, false).unwrap_err().to_string();
     assert!(err.contains("hand_crafted_imf/seed_2") && err.contains("lacks a speed's result"), "{err}");
 }
+
+#[test]
+fn an_amp_settings_report_gives_the_discriminator_at_the_end_of_training() {
+    let dir = temp_dir("discriminator");
+    for seed in 1..=2 {
+        finished_run_in(&dir, "flat_dog", "amp", seed, &[1.0, 1.0, 1.0]);
+        run_config(&dir, "flat_dog", "amp", seed, "amp_flat_dog.toml", None);
+        // 60 iterations: D(expert) 0 for the first 10 and then 0.5 (seed 1) or 0.7 (seed 2), so
+        // the last 50 average to 0.5 and 0.7: 0.60 ± 0.14 over the seeds.
+        let late = if seed == 1 { 0.5 } else { 0.7 };
+        let log: String = (1..=60)
+            .map(|i| {
+                let d = if i <= 10 { 0.0 } else { late };
+                format!(
+                    "{{\"iteration\":{i},\"mean_style_reward\":0.25,\"disc\":{{\"d_expert\":{d},\"d_policy\":-0.9}}}}\n"
+                )
+            })
+            .collect();
+        let run = dir.join(format!("flat_dog/amp/seed_{seed}"));
+        std::fs::write(run.join("log.jsonl"), format!("{{\"event\":\"start\"}}\n{log}")).unwrap();
+    }
+    let md = study::report(&dir, None, false).unwrap().markdown;
+    let table = &md[md.find("The discriminator at the end of training").unwrap_or_else(|| panic!("{md}"))..];
+    let row = table.lines().find(|l| l.starts_with("| AMP w/o IMF |")).unwrap();
+    assert_eq!(row, "| AMP w/o IMF | 0.60 ± 0.14 | -0.90 ± 0.00 | 0.25 ± 0.00 |");
+    // A hand-crafted setting has no such table.
+    finished_run(&dir, "hand_crafted", 1, &[1.0, 1.0, 1.0]);
+    run_config(&dir, "flat", "hand_crafted", 1, "hand_crafted_flat.toml", None);
+    let md = study::report(&dir, None, false).unwrap().markdown;
+    assert_eq!(md.matches("The discriminator at the end of training").count(), 1, "{md}");
+}
