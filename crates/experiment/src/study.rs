@@ -77,6 +77,7 @@ pub fn setting_title(setting: &str) -> String {
         "flat" | "rough" => format!("{setting} ground"),
         "flat_dc" => "flat ground, the servos' torque–speed limit (flat_dc)".into(),
         "flat_dog" => "flat ground, AMP on the retargeted real dog clips (flat_dog)".into(),
+        "rough_dog" => "rough ground, AMP on the retargeted real dog clips (rough_dog)".into(),
         "flat_synthetic" => {
             "flat ground, AMP on the shipped synthetic gaits, otherwise as flat_dog (flat_synthetic)".into()
         }
