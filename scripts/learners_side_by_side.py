@@ -5,6 +5,9 @@ and the wall time of an iteration split into environment, inference and update.
 
     python scripts/learners_side_by_side.py configs/hand_crafted_flat.toml --seeds 1 2 3 \\
         --iterations 245 --out runs/learners
+    # one known difference at a time, imfloco's learner only:
+    python scripts/learners_side_by_side.py configs/hand_crafted_flat.toml --learners imfloco \\
+        --ppo 'grad_clip = "per_network"' --out runs/learners_grad_clip
 
 Each learner trains on one core (``sim.threads = 1``; imfloco's learner on a one-thread pool,
 rsl_rl with ``torch.set_num_threads(1)``), one run after the other, so the two see the same
@@ -34,8 +37,11 @@ BIN = ROOT / "target/release/imfloco"
 ONE_CORE = {**os.environ, "RAYON_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 
 
-def effective_config(config: Path, save_interval: int, out: Path) -> Path:
-    """The config's full effective TOML with one world thread and the checkpoint interval set."""
+def effective_config(config: Path, save_interval: int, out: Path, ppo: list[str]) -> Path:
+    """The config's full effective TOML with one world thread, the checkpoint interval set, and
+    the `[ppo]` settings `ppo` ("key = value" lines) added: imfloco's switches for the known
+    differences from rsl_rl (`grad_clip = "per_network"`, `minibatch_order = "once"`), for an
+    ablation of one difference at a time."""
     text = subprocess.run([str(BIN), "train", "--config", str(config), "--print-config"], check=True,
                           capture_output=True, text=True).stdout
     section = None
@@ -48,6 +54,8 @@ def effective_config(config: Path, save_interval: int, out: Path) -> Path:
         if section == "train" and line.startswith("save_interval ="):
             line = f"save_interval = {save_interval}"
         lines.append(line)
+        if line == "[ppo]":
+            lines.extend(ppo)
     path = out / "config.toml"
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -125,14 +133,19 @@ def main():
     ap.add_argument("--iterations", type=int, default=245, help="PPO iterations (245 × 512 × 24 ≈ 3.0 M steps)")
     ap.add_argument("--save-interval", type=int, default=25)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--learners", nargs="+", choices=["imfloco", "rsl_rl"], default=["imfloco", "rsl_rl"])
+    ap.add_argument("--ppo", action="append", default=[], metavar="'KEY = VALUE'",
+                    help="a [ppo] setting for imfloco's learner, e.g. 'grad_clip = \"per_network\"' (repeatable)")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    config = effective_config(args.config, args.save_interval, args.out)
+    config = effective_config(args.config, args.save_interval, args.out, args.ppo)
     summary = {"config": str(args.config), "iterations": args.iterations, "runs": {}}
     for seed in args.seeds:
-        runs = {learner: args.out / learner / f"seed_{seed}" for learner in ("imfloco", "rsl_rl")}
-        train_imfloco(config, seed, args.iterations, runs["imfloco"])
-        train_rsl_rl(config, seed, args.iterations, runs["rsl_rl"], args.save_interval)
+        runs = {learner: args.out / learner / f"seed_{seed}" for learner in args.learners}
+        if "imfloco" in runs:
+            train_imfloco(config, seed, args.iterations, runs["imfloco"])
+        if "rsl_rl" in runs:
+            train_rsl_rl(config, seed, args.iterations, runs["rsl_rl"], args.save_interval)
         for learner, run in runs.items():
             summary["runs"][f"{learner}/seed_{seed}"] = summarise(run, learner)
             (args.out / "summary.json").write_text(json.dumps(summary, indent=1))

@@ -45,6 +45,53 @@ pub struct PpoConfig {
     /// out of the written config while it is the default.
     #[serde(skip_serializing_if = "crate::blas::Precision::is_f32")]
     pub precision: Precision,
+    /// How the gradient norm is clipped to `max_grad_norm`: "global" (default) or
+    /// "per_network". Left out of the written config while it is the default.
+    #[serde(skip_serializing_if = "GradClip::is_global")]
+    pub grad_clip: GradClip,
+    /// How the rollout is dealt into minibatches: "per_epoch" (default) or "once". Left out of
+    /// the written config while it is the default.
+    #[serde(skip_serializing_if = "MinibatchOrder::is_per_epoch")]
+    pub minibatch_order: MinibatchOrder,
+}
+
+/// What `max_grad_norm` bounds (one of the known differences between this PPO and rsl-rl-lib
+/// 5.x, for the learners' side-by-side).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GradClip {
+    /// One norm over the actor, log σ and the critic together: rsl_rl 1.x / legged_gym's
+    /// `clip_grad_norm_(actor_critic.parameters(), max_grad_norm)`.
+    #[default]
+    Global,
+    /// The actor (with log σ) and the critic each to `max_grad_norm`: rsl-rl-lib 5.x
+    /// (`algorithms/ppo.py`: `clip_grad_norm_` on `actor.parameters()`, then on
+    /// `critic.parameters()`).
+    PerNetwork,
+}
+
+impl GradClip {
+    pub fn is_global(&self) -> bool {
+        *self == GradClip::Global
+    }
+}
+
+/// How the epochs go through the rollout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MinibatchOrder {
+    /// A new random permutation every epoch (CleanRL's and Stable-Baselines3's PPO).
+    #[default]
+    PerEpoch,
+    /// One permutation for all epochs, the same minibatches in the same order each epoch:
+    /// rsl_rl's `RolloutStorage.mini_batch_generator` (one `torch.randperm`).
+    Once,
+}
+
+impl MinibatchOrder {
+    pub fn is_per_epoch(&self) -> bool {
+        *self == MinibatchOrder::PerEpoch
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -78,6 +125,8 @@ impl Default for PpoConfig {
             min_learning_rate: 1e-5,
             max_learning_rate: 1e-2,
             precision: Precision::F32,
+            grad_clip: GradClip::Global,
+            minibatch_order: MinibatchOrder::PerEpoch,
         }
     }
 }
@@ -376,6 +425,26 @@ pub fn gaussian_log_prob(a: &[f32], mu: &[f32], log_std: &[f32]) -> f32 {
     s as f32
 }
 
+/// Clips the policy's gradients (actor, log σ, critic) to `max_norm` as `how` says; returns
+/// their norm before clipping, over all of them.
+pub fn clip_gradients(p: &mut ActorCritic, how: GradClip, max_norm: f64) -> f64 {
+    match how {
+        GradClip::Global => {
+            let mut grads = p.actor.grads_mut();
+            grads.extend(p.critic.grads_mut());
+            grads.push(&mut p.grad_log_std);
+            clip_grad_norm(&mut grads, max_norm)
+        }
+        GradClip::PerNetwork => {
+            let mut actor = p.actor.grads_mut();
+            actor.push(&mut p.grad_log_std);
+            let a = clip_grad_norm(&mut actor, max_norm);
+            let c = clip_grad_norm(&mut p.critic.grads_mut(), max_norm);
+            a.hypot(c)
+        }
+    }
+}
+
 /// Statistics of one update.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct UpdateStats {
@@ -550,8 +619,16 @@ impl Ppo {
     ) -> UpdateStats {
         let mut stats = UpdateStats::default();
         let mut count = 0usize;
+        let once = match self.cfg.minibatch_order {
+            MinibatchOrder::Once => Some(self.minibatches(rng)),
+            MinibatchOrder::PerEpoch => None,
+        };
         for _ in 0..self.cfg.learning_epochs {
-            for batch in self.minibatches(rng) {
+            let batches = match &once {
+                Some(b) => b.clone(),
+                None => self.minibatches(rng),
+            };
+            for batch in batches {
                 let s = self.update_minibatch(&batch);
                 stats.surrogate_loss += s.surrogate_loss;
                 stats.value_loss += s.value_loss;
@@ -589,12 +666,7 @@ impl Ppo {
         p.actor.backward_params(d_mu);
         p.critic.backward_params(d_v);
         p.grad_log_std = d_log_std.iter().map(|g| *g as f32).collect();
-        let grad_norm = {
-            let mut grads = p.actor.grads_mut();
-            grads.extend(p.critic.grads_mut());
-            grads.push(&mut p.grad_log_std);
-            clip_grad_norm(&mut grads, self.cfg.max_grad_norm)
-        };
+        let grad_norm = clip_gradients(p, self.cfg.grad_clip, self.cfg.max_grad_norm);
         self.adam.lr = self.learning_rate;
         let mut params = p.actor.params_and_grads();
         params.extend(p.critic.params_and_grads());

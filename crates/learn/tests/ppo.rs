@@ -217,3 +217,76 @@ fn the_value_loss_gradient_matches_finite_differences() {
     let (_, g) = learn::ppo::value_loss(&[0.9], &[0.0], &[1.0], Some(0.2), 1.0);
     assert_eq!(g, vec![0.0]);
 }
+
+/// A Ppo on the target task with one rollout recorded and its returns computed.
+fn ppo_with_a_rollout(cfg: PpoConfig, rng: &mut ChaCha8Rng) -> Ppo {
+    let mut env = TargetEnv::new(16, 8);
+    let mut ppo = Ppo::new(cfg, 1, 1, rng);
+    for _ in 0..ppo.cfg.steps_per_env {
+        let obs = env.observations().to_vec();
+        let actions = ppo.act(&obs, None, 16, rng);
+        let s = env.step(&actions);
+        let (r, d, t) = (s.rewards.to_vec(), s.dones.to_vec(), s.timeouts.to_vec());
+        ppo.record(&r, &d, &t);
+    }
+    let obs = env.observations().to_vec();
+    ppo.compute_returns(&obs, None);
+    ppo
+}
+
+#[test]
+fn minibatches_are_dealt_per_epoch_or_once_as_rsl_rl_deals_them() {
+    use learn::ppo::MinibatchOrder;
+    // The update draws nothing from the generator but the minibatches' permutations, so what
+    // it leaves of the stream counts them: one per epoch, or one in all (rsl_rl).
+    for (order, shuffles) in [(MinibatchOrder::PerEpoch, 3), (MinibatchOrder::Once, 1)] {
+        let cfg = PpoConfig {
+            actor_hidden: vec![8],
+            critic_hidden: vec![8],
+            steps_per_env: 4,
+            learning_epochs: 3,
+            mini_batches: 2,
+            minibatch_order: order,
+            ..Default::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut ppo = ppo_with_a_rollout(cfg, &mut rng);
+        let mut expected = rng.clone();
+        for _ in 0..shuffles {
+            ppo.minibatches(&mut expected);
+        }
+        ppo.update(&mut rng, |_, _| {});
+        assert_eq!(rng, expected, "{order:?}");
+    }
+}
+
+#[test]
+fn the_gradient_is_clipped_over_both_networks_or_each_as_rsl_rl_5_does() {
+    use learn::ppo::{GradClip, clip_gradients};
+    let cfg = PpoConfig { actor_hidden: vec![4], critic_hidden: vec![4], ..Default::default() };
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let base = Ppo::new(cfg, 2, 1, &mut rng).policy;
+    let norm = |g: Vec<&mut [f32]>| {
+        g.iter().flat_map(|x| x.iter()).map(|v| f64::from(*v).powi(2)).sum::<f64>().sqrt()
+    };
+    // Every actor gradient (log σ's too) set so that its norm is 3, the critic's 4: 5 together.
+    let set = |p: &mut learn::ppo::ActorCritic| {
+        let na = p.actor.grads_mut().iter().map(|g| g.len()).sum::<usize>() + p.grad_log_std.len();
+        let nc = p.critic.grads_mut().iter().map(|g| g.len()).sum::<usize>();
+        let (a, c) = (3.0 / (na as f64).sqrt(), 4.0 / (nc as f64).sqrt());
+        p.actor.grads_mut().into_iter().for_each(|g| g.fill(a as f32));
+        p.grad_log_std = vec![a as f32; p.log_std.len()];
+        p.critic.grads_mut().into_iter().for_each(|g| g.fill(c as f32));
+    };
+    for (how, actor, critic) in [(GradClip::Global, 0.6, 0.8), (GradClip::PerNetwork, 1.0, 1.0)] {
+        let mut p = base.clone();
+        set(&mut p);
+        let before = clip_gradients(&mut p, how, 1.0);
+        assert!((before - 5.0).abs() < 1e-5, "{how:?}: {before}");
+        let mut a = p.actor.grads_mut();
+        a.push(&mut p.grad_log_std);
+        let a = norm(a);
+        let c = norm(p.critic.grads_mut());
+        assert!((a - actor).abs() < 1e-5 && (c - critic).abs() < 1e-5, "{how:?}: {a} {c}");
+    }
+}
