@@ -40,8 +40,9 @@ ONE_CORE = {**os.environ, "RAYON_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OMP
 def effective_config(config: Path, save_interval: int, out: Path, ppo: list[str]) -> Path:
     """The config's full effective TOML with one world thread, the checkpoint interval set, and
     the `[ppo]` settings `ppo` ("key = value" lines) added: imfloco's switches for the known
-    differences from rsl_rl (`grad_clip = "per_network"`, `minibatch_order = "once"`), for an
-    ablation of one difference at a time."""
+    differences from rsl_rl (`grad_clip = "per_network"`, `minibatch_order = "once"`,
+    `normalizer_update = "per_iteration"` with `obs_clip = 1e9`), for an ablation of one
+    difference at a time."""
     text = subprocess.run([str(BIN), "train", "--config", str(config), "--print-config"], check=True,
                           capture_output=True, text=True).stdout
     section = None

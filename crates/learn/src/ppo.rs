@@ -53,6 +53,30 @@ pub struct PpoConfig {
     /// the written config while it is the default.
     #[serde(skip_serializing_if = "MinibatchOrder::is_per_epoch")]
     pub minibatch_order: MinibatchOrder,
+    /// When the observation normalisers learn: "per_step" (default) or "per_iteration". Left
+    /// out of the written config while it is the default.
+    #[serde(skip_serializing_if = "NormalizerUpdate::is_per_step")]
+    pub normalizer_update: NormalizerUpdate,
+}
+
+/// When the running observation statistics fold in new observations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NormalizerUpdate {
+    /// Every control step, before the step's actions are drawn (rsl_rl 1.x / legged_gym's
+    /// `EmpiricalNormalization` in `act`).
+    #[default]
+    PerStep,
+    /// Once an iteration, after the update, with the whole rollout: the rollout is normalised
+    /// with the statistics the iteration began with (rsl-rl-lib 5.x, `PPO.update`'s
+    /// `update_normalization`).
+    PerIteration,
+}
+
+impl NormalizerUpdate {
+    pub fn is_per_step(&self) -> bool {
+        *self == NormalizerUpdate::PerStep
+    }
 }
 
 /// What `max_grad_norm` bounds (one of the known differences between this PPO and rsl-rl-lib
@@ -127,6 +151,7 @@ impl Default for PpoConfig {
             precision: Precision::F32,
             grad_clip: GradClip::Global,
             minibatch_order: MinibatchOrder::PerEpoch,
+            normalizer_update: NormalizerUpdate::PerStep,
         }
     }
 }
@@ -468,6 +493,9 @@ pub struct Ppo {
     rollout_log_std: Vec<f64>,
     normalized_obs: Vec<f32>,
     normalized_critic_obs: Vec<f32>,
+    /// The iteration's raw observations (policy's, critic's), for a per-iteration normaliser.
+    pending_obs: Vec<f32>,
+    pending_critic_obs: Vec<f32>,
 }
 
 impl Ppo {
@@ -495,6 +523,8 @@ impl Ppo {
             rollout_log_std: Vec::new(),
             normalized_obs: Vec::new(),
             normalized_critic_obs: Vec::new(),
+            pending_obs: Vec::new(),
+            pending_critic_obs: Vec::new(),
         }
     }
 
@@ -508,12 +538,16 @@ impl Ppo {
         rng: &mut ChaCha8Rng,
     ) -> Vec<f32> {
         let na = self.policy.num_actions();
-        if self.cfg.normalize_observations {
+        let per_step = self.cfg.normalizer_update.is_per_step();
+        if self.cfg.normalize_observations && per_step {
             self.policy.obs_normalizer.update(obs);
+        } else if self.cfg.normalize_observations {
+            self.pending_obs.extend_from_slice(obs);
+            self.pending_critic_obs.extend_from_slice(critic_obs.unwrap_or_default());
         }
         self.normalized_obs = self.policy.obs_normalizer.normalize(obs);
         let mu = self.policy.actor.forward(&self.normalized_obs, envs).to_vec();
-        self.normalized_critic_obs = self.critic_input(critic_obs, true);
+        self.normalized_critic_obs = self.critic_input(critic_obs, per_step);
         let x = if self.normalized_critic_obs.is_empty() {
             &self.normalized_obs
         } else {
@@ -653,7 +687,21 @@ impl Ppo {
         stats.action_std = self.policy.log_std.iter().map(|l| f64::from(l.exp())).sum::<f64>()
             / self.policy.log_std.len() as f64;
         self.rollout.clear(self.rollout.envs, self.rollout.num_obs, self.rollout.num_actions);
+        self.fold_pending_observations();
         stats
+    }
+
+    /// A per-iteration normaliser learns the iteration's observations (none pending otherwise).
+    fn fold_pending_observations(&mut self) {
+        if !self.pending_obs.is_empty() {
+            self.policy.obs_normalizer.update(&self.pending_obs);
+        }
+        if let (Some(n), false) = (&mut self.policy.critic_obs_normalizer, self.pending_critic_obs.is_empty())
+        {
+            n.update(&self.pending_critic_obs);
+        }
+        self.pending_obs.clear();
+        self.pending_critic_obs.clear();
     }
 
     /// Back-propagates the losses' gradients with respect to the actor's mean, the critic's

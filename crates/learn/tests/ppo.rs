@@ -218,12 +218,15 @@ fn the_value_loss_gradient_matches_finite_differences() {
     assert_eq!(g, vec![0.0]);
 }
 
-/// A Ppo on the target task with one rollout recorded and its returns computed.
-fn ppo_with_a_rollout(cfg: PpoConfig, rng: &mut ChaCha8Rng) -> Ppo {
+/// A Ppo on the target task (16 worlds) with one rollout recorded and its returns computed,
+/// and the raw observations it acted on.
+fn ppo_with_a_rollout(cfg: PpoConfig, rng: &mut ChaCha8Rng) -> (Ppo, Vec<f32>) {
     let mut env = TargetEnv::new(16, 8);
     let mut ppo = Ppo::new(cfg, 1, 1, rng);
+    let mut seen = Vec::new();
     for _ in 0..ppo.cfg.steps_per_env {
         let obs = env.observations().to_vec();
+        seen.extend_from_slice(&obs);
         let actions = ppo.act(&obs, None, 16, rng);
         let s = env.step(&actions);
         let (r, d, t) = (s.rewards.to_vec(), s.dones.to_vec(), s.timeouts.to_vec());
@@ -231,7 +234,7 @@ fn ppo_with_a_rollout(cfg: PpoConfig, rng: &mut ChaCha8Rng) -> Ppo {
     }
     let obs = env.observations().to_vec();
     ppo.compute_returns(&obs, None);
-    ppo
+    (ppo, seen)
 }
 
 #[test]
@@ -250,7 +253,7 @@ fn minibatches_are_dealt_per_epoch_or_once_as_rsl_rl_deals_them() {
             ..Default::default()
         };
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let mut ppo = ppo_with_a_rollout(cfg, &mut rng);
+        let (mut ppo, _) = ppo_with_a_rollout(cfg, &mut rng);
         let mut expected = rng.clone();
         for _ in 0..shuffles {
             ppo.minibatches(&mut expected);
@@ -288,5 +291,30 @@ fn the_gradient_is_clipped_over_both_networks_or_each_as_rsl_rl_5_does() {
         let a = norm(a);
         let c = norm(p.critic.grads_mut());
         assert!((a - actor).abs() < 1e-5 && (c - critic).abs() < 1e-5, "{how:?}: {a} {c}");
+    }
+}
+
+#[test]
+fn a_per_iteration_normaliser_learns_the_rollout_after_the_update_as_rsl_rl_5_does() {
+    use learn::ppo::NormalizerUpdate;
+    for how in [NormalizerUpdate::PerStep, NormalizerUpdate::PerIteration] {
+        let cfg = PpoConfig {
+            actor_hidden: vec![8],
+            critic_hidden: vec![8],
+            steps_per_env: 4,
+            normalizer_update: how,
+            ..Default::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (mut ppo, seen) = ppo_with_a_rollout(cfg, &mut rng);
+        let during = ppo.policy.obs_normalizer.count;
+        ppo.update(&mut rng, |_, _| {});
+        let n = ppo.policy.obs_normalizer.count;
+        let mean = seen.iter().map(|v| f64::from(*v)).sum::<f64>() / seen.len() as f64;
+        // Per step: the 64 observations are in before the update; per iteration: none until
+        // the update, then all 64 at once. Either way the mean is the observations'.
+        let expected_during = if how == NormalizerUpdate::PerStep { 64.0 } else { 0.0 };
+        assert_eq!((during, n), (expected_during, 64.0), "{how:?}");
+        assert!((ppo.policy.obs_normalizer.mean[0] - mean).abs() < 1e-9, "{how:?}");
     }
 }
