@@ -133,8 +133,20 @@ pub fn evaluate_policy(
     terrain: Option<TerrainKind>,
     protocol: &EvalConfig,
 ) -> Result<EvalRecord> {
-    protocol.validate()?;
+    evaluate_policy_with(checkpoint, terrain, |_| protocol.clone())
+}
+
+/// [`evaluate_policy`] with the protocol `protocol` makes of the policy's own config's
+/// (`[eval]`; the paper's where the config has none): what `imfloco eval` and
+/// `imfloco.evaluate` run, their options over the policy's protocol.
+pub fn evaluate_policy_with(
+    checkpoint: &Path,
+    terrain: Option<TerrainKind>,
+    protocol: impl FnOnce(&EvalConfig) -> EvalConfig,
+) -> Result<EvalRecord> {
     let (mut policy, cfg) = load_policy(checkpoint)?;
+    let protocol = &protocol(&cfg.eval);
+    protocol.validate()?;
     let mut task = cfg.task.clone();
     if let Some(t) = terrain {
         task.terrain.kind = t;
@@ -159,12 +171,6 @@ pub fn evaluate_policy(
     })
 }
 
-/// The evaluation protocol of a checkpoint's or policy file's config (`[eval]`; the paper's
-/// where the config has none).
-pub fn checkpoint_protocol(checkpoint: &Path) -> Result<EvalConfig> {
-    Ok(crate::trainer::load_policy(checkpoint)?.1.eval)
-}
-
 /// The task's robot with the feet its config names (the environment's), as evaluated.
 pub(crate) fn robot_of(task: &task::TaskConfig) -> Result<sim::Robot> {
     Ok(sim::Robot::load(&task.robot.model, &task.robot.options())?)
@@ -177,7 +183,17 @@ pub fn eval_checkpoint(
     protocol: &EvalConfig,
     out: &Path,
 ) -> Result<EvalRecord> {
-    let record = evaluate_policy(checkpoint, terrain, protocol)?;
+    eval_checkpoint_with(checkpoint, terrain, |_| protocol.clone(), out)
+}
+
+/// [`eval_checkpoint`] with the protocol made of the policy's own ([`evaluate_policy_with`]).
+pub fn eval_checkpoint_with(
+    checkpoint: &Path,
+    terrain: Option<TerrainKind>,
+    protocol: impl FnOnce(&EvalConfig) -> EvalConfig,
+    out: &Path,
+) -> Result<EvalRecord> {
+    let record = evaluate_policy_with(checkpoint, terrain, protocol)?;
     write_record(&record, out, true)?;
     Ok(record)
 }

@@ -2,7 +2,7 @@
 //! `experiment::evaluation` and `experiment::study`.
 
 use anyhow::{Result, bail};
-use experiment::evaluation::{checkpoint_protocol, eval_checkpoint};
+use experiment::evaluation::eval_checkpoint_with;
 use experiment::protocol::{EvalConfig, MAX_EVAL_SPEED};
 use experiment::study::{self, Job, StudySpec};
 use sim::TerrainKind;
@@ -36,12 +36,11 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     if args.worlds == Some(0) {
         bail!("--worlds must be >= 1");
     }
-    let own = checkpoint_protocol(&args.checkpoint)?;
-    let protocol = EvalConfig {
+    let protocol = |own: &EvalConfig| EvalConfig {
         worlds: args.worlds.unwrap_or(own.worlds),
         speeds: args.speeds.clone().unwrap_or(own.speeds.clone()),
         seed: args.seed.unwrap_or(own.seed),
-        ..own
+        ..own.clone()
     };
     let out = match &args.out {
         Some(o) => o.clone(),
@@ -54,7 +53,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
                 .join(format!("eval_{t}"))
         }
     };
-    eval_checkpoint(&args.checkpoint, args.terrain, &protocol, &out)?;
+    eval_checkpoint_with(&args.checkpoint, args.terrain, protocol, &out)?;
     print!("{}", std::fs::read_to_string(out.join("eval.md"))?);
     eprintln!("wrote {}", out.display());
     Ok(())

@@ -409,17 +409,21 @@ fn evaluate(
     seed: Option<u64>,
     out: Option<PathBuf>,
 ) -> PyResult<String> {
+    if worlds == Some(0) || speeds.as_ref().is_some_and(Vec::is_empty) {
+        return Err(value_error("worlds must be >= 1 and speeds not empty"));
+    }
     // Unset: the policy's config's protocol (`[eval]`, the paper's by default), as the
     // command line's.
-    let d = experiment::evaluation::checkpoint_protocol(&checkpoint).map_err(runtime_error)?;
-    let (worlds, speeds, seed) =
-        (worlds.unwrap_or(d.worlds), speeds.unwrap_or(d.speeds.clone()), seed.unwrap_or(d.seed));
-    let protocol = experiment::protocol::EvalConfig { worlds, speeds, seed, ..d };
-    protocol.validate().map_err(value_error)?;
+    let protocol = |d: &experiment::protocol::EvalConfig| experiment::protocol::EvalConfig {
+        worlds: worlds.unwrap_or(d.worlds),
+        speeds: speeds.clone().unwrap_or(d.speeds.clone()),
+        seed: seed.unwrap_or(d.seed),
+        ..d.clone()
+    };
     let record = py
         .detach(|| match &out {
-            Some(dir) => experiment::evaluation::eval_checkpoint(&checkpoint, None, &protocol, dir),
-            None => experiment::evaluation::evaluate_policy(&checkpoint, None, &protocol),
+            Some(dir) => experiment::evaluation::eval_checkpoint_with(&checkpoint, None, protocol, dir),
+            None => experiment::evaluation::evaluate_policy_with(&checkpoint, None, protocol),
         })
         .map_err(runtime_error)?;
     experiment::evaluation::record_json(&record).map_err(runtime_error)
