@@ -45,18 +45,26 @@ def effective_config(config: Path, save_interval: int, out: Path, ppo: list[str]
     difference at a time."""
     text = subprocess.run([str(BIN), "train", "--config", str(config), "--print-config"], check=True,
                           capture_output=True, text=True).stdout
-    section = None
-    lines = []
+    given = {p.split("=", 1)[0].strip(): p for p in ppo}
+    sections, section = [], None
     for line in text.splitlines():
         m = re.match(r"^\[(.+)\]$", line)
         section = m.group(1) if m else section
-        if section == "sim" and line.startswith("threads ="):
+        sections.append(section)
+    written = {l.split("=", 1)[0].strip() for l, sec in zip(text.splitlines(), sections) if sec == "ppo" and "=" in l}
+    lines = []
+    for line, section in zip(text.splitlines(), sections):
+        key = line.split("=", 1)[0].strip() if "=" in line else None
+        if section == "sim" and key == "threads":
             line = "threads = 1"
-        if section == "train" and line.startswith("save_interval ="):
+        if section == "train" and key == "save_interval":
             line = f"save_interval = {save_interval}"
+        if section == "ppo" and key in given:
+            line = given[key]
         lines.append(line)
         if line == "[ppo]":
-            lines.extend(ppo)
+            # The settings the printed config does not write (the switches at their defaults).
+            lines.extend(p for k, p in given.items() if k not in written)
     path = out / "config.toml"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -8,7 +8,8 @@ The energy issue's question for a robot under its servos' torque–speed limit (
 
     python3 scripts/top_speed.py CHECKPOINT [--speeds 0.25 0.5 0.75 1 1.25 1.5 1.75 2] [--worlds 100] [--out DIR]
 
-The evaluation is written to DIR (default: next to the checkpoint, `top_speed/`) and kept.
+The evaluation is written to DIR (default: next to the checkpoint, `top_speed/`) and kept for
+the same sweep and world count.
 """
 import argparse
 import json
@@ -41,17 +42,20 @@ def main():
     args = ap.parse_args()
     checkpoint = args.checkpoint.resolve()
     out = (args.out or args.checkpoint.parent / "top_speed").resolve()
-    if not (out / "eval.json").exists():
+    record = json.loads((out / "eval.json").read_text()) if (out / "eval.json").exists() else None
+    # A kept evaluation of another sweep or world count is not this one's: evaluate again.
+    if not record or record["protocol"]["speeds"] != args.speeds or record["protocol"]["worlds"] != args.worlds:
         # From the repository's root: a policy's config names its robot model relative to it.
         subprocess.run([str(ROOT / "target/release/imfloco"), "eval", "--checkpoint", str(checkpoint),
                         "--worlds", str(args.worlds), "--speeds", ",".join(f"{s:g}" for s in args.speeds),
-                        "--out", str(out)], check=True, capture_output=True, cwd=ROOT)
-    results = json.loads((out / "eval.json").read_text())["results"]
+                        "--out", str(out)], check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
+        record = json.loads((out / "eval.json").read_text())
+    results, worlds = record["results"], record["protocol"]["worlds"]
     print("| commanded [m/s] | measured [m/s] | v_x RMSE [m/s] | falls | walks |\n|---|---|---|---|---|")
     for r in results:
-        ok = walks([r], args.worlds, args.rough)
+        ok = walks([r], worlds, args.rough)
         print(f"| {r['speed']:g} | {r['mean_speed']:.2f} | {r['rmse'][0]:.3f} | {r['falls']} | {'yes' if ok else 'no'} |")
-    top = top_speed(results, args.worlds, args.rough)
+    top = top_speed(results, worlds, args.rough)
     print(f"\ntop speed tracked: {f'{top:g} m/s' if top is not None else 'none (not even the slowest)'}")
 
 

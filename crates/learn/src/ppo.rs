@@ -63,13 +63,13 @@ pub struct PpoConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum NormalizerUpdate {
-    /// Every control step, before the step's actions are drawn (rsl_rl 1.x / legged_gym's
-    /// `EmpiricalNormalization` in `act`).
+    /// Every control step, before the step's actions are drawn (the rsl_rl 2.x–4.x runner's
+    /// `EmpiricalNormalization` of each step's observations).
     #[default]
     PerStep,
-    /// Once an iteration, after the update, with the whole rollout: the rollout is normalised
-    /// with the statistics the iteration began with (rsl-rl-lib 5.x, `PPO.update`'s
-    /// `update_normalization`).
+    /// Once an iteration, after the update, with the whole rollout (the policy's and the
+    /// critic's own observations): the rollout is normalised with the statistics the iteration
+    /// began with (rsl-rl-lib 5.x, `PPO.update`'s `update_normalization`).
     PerIteration,
 }
 

@@ -218,23 +218,36 @@ fn the_value_loss_gradient_matches_finite_differences() {
     assert_eq!(g, vec![0.0]);
 }
 
-/// A Ppo on the target task (16 worlds) with one rollout recorded and its returns computed,
-/// and the raw observations it acted on.
-fn ppo_with_a_rollout(cfg: PpoConfig, rng: &mut ChaCha8Rng) -> (Ppo, Vec<f32>) {
-    let mut env = TargetEnv::new(16, 8);
-    let mut ppo = Ppo::new(cfg, 1, 1, rng);
-    let mut seen = Vec::new();
+/// One rollout of `ppo` on `env` (its own critic observation given where `privileged`), its
+/// returns computed; the raw policy and critic observations it acted on.
+fn rollout(
+    ppo: &mut Ppo,
+    env: &mut TargetEnv,
+    privileged: bool,
+    rng: &mut ChaCha8Rng,
+) -> (Vec<f32>, Vec<f32>) {
+    let n = env.num_envs();
+    let (mut seen, mut seen_critic) = (Vec::new(), Vec::new());
     for _ in 0..ppo.cfg.steps_per_env {
-        let obs = env.observations().to_vec();
+        let (obs, critic) = (env.observations().to_vec(), privileged.then(|| env.critic_obs.clone()));
         seen.extend_from_slice(&obs);
-        let actions = ppo.act(&obs, None, 16, rng);
+        seen_critic.extend_from_slice(critic.as_deref().unwrap_or_default());
+        let actions = ppo.act(&obs, critic.as_deref(), n, rng);
         let s = env.step(&actions);
         let (r, d, t) = (s.rewards.to_vec(), s.dones.to_vec(), s.timeouts.to_vec());
         ppo.record(&r, &d, &t);
     }
-    let obs = env.observations().to_vec();
-    ppo.compute_returns(&obs, None);
-    (ppo, seen)
+    let (obs, critic) = (env.observations().to_vec(), privileged.then(|| env.critic_obs.clone()));
+    ppo.compute_returns(&obs, critic.as_deref());
+    (seen, seen_critic)
+}
+
+/// A Ppo on the target task (16 worlds) with one rollout recorded and its returns computed.
+fn ppo_with_a_rollout(cfg: PpoConfig, rng: &mut ChaCha8Rng) -> Ppo {
+    let mut env = TargetEnv::new(16, 8);
+    let mut ppo = Ppo::new(cfg, 1, 1, rng);
+    rollout(&mut ppo, &mut env, false, rng);
+    ppo
 }
 
 #[test]
@@ -253,7 +266,7 @@ fn minibatches_are_dealt_per_epoch_or_once_as_rsl_rl_deals_them() {
             ..Default::default()
         };
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let (mut ppo, _) = ppo_with_a_rollout(cfg, &mut rng);
+        let mut ppo = ppo_with_a_rollout(cfg, &mut rng);
         let mut expected = rng.clone();
         for _ in 0..shuffles {
             ppo.minibatches(&mut expected);
@@ -306,15 +319,69 @@ fn a_per_iteration_normaliser_learns_the_rollout_after_the_update_as_rsl_rl_5_do
             ..Default::default()
         };
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let (mut ppo, seen) = ppo_with_a_rollout(cfg, &mut rng);
-        let during = ppo.policy.obs_normalizer.count;
-        ppo.update(&mut rng, |_, _| {});
-        let n = ppo.policy.obs_normalizer.count;
-        let mean = seen.iter().map(|v| f64::from(*v)).sum::<f64>() / seen.len() as f64;
-        // Per step: the 64 observations are in before the update; per iteration: none until
-        // the update, then all 64 at once. Either way the mean is the observations'.
-        let expected_during = if how == NormalizerUpdate::PerStep { 64.0 } else { 0.0 };
-        assert_eq!((during, n), (expected_during, 64.0), "{how:?}");
-        assert!((ppo.policy.obs_normalizer.mean[0] - mean).abs() < 1e-9, "{how:?}");
+        let mut env = TargetEnv::with_bonus(16, 2);
+        // A critic with its own observation (target and bonus): both normalisers alike.
+        let mut ppo = Ppo::with_critic_obs(cfg, 1, Some(2), 1, &mut rng);
+        let (mut seen, mut seen_critic) = (Vec::new(), Vec::new());
+        for iteration in 1..=2 {
+            let (obs, critic) = rollout(&mut ppo, &mut env, true, &mut rng);
+            seen.extend(obs);
+            seen_critic.extend(critic);
+            let counts = |p: &Ppo| {
+                (p.policy.obs_normalizer.count, p.policy.critic_obs_normalizer.as_ref().unwrap().count)
+            };
+            let during = counts(&ppo);
+            ppo.update(&mut rng, |_, _| {});
+            // 64 observations an iteration. Per step: each iteration's are in before its
+            // update; per iteration: none of them until the update, then all at once.
+            let before = if how == NormalizerUpdate::PerStep {
+                64.0 * iteration as f64
+            } else {
+                64.0 * (iteration - 1) as f64
+            };
+            assert_eq!(during, (before, before), "{how:?}, iteration {iteration}");
+            assert_eq!(counts(&ppo), (64.0 * iteration as f64, 64.0 * iteration as f64), "{how:?}");
+        }
+        // Either way the statistics are those of every observation once.
+        let mean = |v: &[f32], d: usize, k: usize| {
+            v.iter().skip(k).step_by(d).map(|x| f64::from(*x)).sum::<f64>() / (v.len() / d) as f64
+        };
+        assert!((ppo.policy.obs_normalizer.mean[0] - mean(&seen, 1, 0)).abs() < 1e-9, "{how:?}");
+        let critic = ppo.policy.critic_obs_normalizer.as_ref().unwrap();
+        assert!((critic.mean[1] - mean(&seen_critic, 2, 1)).abs() < 1e-9, "{how:?}");
     }
+}
+
+#[test]
+fn the_ppo_switches_parse_and_are_written_only_off_their_defaults_and_used() {
+    use learn::ppo::GradClip;
+    let defaults = toml::to_string(&PpoConfig::default()).unwrap();
+    for key in ["grad_clip", "minibatch_order", "normalizer_update"] {
+        assert!(!defaults.contains(key), "{key} written at its default");
+    }
+    let set: PpoConfig = toml::from_str(
+        "grad_clip = \"per_network\"\nminibatch_order = \"once\"\nnormalizer_update = \"per_iteration\"\n",
+    )
+    .unwrap();
+    let text = toml::to_string(&set).unwrap();
+    assert_eq!(toml::from_str::<PpoConfig>(&text).unwrap(), set);
+    assert!(toml::from_str::<PpoConfig>("grad_clip = \"per_layer\"\n").is_err());
+    // The update uses the clip it is given: the same rollout and seed train the same actor
+    // whichever clip where nothing is clipped, and different ones where the clip bites.
+    let trained = |how: GradClip, max_grad_norm: f64| {
+        let cfg = PpoConfig {
+            actor_hidden: vec![8],
+            critic_hidden: vec![8],
+            steps_per_env: 4,
+            grad_clip: how,
+            max_grad_norm,
+            ..Default::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut ppo = ppo_with_a_rollout(cfg, &mut rng);
+        ppo.update(&mut rng, |_, _| {});
+        ppo.policy.actor.forward(&[0.3], 1).to_vec()
+    };
+    assert_eq!(trained(GradClip::Global, 1e9), trained(GradClip::PerNetwork, 1e9));
+    assert_ne!(trained(GradClip::Global, 1e-3), trained(GradClip::PerNetwork, 1e-3));
 }
