@@ -56,6 +56,24 @@ fn finished_run_in(results_dir: &Path, setting: &str, structure: &str, seed: u64
     std::fs::write(dir.join("eval.json"), serde_json::to_string(&record).unwrap()).unwrap();
 }
 
+/// Two seeds of the baseline at CoT 1 and of the IMF structure at 0.9, in a fresh folder.
+fn two_seed_pair(name: &str) -> PathBuf {
+    let dir = temp_dir(name);
+    for seed in 1..=2 {
+        finished_run(&dir, "hand_crafted", seed, &[1.0, 1.0, 1.0]);
+        finished_run(&dir, "hand_crafted_imf", seed, &[0.9, 0.9, 0.9]);
+    }
+    dir
+}
+
+/// Rewrites the record of the run `run` (e.g. `flat/hand_crafted/seed_1`) through `edit`.
+fn edit_record(dir: &Path, run: &str, edit: impl FnOnce(&mut EvalRecord)) {
+    let path = dir.join(run).join("eval/eval.json");
+    let mut record: EvalRecord = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    edit(&mut record);
+    std::fs::write(&path, serde_json::to_string(&record).unwrap()).unwrap();
+}
+
 fn change_row(report: &str) -> &str {
     report.lines().find(|l| l.starts_with("| change,")).expect("a change row")
 }
@@ -83,17 +101,12 @@ fn the_change_pairs_runs_by_seed_not_by_position() {
 
 #[test]
 fn a_flagged_cell_leaves_the_change_unless_included() {
-    let dir = temp_dir("flagged");
-    for seed in 1..=2 {
-        finished_run(&dir, "hand_crafted", seed, &[1.0, 1.0, 1.0]);
-        finished_run(&dir, "hand_crafted_imf", seed, &[0.9, 0.9, 0.9]);
-    }
+    let dir = two_seed_pair("flagged");
     // Seed 2 of the IMF policy walks at half the commanded 1 m/s and at a CoT far above.
-    let path = dir.join("flat/hand_crafted_imf/seed_2/eval/eval.json");
-    let mut record: EvalRecord = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    record.results[0].mean_speed = 0.5;
-    record.results[0].cost_of_transport = 3.0;
-    std::fs::write(&path, serde_json::to_string(&record).unwrap()).unwrap();
+    edit_record(&dir, "flat/hand_crafted_imf/seed_2", |record| {
+        record.results[0].mean_speed = 0.5;
+        record.results[0].cost_of_transport = 3.0;
+    });
     let kept = study::report(&dir, None, false).unwrap();
     let row = change_row(&kept.markdown);
     assert!(row.contains("-10.0 % (1 seed) (1 of 2 seeds; others flagged)"), "{row}");
@@ -288,10 +301,7 @@ fn the_dose_response_pairs_every_weight_with_the_baseline_by_seed() {
         finished_run_in(&dir, "flat_dose", "w5", seed, &[c, c, c]);
         run_config(&dir, "flat_dose", "w5", seed, "hand_crafted_imf_arm0_flat.toml", Some(5.0));
     }
-    let path = dir.join("flat_dose/w5/seed_3/eval/eval.json");
-    let mut record: EvalRecord = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    record.results[0].mean_xi = vec![0.4, 0.4, 0.3, 0.3];
-    std::fs::write(&path, serde_json::to_string(&record).unwrap()).unwrap();
+    edit_record(&dir, "flat_dose/w5/seed_3", |record| record.results[0].mean_xi = vec![0.4, 0.4, 0.3, 0.3]);
 
     let md = study::report(&dir, None, false).unwrap().markdown;
     let section =
@@ -376,16 +386,11 @@ fn settings_one_field_apart_are_compared_unpaired() {
 
 #[test]
 fn a_record_short_of_a_speed_is_an_error_not_a_panic() {
-    let dir = temp_dir("short-record");
-    for seed in 1..=2 {
-        finished_run(&dir, "hand_crafted", seed, &[1.0, 1.0, 1.0]);
-        finished_run(&dir, "hand_crafted_imf", seed, &[0.9, 0.9, 0.9]);
-    }
+    let dir = two_seed_pair("short-record");
     // A hand-edited record that lost its 2 m/s result but still names the three speeds.
-    let path = dir.join("flat/hand_crafted_imf/seed_2/eval/eval.json");
-    let mut record: EvalRecord = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    record.results.pop();
-    std::fs::write(&path, serde_json::to_string(&record).unwrap()).unwrap();
+    edit_record(&dir, "flat/hand_crafted_imf/seed_2", |record| {
+        record.results.pop();
+    });
     let err = study::report(&dir, None, false).unwrap_err().to_string();
     assert!(err.contains("hand_crafted_imf/seed_2") && err.contains("lacks a speed's result"), "{err}");
 }
