@@ -54,8 +54,6 @@ fn keys_of(run: &FinishedRun) -> Result<BTreeMap<String, String>> {
 /// One weight of the curve: its runs (seed order).
 struct Dose<'a> {
     weight: f64,
-    /// Where its runs are, e.g. `flat_dose/w0.5` or `flat/hand_crafted_imf_arm0`.
-    source: String,
     runs: Vec<&'a FinishedRun>,
 }
 
@@ -122,9 +120,7 @@ pub fn section(
         let w = imf_weight(r).unwrap_or(f64::NAN);
         match doses.iter_mut().find(|d| d.weight == w) {
             Some(d) => d.runs.push(r),
-            None => {
-                doses.push(Dose { weight: w, source: format!("{setting}/{}", r.structure), runs: vec![r] })
-            }
+            None => doses.push(Dose { weight: w, runs: vec![r] }),
         }
     }
     // The base setting's structure with the same config but for the weight: one more weight, and
@@ -146,10 +142,11 @@ pub fn section(
             ));
     };
     let own = of_base(&structure);
-    if let Some(w) = own.first().and_then(|r| imf_weight(r))
+    let own_weight = own.first().and_then(|r| imf_weight(r));
+    if let Some(w) = own_weight
         && !doses.iter().any(|d| d.weight == w)
     {
-        doses.push(Dose { weight: w, source: format!("{base}/{structure}"), runs: own });
+        doses.push(Dose { weight: w, runs: own });
     }
     doses.sort_by(|a, b| a.weight.total_cmp(&b.weight));
     let Some(base_name) = baseline_of(&structure) else {
@@ -178,14 +175,14 @@ pub fn section(
         md,
         "{} at IMF weights {}, each against {} (weight 0, `{base}/{base_name}`), paired by seed over the seeds both have ({}); weight {} is `{base}/{structure}`. Evaluation as in the `{base}` section. A change's cell: mean [95 % Student-t CI] over seeds, and the paired t-test's p-value, Holm-adjusted over the column's cells (every weight and speed). ξ is the mean over feet and measured steps; ξ and v_x RMSE are levels: mean [95 % t CI] over seeds.\n\n",
         pretty(&structure),
-        doses.iter().map(|d| format_weight(d.weight)).collect::<Vec<_>>().join(", "),
+        doses.iter().map(|d| d.weight.to_string()).collect::<Vec<_>>().join(", "),
         pretty(base_name),
         doses
             .iter()
-            .map(|d| format!("{}: seeds {}", format_weight(d.weight), seeds(&d.runs)))
+            .map(|d| format!("{}: seeds {}", d.weight, seeds(&d.runs)))
             .collect::<Vec<_>>()
             .join("; "),
-        own_weight(&doses, base, &structure),
+        own_weight.map_or("–".into(), |w| w.to_string()),
     );
     if !later.is_empty() {
         let _ = write!(
@@ -246,7 +243,7 @@ pub fn section(
             let _ = writeln!(
                 md,
                 "| {} | {s} | {} | {} | {} | {} | {} |",
-                format_weight(d.weight),
+                d.weight,
                 d.runs.len(),
                 level(&xi(&d.runs, k)),
                 level(&rmse_vx(&d.runs, k)),
@@ -263,17 +260,8 @@ pub fn section(
     Ok(md)
 }
 
-fn format_weight(w: f64) -> String {
-    format!("{w}")
-}
-
 fn seeds(runs: &[&FinishedRun]) -> String {
     runs.iter().map(|r| r.seed.to_string()).collect::<Vec<_>>().join(", ")
-}
-
-fn own_weight(doses: &[Dose], base: &str, structure: &str) -> String {
-    let source = format!("{base}/{structure}");
-    doses.iter().find(|d| d.source == source).map_or("–".into(), |d| format_weight(d.weight))
 }
 
 /// The paired change of figure `f` at speed `k` of `runs` against `baseline`, over the seeds

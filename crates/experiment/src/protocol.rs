@@ -35,6 +35,18 @@ pub struct EvalConfig {
 /// The largest commanded speed the protocol accepts, m/s (the husky runs up to about 2.5).
 pub const MAX_EVAL_SPEED: f64 = 10.0;
 
+/// Whether commanded speeds are usable: at least one, each finite and within
+/// ±[`MAX_EVAL_SPEED`]; the reason where not (the caller names the option or field).
+pub fn check_speeds(speeds: &[f64]) -> std::result::Result<(), String> {
+    if speeds.is_empty() {
+        return Err("give at least one commanded speed".into());
+    }
+    match speeds.iter().find(|v| !(v.is_finite() && v.abs() <= MAX_EVAL_SPEED)) {
+        Some(v) => Err(format!("{v} m/s is outside ±{MAX_EVAL_SPEED} m/s")),
+        None => Ok(()),
+    }
+}
+
 impl EvalConfig {
     /// Checks ranges; the message names the field (`eval.<field>`, as in a config's `[eval]`).
     pub fn validate(&self) -> crate::Result<()> {
@@ -42,11 +54,8 @@ impl EvalConfig {
         if self.worlds == 0 {
             return bad("worlds must be >= 1".into());
         }
-        if self.speeds.is_empty() {
-            return bad("speeds: give at least one commanded speed".into());
-        }
-        if let Some(v) = self.speeds.iter().find(|v| !(v.is_finite() && v.abs() <= MAX_EVAL_SPEED)) {
-            return bad(format!("speeds: {v} m/s is outside ±{MAX_EVAL_SPEED} m/s"));
+        if let Err(why) = check_speeds(&self.speeds) {
+            return bad(format!("speeds: {why}"));
         }
         if !(self.settle_s.is_finite() && self.settle_s >= 0.0) {
             return bad(format!("settle_s = {}: must be >= 0 s", self.settle_s));

@@ -3,7 +3,7 @@
 
 use anyhow::{Result, bail};
 use experiment::evaluation::eval_checkpoint_with;
-use experiment::protocol::{EvalConfig, MAX_EVAL_SPEED};
+use experiment::protocol::{EvalConfig, check_speeds};
 use experiment::study::{self, Job, StudySpec};
 use sim::TerrainKind;
 use std::path::{Path, PathBuf};
@@ -30,8 +30,8 @@ pub struct EvalArgs {
 }
 
 pub fn run_eval(args: &EvalArgs) -> Result<()> {
-    if let Some(v) = args.speeds.iter().flatten().find(|v| !(v.is_finite() && v.abs() <= MAX_EVAL_SPEED)) {
-        bail!("--speeds: {v} m/s is outside ±{MAX_EVAL_SPEED} m/s");
+    if let Some(Err(why)) = args.speeds.as_deref().map(check_speeds) {
+        bail!("--speeds: {why}");
     }
     if args.worlds == Some(0) {
         bail!("--worlds must be >= 1");

@@ -412,15 +412,8 @@ fn evaluate(
     if worlds == Some(0) {
         return Err(value_error("worlds must be >= 1"));
     }
-    let bound = experiment::protocol::MAX_EVAL_SPEED;
-    match speeds.as_deref() {
-        Some([]) => return Err(value_error("speeds: give at least one commanded speed")),
-        Some(v) => {
-            if let Some(s) = v.iter().find(|s| !(s.is_finite() && s.abs() <= bound)) {
-                return Err(value_error(format!("speeds: {s} m/s is outside ±{bound} m/s")));
-            }
-        }
-        None => {}
+    if let Some(Err(why)) = speeds.as_deref().map(experiment::protocol::check_speeds) {
+        return Err(value_error(format!("speeds: {why}")));
     }
     // Unset: the policy's config's protocol (`[eval]`, the paper's by default), as the
     // command line's.
