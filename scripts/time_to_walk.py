@@ -16,6 +16,7 @@ import argparse
 import json
 import re
 import subprocess
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -29,6 +30,12 @@ def walks(results, worlds, rough, tol=0.10, rmse_max=0.15):
                    for r in results)
     return all(abs(r["mean_speed"] - r["speed"]) <= tol * r["speed"] and r["rmse"][0] <= rmse_max
                and r["falls"] == 0 for r in results)
+
+
+def curriculum_levels(run):
+    """The training terrain's difficulty levels, from the run's effective config."""
+    with open(run / "config.toml", "rb") as f:
+        return tomllib.load(f)["terrain"]["levels"]
 
 
 def main():
@@ -75,6 +82,11 @@ def main():
         print(f"| {it} | {row.get('env_steps', 0):,} | {row.get('wall_s', float('nan')):.0f} | {cells} | {extra} | "
               f"{'yes' if ok else 'no'} |")
     print(f"\nfirst walking checkpoint: {('iteration ' + str(first)) if first else 'none'}")
+    if args.rough:
+        levels = curriculum_levels(args.run)
+        print(f"curriculum ceiling at {levels} levels (a world that solves every level, legged_gym's rule: "
+              f"the top level's solvers go to a random level): mean level {2 * (levels - 1) / 3:.2f}, "
+              f"top-level share {2 / (levels + 1):.2f}")
 
 
 if __name__ == "__main__":

@@ -585,6 +585,39 @@ fn sample_command(cfg: &TaskConfig, world: &mut World) -> [f64; 3] {
     cmd
 }
 
+/// How far a world got in the episode that just ended, for the terrain curriculum.
+#[derive(Debug, Clone, Copy)]
+pub struct CurriculumWalk {
+    /// Distance from the spawn point in the ground plane, m.
+    pub walked: f64,
+    /// The commanded planar speed × the episode length, m.
+    pub commanded: f64,
+    /// A tile's side, m.
+    pub tile_size: f64,
+}
+
+/// legged_gym's `_update_terrain_curriculum` for one world at its reset: a level up after
+/// walking farther than `curriculum_up_fraction` of a tile, a level down after walking less
+/// than `curriculum_down_fraction` of the commanded distance, and a world that solved the top
+/// level sent to a level drawn uniformly from all of them. That last rule bounds what the
+/// curriculum can show: a world that solves every level spends 2 / (levels + 1) of its
+/// episodes on the top one (a third at 5 levels), never "most" (docs/rough.md).
+pub fn next_curriculum_level<R: Rng>(
+    level: usize,
+    walk: CurriculumWalk,
+    levels: usize,
+    env: &crate::config::EnvConfig,
+    rng: &mut R,
+) -> usize {
+    if walk.walked > env.curriculum_up_fraction * walk.tile_size {
+        if level + 1 >= levels { rng.gen_range(0..levels) } else { level + 1 }
+    } else if walk.walked < env.curriculum_down_fraction * walk.commanded && level > 0 {
+        level - 1
+    } else {
+        level
+    }
+}
+
 /// A randomised reset near the default pose, on the world's terrain tile.
 fn reset_world(
     cfg: &TaskConfig,
@@ -601,14 +634,8 @@ fn reset_world(
             let walked =
                 (Vector3::new(qpos[0], qpos[1], 0.0) - Vector3::new(task.spawn.x, task.spawn.y, 0.0)).norm();
             let commanded = task.command[0].hypot(task.command[1]) * env.episode_length_s;
-            if walked > env.curriculum_up_fraction * t.config.tile_size {
-                task.level += 1;
-                if task.level >= t.config.levels {
-                    task.level = world.rng.gen_range(0..t.config.levels);
-                }
-            } else if walked < env.curriculum_down_fraction * commanded && task.level > 0 {
-                task.level -= 1;
-            }
+            let walk = CurriculumWalk { walked, commanded, tile_size: t.config.tile_size };
+            task.level = next_curriculum_level(task.level, walk, t.config.levels, env, &mut world.rng);
         }
         let [x, y, _] = t.tile_center(task.level, task.column);
         task.spawn = Vector3::new(x, y, 0.0);
