@@ -3,7 +3,9 @@
 protocol: 100 worlds, 1 / 1.5 / 2 m/s straight ahead) and prints, per checkpoint, the measured
 speed, v_x RMSE and falls per speed, the discriminator's mean D on expert and policy pairs and
 the style reward per step from the run's log, and whether the checkpoint walks: measured speed
-within 10 % of every command, v_x RMSE ≤ 0.15 m/s, no falls (the AMP issue's criterion).
+within 10 % of every command, v_x RMSE ≤ 0.15 m/s, no falls (the AMP issue's criterion). With
+--rough the rough issue's criterion (speed within 10 %, falls ≤ 5 % of worlds), checked at
+each speed alone as well (that issue asks for 1.5 m/s), and the curriculum's ceiling.
 
     python3 scripts/time_to_walk.py RUN_DIR [--speeds 1 1.5 2] [--worlds 100] [--every 1] [--rough]
 
@@ -61,6 +63,7 @@ def main():
         f"{s:g} m/s: speed, RMSE v_x, falls" for s in args.speeds) + f" | {extra} | walks |")
     print("|---" * (4 + len(args.speeds) + (1 if args.rough else 2)) + "|")
     first = None
+    first_at = {}  # speed -> the first checkpoint meeting the criterion at that speed alone
     for c in ckpts:
         it = int(re.search(r"iter_(\d+)", c.name).group(1))
         out = args.run / "walk" / f"iter_{it:06d}"
@@ -73,15 +76,22 @@ def main():
         disc = row.get("disc") or {}
         ok = walks(res, args.worlds, args.rough)
         first = first or (ok and it)
+        passing = [r["speed"] for r in res if walks([r], args.worlds, args.rough)]
+        for v in passing:
+            first_at.setdefault(v, it)
         cells = " | ".join(f"{r['mean_speed']:.2f}, {r['rmse'][0]:.3f}, {r['falls']}" for r in res)
         if args.rough:
             extra = f"{row.get('terrain_level', float('nan')):.2f} / {row.get('top_level_share', float('nan')):.2f}"
         else:
             d = f"{disc['d_expert']:.2f} / {disc['d_policy']:.2f}" if disc else "–"
             extra = f"{d} | {row.get('mean_style_reward', float('nan')):.3f}"
+        verdict = "yes" if ok else (f"at {', '.join(f'{v:g}' for v in passing)} m/s" if passing else "no")
         print(f"| {it} | {row.get('env_steps', 0):,} | {row.get('wall_s', float('nan')):.0f} | {cells} | {extra} | "
-              f"{'yes' if ok else 'no'} |")
+              f"{verdict} |")
     print(f"\nfirst walking checkpoint: {('iteration ' + str(first)) if first else 'none'}")
+    for v in args.speeds:
+        print(f"first checkpoint meeting the criterion at {v:g} m/s alone: "
+              f"{('iteration ' + str(first_at[v])) if v in first_at else 'none'}")
     if args.rough:
         levels = curriculum_levels(args.run)
         print(f"curriculum ceiling at {levels} levels (a world that solves every level, legged_gym's rule: "
