@@ -303,6 +303,11 @@ impl TileSums {
         c.4 += usize::from(fell);
     }
 
+    /// A fall with no step to measure (a blow-up).
+    fn add_fall(&mut self, type_index: usize, level: usize) {
+        self.cells.entry((type_index, level)).or_default().4 += 1;
+    }
+
     fn finish(&self, mass: f64) -> Vec<TileResult> {
         self.cells
             .iter()
@@ -583,6 +588,30 @@ fn evaluation_env(
     Ok(env)
 }
 
+/// On rough ground, what the protocol needs of its settings (docs/rough.md): an evaluation
+/// terrain other than the training one, and speeds straight ahead (+x, through rising levels;
+/// behind level 0 there is only the border).
+fn check_rough_protocol(task: &TaskConfig, cfg: &EvalConfig) -> Result<(), task::env::EnvError> {
+    if task.terrain.kind != sim::TerrainKind::Rough {
+        return Ok(());
+    }
+    let bad = |why: String| Err(task::env::EnvError::Input(why));
+    if cfg.rough_terrain_seed == task.terrain.seed {
+        return bad(format!(
+            "eval.rough_terrain_seed = {} is the training terrain's seed (terrain.seed): the policy \
+             would be measured on the tiles it trained on; choose another",
+            cfg.rough_terrain_seed
+        ));
+    }
+    if let Some(v) = cfg.speeds.iter().find(|v| **v < 0.0) {
+        return bad(format!(
+            "eval.speeds: {v} m/s on rough ground: the protocol walks +x through rising levels, and a \
+             world walking backwards leaves the terrain behind level 0"
+        ));
+    }
+    Ok(())
+}
+
 /// Runs the protocol for `policy` (trained with `task`), on `task`'s terrain.
 pub fn evaluate(
     policy: &mut ActorCritic,
@@ -591,6 +620,7 @@ pub fn evaluate(
 ) -> Result<Vec<SpeedResult>, task::env::EnvError> {
     let mut out = Vec::new();
     let farthest = cfg.speeds.iter().fold(0.0_f64, |m, v| m.max(v.abs())) * (cfg.settle_s + cfg.measure_s);
+    check_rough_protocol(task, cfg)?;
     for &speed in &cfg.speeds {
         let mut env = evaluation_env(task, cfg, speed, farthest)?;
         let dt = env.cfg.sim.control_dt();
@@ -629,13 +659,22 @@ pub fn evaluate(
         };
         let mut on_tile: Vec<Option<(usize, usize)>> = (0..n).map(|i| tile_of(&env, i)).collect();
         let mut last_contact: Vec<Vec<bool>> = (0..n).map(|i| env.tasks[i].metrics.contact.clone()).collect();
+        let mut live_steps = 0usize;
         for _ in 0..measure {
             let actions = policy.act_inference(env.observations(), n);
             env.step(&actions);
-            r.falls += env.dones().iter().filter(|d| **d).count();
             let fell: Vec<bool> = env.dones().iter().zip(env.timeouts()).map(|(d, t)| *d && !*t).collect();
-            let mut p = 0.0;
+            r.falls += fell.iter().filter(|f| **f).count();
+            let (mut p, mut live) = (0.0, 0usize);
             for (i, last) in last_contact.iter_mut().enumerate() {
+                if env.tasks[i].blew_up {
+                    // No state to measure: its metrics are the step before (a fall all the same).
+                    if let Some((k, level)) = on_tile[i] {
+                        tiles.add_fall(k, level);
+                    }
+                    continue;
+                }
+                live += 1;
                 let m = &env.tasks[i].metrics;
                 p += m.power.abs;
                 r.joint_torque_abs.iter_mut().zip(&m.torque_abs).for_each(|(a, b)| *a += b);
@@ -650,7 +689,8 @@ pub fn evaluate(
                 }
                 last.copy_from_slice(&m.contact);
             }
-            r.power_trace.push(p / n as f64);
+            r.power_trace.push(p / live.max(1) as f64);
+            live_steps += live;
             on_tile.iter_mut().enumerate().for_each(|(i, t)| *t = tile_of(&env, i));
             for w in env.worlds.worlds.iter_mut() {
                 w.take_touchdowns().iter().for_each(|t| impacts.add(t));
@@ -680,7 +720,7 @@ pub fn evaluate(
             r.power_abs * world_seconds,
         ));
         r.steps = m.steps as usize;
-        r.joint_torque_abs.iter_mut().for_each(|v| *v /= (measure * n) as f64);
+        r.joint_torque_abs.iter_mut().for_each(|v| *v /= live_steps.max(1) as f64);
         r.mean_xi.iter_mut().zip(&xi_count).for_each(|(v, c)| *v /= (*c).max(1) as f64);
         (r.mean_xi_stance, r.mean_xi_swing, r.mean_xi_touchdown, r.duty_factor) = phases.means();
         out.push(r);

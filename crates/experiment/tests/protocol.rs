@@ -226,3 +226,28 @@ fn rough_evaluation_covers_every_level_and_type_and_is_deterministic() {
     });
     assert!(differ.count() > 40, "the evaluation terrain is not the training terrain");
 }
+
+#[test]
+fn rough_evaluation_refuses_the_training_tiles_and_walking_backwards() {
+    let mut t = tiny_trainer();
+    let mut task = t.env.cfg.clone();
+    task.terrain.kind = sim::TerrainKind::Rough;
+    let protocol = |seed: u64, speeds: Vec<f64>| EvalConfig {
+        worlds: 10,
+        speeds,
+        settle_s: 0.1,
+        measure_s: 0.1,
+        rough_terrain_seed: seed,
+        ..Default::default()
+    };
+    let same = protocol(task.terrain.seed, vec![1.0]);
+    let e = evaluate(&mut t.ppo.policy, &task, &same).unwrap_err().to_string();
+    assert!(e.contains("eval.rough_terrain_seed"), "{e}");
+    let backwards = protocol(task.terrain.seed + 1, vec![1.0, -0.5]);
+    let e = evaluate(&mut t.ppo.policy, &task, &backwards).unwrap_err().to_string();
+    assert!(e.contains("-0.5 m/s on rough ground"), "{e}");
+    // Flat ground has no tiles: both are fine there.
+    task.terrain.kind = sim::TerrainKind::Flat;
+    assert!(evaluate(&mut t.ppo.policy, &task, &same).is_ok());
+    assert!(evaluate(&mut t.ppo.policy, &task, &backwards).is_ok());
+}

@@ -60,7 +60,8 @@ pub struct TerrainConfig {
     pub max_roughness: f64,
     /// Pyramid slope (rise over run) at the hardest level.
     pub max_slope: f64,
-    /// Stair step height at the hardest level; the easiest level has `min_step_height`.
+    /// Stair step height at difficulty 1 (the top level), `min_step_height` at difficulty 0;
+    /// level ℓ has difficulty (ℓ + 1) / levels, so level 0's steps are already above the minimum.
     pub max_step_height: f64,
     pub min_step_height: f64,
     pub step_width: f64,
@@ -145,6 +146,15 @@ impl TerrainConfig {
             return Err(crate::SimError::Config(format!(
                 "terrain.proportions = {:?} must be >= 0 with a positive sum",
                 self.proportions
+            )));
+        }
+        let cells = self.tile_size / self.horizontal_scale;
+        if (cells - cells.round()).abs() > 1e-6 * cells.max(1.0) {
+            // The grid rounds a tile to whole cells while tile_center and tile_at use the exact
+            // size: spawn points and the per-tile table would drift off the generated tiles.
+            return Err(crate::SimError::Config(format!(
+                "terrain.tile_size = {} must be a whole number of terrain.horizontal_scale = {} cells",
+                self.tile_size, self.horizontal_scale
             )));
         }
         if self.platform_size > self.tile_size {

@@ -142,3 +142,14 @@ fn bad_terrain_settings_name_the_field() {
     assert!(field(TerrainConfig { horizontal_scale: 0.0, ..rough() }).contains("terrain.horizontal_scale"));
     assert!(field(TerrainConfig { proportions: [0.0; 5], ..rough() }).contains("terrain.proportions"));
 }
+
+#[test]
+fn a_tile_that_is_not_a_whole_number_of_cells_is_refused() {
+    let mut c = rough();
+    assert!(c.validate().is_ok());
+    c.tile_size = 4.02; // 80.4 cells of 5 cm: tile_center and the grid would part ways
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("terrain.tile_size") && e.contains("terrain.horizontal_scale"), "{e}");
+    c.tile_size = 4.05; // 81 cells
+    assert!(c.validate().is_ok());
+}
