@@ -467,26 +467,28 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
 /// The mean of several evaluations' per-tile figures (steps and falls summed); empty unless
 /// every evaluation has the same tiles.
 fn average_tiles(all: &[&[TileResult]]) -> Vec<TileResult> {
-    let Some(first) = all.first() else { return Vec::new() };
-    let same = |t: &[TileResult]| {
-        t.len() == first.len()
-            && t.iter().zip(first.iter()).all(|(a, b)| (&a.tile_type, a.level) == (&b.tile_type, b.level))
+    // By (type, level), in the tables' order; a tile some evaluations never reached (few worlds)
+    // is the mean of those that did.
+    let order = |t: &TileResult| {
+        (sim::terrain::TILE_TYPE_NAMES.iter().position(|n| *n == t.tile_type).unwrap_or(usize::MAX), t.level)
     };
-    if !all.iter().all(|t| same(t)) {
-        return Vec::new();
+    let mut by_tile: std::collections::BTreeMap<(usize, usize), Vec<&TileResult>> = Default::default();
+    for t in all.iter().flat_map(|t| t.iter()) {
+        by_tile.entry(order(t)).or_default().push(t);
     }
-    let n = all.len() as f64;
-    (0..first.len())
-        .map(|i| {
-            let mean = |f: &dyn Fn(&TileResult) -> f64| all.iter().map(|t| f(&t[i])).sum::<f64>() / n;
+    by_tile
+        .into_values()
+        .map(|ts| {
+            let n = ts.len() as f64;
+            let mean = |f: &dyn Fn(&TileResult) -> f64| ts.iter().map(|t| f(t)).sum::<f64>() / n;
             TileResult {
-                steps: all.iter().map(|t| t[i].steps).sum(),
+                steps: ts.iter().map(|t| t.steps).sum(),
                 power_abs: mean(&|t| t.power_abs),
                 mean_speed: mean(&|t| t.mean_speed),
                 cost_of_transport: mean(&|t| t.cost_of_transport),
                 rmse_vx: mean(&|t| t.rmse_vx),
-                falls: all.iter().map(|t| t[i].falls).sum(),
-                ..first[i].clone()
+                falls: ts.iter().map(|t| t.falls).sum(),
+                ..ts[0].clone()
             }
         })
         .collect()

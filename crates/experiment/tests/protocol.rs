@@ -251,3 +251,33 @@ fn rough_evaluation_refuses_the_training_tiles_and_walking_backwards() {
     assert!(evaluate(&mut t.ppo.policy, &task, &same).is_ok());
     assert!(evaluate(&mut t.ppo.policy, &task, &backwards).is_ok());
 }
+
+#[test]
+fn averaging_checkpoints_keeps_a_tile_only_some_of_them_reached() {
+    use experiment::protocol::TileResult;
+    let tile = |kind: &str, level: usize, cot: f64, falls: usize| TileResult {
+        tile_type: kind.into(),
+        level,
+        steps: 10,
+        power_abs: 50.0,
+        mean_speed: 1.0,
+        cost_of_transport: cot,
+        rmse_vx: 0.1,
+        falls,
+    };
+    let mut a = result(1.0, 2.0, 0.4);
+    a.tiles = vec![tile("roughness", 0, 1.0, 0), tile("stairs up", 3, 3.0, 2)];
+    let mut b = result(1.0, 3.0, 0.6);
+    b.tiles = vec![tile("roughness", 0, 2.0, 1)];
+    let m = &average_results(&[vec![a], vec![b]])[0];
+    assert_eq!(m.tiles.len(), 2, "{:?}", m.tiles);
+    let (r, s) = (&m.tiles[0], &m.tiles[1]);
+    assert_eq!(
+        (r.tile_type.as_str(), r.level, r.cost_of_transport, r.steps, r.falls),
+        ("roughness", 0, 1.5, 20, 1)
+    );
+    assert_eq!(
+        (s.tile_type.as_str(), s.level, s.cost_of_transport, s.steps, s.falls),
+        ("stairs up", 3, 3.0, 10, 2)
+    );
+}
