@@ -4,7 +4,7 @@ protocol: 100 worlds, 1 / 1.5 / 2 m/s straight ahead) and prints, per checkpoint
 speed, v_x RMSE and falls per speed, the discriminator's mean D on expert and policy pairs and
 the style reward per step from the run's log, and whether the checkpoint walks: measured speed
 within 10 % of every command, v_x RMSE ≤ 0.15 m/s, no falls (the AMP issue's criterion). With
---rough the rough issue's criterion (speed within 10 %, falls ≤ 5 % of worlds), checked at
+--rough the rough issue's criterion (speed within 10 %, at most 5 % of the worlds fell), checked at
 each speed alone as well (that issue asks for 1.5 m/s), and the curriculum's ceiling.
 
     python3 scripts/time_to_walk.py RUN_DIR [--speeds 1 1.5 2] [--worlds 100] [--every 1] [--rough]
@@ -26,12 +26,21 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def walks(results, worlds, rough, tol=0.10, rmse_max=0.15):
     """Flat (the AMP issue's): speed within 10 %, v_x RMSE <= 0.15 m/s, no falls. Rough (the rough
-    issue's, on the evaluation terrain of docs/rough.md): speed within 10 %, falls <= 5 % of worlds."""
+    issue's, on the evaluation terrain of docs/rough.md): speed within 10 %, at most 5 % of the
+    worlds fell."""
     if rough:
-        return all(abs(r["mean_speed"] - r["speed"]) <= tol * r["speed"] and r["falls"] <= 0.05 * worlds
+        # The share of worlds that fell; a record from before that count gives its falls (episodes
+        # ended early, a world counted once per fall), an upper bound.
+        return all(abs(r["mean_speed"] - r["speed"]) <= tol * r["speed"]
+                   and (r.get("worlds_fallen") if r.get("worlds_fallen") is not None else r["falls"]) <= 0.05 * worlds
                    for r in results)
     return all(abs(r["mean_speed"] - r["speed"]) <= tol * r["speed"] and r["rmse"][0] <= rmse_max
                and r["falls"] == 0 for r in results)
+
+
+def falls(r):
+    """Falls (episodes ended early), with the worlds that fell where the record counts them."""
+    return f"{r['falls']} ({r['worlds_fallen']} worlds)" if r.get("worlds_fallen") is not None else f"{r['falls']}"
 
 
 def curriculum_levels(run):
@@ -47,7 +56,7 @@ def main():
     ap.add_argument("--worlds", type=int, default=100)
     ap.add_argument("--every", type=int, default=1, help="evaluate every k-th checkpoint")
     ap.add_argument("--rough", action="store_true",
-                    help="the rough criterion (falls <= 5 %% of worlds, no RMSE bound) and the curriculum level")
+                    help="the rough criterion (at most 5 %% of the worlds fell, no RMSE bound) and the curriculum level")
     args = ap.parse_args()
     log = {}
     for line in (args.run / "log.jsonl").read_text().splitlines():
@@ -55,7 +64,7 @@ def main():
         if "iteration" in row and "mean_speed" in row:
             log[row["iteration"]] = row
     ckpts = sorted(args.run.glob("checkpoints/iter_*.safetensors"))[:: args.every]
-    rule = "falls ≤ 5 % of worlds" if args.rough else "v_x RMSE ≤ 0.15 m/s, no falls"
+    rule = "at most 5 % of the worlds fell" if args.rough else "v_x RMSE ≤ 0.15 m/s, no falls"
     print(f"{args.run}: {len(ckpts)} checkpoints; criterion: speed within 10 %, {rule}, "
           f"at {' / '.join(f'{s:g}' for s in args.speeds)} m/s")
     extra = "curriculum level (mean) / top-level share" if args.rough else "D expert / policy | style / step"
@@ -79,7 +88,7 @@ def main():
         passing = [r["speed"] for r in res if walks([r], args.worlds, args.rough)]
         for v in passing:
             first_at.setdefault(v, it)
-        cells = " | ".join(f"{r['mean_speed']:.2f}, {r['rmse'][0]:.3f}, {r['falls']}" for r in res)
+        cells = " | ".join(f"{r['mean_speed']:.2f}, {r['rmse'][0]:.3f}, {falls(r)}" for r in res)
         if args.rough:
             extra = f"{row.get('terrain_level', float('nan')):.2f} / {row.get('top_level_share', float('nan')):.2f}"
         else:

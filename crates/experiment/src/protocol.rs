@@ -141,6 +141,10 @@ pub struct SpeedResult {
     pub tiles: Vec<TileResult>,
     /// Episodes that ended early (falls) during the measurement.
     pub falls: usize,
+    /// Worlds that fell at least once during the measurement (absent from records written
+    /// before it was counted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worlds_fallen: Option<usize>,
     pub steps: usize,
 }
 
@@ -414,7 +418,7 @@ fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
 }
 
 /// The mean of several evaluations of one run (each a result per speed, same speeds): every
-/// scalar and per-joint / per-foot figure averaged, falls and steps summed, the traces of the
+/// scalar and per-joint / per-foot figure averaged, falls, fallen worlds and steps summed, the traces of the
 /// last evaluation kept (a trace is one gait, not a statistic).
 pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
     let Some(last) = evals.last() else {
@@ -459,13 +463,13 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
                 .collect::<Option<Vec<_>>>()
                 .and_then(|all| Electrical::mean(&all)),
             falls: evals.iter().map(|e| e[k].falls).sum(),
+            worlds_fallen: evals.iter().map(|e| e[k].worlds_fallen).sum(),
             steps: evals.iter().map(|e| e[k].steps).sum(),
         })
         .collect()
 }
 
-/// The mean of several evaluations' per-tile figures (steps and falls summed); empty unless
-/// every evaluation has the same tiles.
+/// The mean of several evaluations' per-tile figures (steps and falls summed), tile by tile.
 fn average_tiles(all: &[&[TileResult]]) -> Vec<TileResult> {
     // By (type, level), in the tables' order; a tile some evaluations never reached (few worlds)
     // is the mean of those that did.
@@ -662,11 +666,13 @@ pub fn evaluate(
         let mut on_tile: Vec<Option<(usize, usize)>> = (0..n).map(|i| tile_of(&env, i)).collect();
         let mut last_contact: Vec<Vec<bool>> = (0..n).map(|i| env.tasks[i].metrics.contact.clone()).collect();
         let mut live_steps = 0usize;
+        let mut fallen = vec![false; n];
         for _ in 0..measure {
             let actions = policy.act_inference(env.observations(), n);
             env.step(&actions);
             let fell: Vec<bool> = env.dones().iter().zip(env.timeouts()).map(|(d, t)| *d && !*t).collect();
             r.falls += fell.iter().filter(|f| **f).count();
+            fallen.iter_mut().zip(&fell).for_each(|(a, f)| *a |= *f);
             let (mut p, mut live) = (0.0, 0usize);
             for (i, last) in last_contact.iter_mut().enumerate() {
                 if env.tasks[i].blew_up {
@@ -722,6 +728,7 @@ pub fn evaluate(
             r.power_abs * world_seconds,
         ));
         r.steps = m.steps as usize;
+        r.worlds_fallen = Some(fallen.iter().filter(|f| **f).count());
         r.joint_torque_abs.iter_mut().for_each(|v| *v /= live_steps.max(1) as f64);
         r.mean_xi.iter_mut().zip(&xi_count).for_each(|(v, c)| *v /= (*c).max(1) as f64);
         (r.mean_xi_stance, r.mean_xi_swing, r.mean_xi_touchdown, r.duty_factor) = phases.means();

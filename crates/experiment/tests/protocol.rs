@@ -40,6 +40,8 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
     assert_eq!(json(&a), json(&b), "same checkpoint and seed, same results");
     for r in &a {
         assert_eq!(r.steps, 6 * 20);
+        let fallen = r.worlds_fallen.expect("counted");
+        assert!(fallen <= r.falls.min(6) && (fallen > 0) == (r.falls > 0), "{fallen} of {} falls", r.falls);
         assert_eq!(r.power_trace.len(), 20);
         assert_eq!(r.joint_torque_abs.len(), 12);
         // The servos hold the robot up: every actuated joint carries torque.
@@ -147,8 +149,11 @@ fn averaging_checkpoints_means_every_figure_and_sums_falls() {
     b.joint_torque_abs = vec![3.0, 4.0];
     b.mean_xi = vec![0.4, 0.0];
     b.power_trace = vec![9.0, 9.0];
-    let m = average_results(&[vec![a], vec![b]]);
+    let m = average_results(&[vec![a.clone()], vec![b.clone()]]);
     assert_eq!(m.len(), 1);
+    assert_eq!(m[0].worlds_fallen, None, "a record from before the count has none");
+    (a.worlds_fallen, b.worlds_fallen) = (Some(1), Some(2));
+    assert_eq!(average_results(&[vec![a], vec![b]])[0].worlds_fallen, Some(3));
     assert_eq!(m[0].cost_of_transport, 2.5);
     assert!((m[0].rmse[3] - 0.5).abs() < 1e-15);
     assert_eq!(m[0].joint_torque_abs, vec![2.0, 3.0]);
@@ -209,6 +214,8 @@ fn rough_evaluation_covers_every_level_and_type_and_is_deterministic() {
     }
     assert_eq!(r.tiles.iter().map(|x| x.steps).sum::<u64>(), r.steps as u64);
     assert_eq!(r.tiles.iter().map(|x| x.falls).sum::<usize>(), r.falls);
+    let fallen = r.worlds_fallen.expect("counted");
+    assert!(fallen <= r.falls.min(50) && (fallen > 0) == (r.falls > 0), "{fallen} of {} falls", r.falls);
     // The evaluation terrain: its own seed, and room to walk straight ahead from the top level.
     let farthest = 1.0 * (protocol.settle_s + protocol.measure_s);
     let mut eval_task = task.for_evaluation(1.0, 50, 1.0);
