@@ -273,7 +273,10 @@ pub fn power_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]
             };
             let torques: Vec<String> =
                 (0..joints.len()).map(|j| format!("{:.2}", pick(&|r| r.joint_torque_abs[j]))).collect();
-            let falls: usize = p.seeds.iter().map(|sd| sd[k].falls).sum();
+            let mut falls = p.seeds.iter().map(|sd| sd[k].falls).sum::<usize>().to_string();
+            if let Some(w) = p.seeds.iter().map(|sd| sd[k].worlds_fallen).sum::<Option<usize>>() {
+                falls += &format!(" ({w} worlds)");
+            }
             let _ = writeln!(
                 s,
                 "| {} | {v} | {:.2} | {:.1} | {:.1} | {:.1} | {falls} | {} |",

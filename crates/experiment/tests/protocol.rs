@@ -134,8 +134,18 @@ fn report_tables_from_a_synthetic_result() {
         c.contains("Smallest CoT change these seeds detect with 80 % power") && c.contains("CoT 1 m/s: ±"),
         "{c}"
     );
-    let p = power_table(&speeds, &[imf], &["FL_knee".into(), "FR_knee".into()]);
+    let p = power_table(&speeds, std::slice::from_ref(&imf), &["FL_knee".into(), "FR_knee".into()]);
     assert!(p.contains("| Hand-crafted w/ IMF | 1 |") && p.contains("| 1.00 | 2.00 |"), "{p}");
+    // Falls summed over seeds; the worlds that fell where every seed's record counts them.
+    let mut counted = imf;
+    for (sd, (falls, worlds)) in counted.seeds.iter_mut().zip([(3, 2), (1, 1)]) {
+        (sd[0].falls, sd[0].worlds_fallen) = (falls, Some(worlds));
+    }
+    let p = power_table(&speeds, &[counted.clone()], &["FL_knee".into(), "FR_knee".into()]);
+    assert!(p.contains("| 4 (3 worlds) |"), "{p}");
+    counted.seeds[1][0].worlds_fallen = None;
+    let p = power_table(&speeds, &[counted], &["FL_knee".into(), "FR_knee".into()]);
+    assert!(p.contains("| 4 |") && !p.contains("worlds)"), "{p}");
 }
 
 #[test]
