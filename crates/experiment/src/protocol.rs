@@ -30,6 +30,10 @@ pub struct EvalConfig {
     /// Rough ground only: the seed of the evaluation terrain (training's default is 1), so
     /// no policy is measured on the tiles it trained on (`TaskConfig::rough_evaluation_terrain`).
     pub rough_terrain_seed: u64,
+    /// The share of worlds that may fall in a cell before the report flags it (and leaves it
+    /// out of the IMF-vs-baseline change): 0, the paper's flat protocol, flags any fall; the
+    /// rough configs allow 0.05, the rough issue's walking criterion (a blind policy's stairs).
+    pub max_fallen_share: f64,
 }
 
 /// The largest commanded speed the protocol accepts, m/s (the husky runs up to about 2.5).
@@ -66,6 +70,9 @@ impl EvalConfig {
         if self.last_checkpoints == 0 {
             return bad("last_checkpoints must be >= 1".into());
         }
+        if !(0.0..=1.0).contains(&self.max_fallen_share) {
+            return bad(format!("max_fallen_share = {}: must be in [0, 1]", self.max_fallen_share));
+        }
         for (name, v) in
             [("impact_window_s", self.impact_window_s), ("impact_min_air_s", self.impact_min_air_s)]
         {
@@ -89,6 +96,7 @@ impl Default for EvalConfig {
             impact_window_s: 0.02,
             impact_min_air_s: 0.05,
             rough_terrain_seed: 2,
+            max_fallen_share: 0.0,
         }
     }
 }
@@ -145,6 +153,11 @@ pub struct SpeedResult {
     /// before it was counted).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub worlds_fallen: Option<usize>,
+    /// The fallen worlds the protocol tolerates before flagging the cell
+    /// (`eval.max_fallen_share` × worlds, summed over averaged checkpoints like the falls);
+    /// absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fall_tolerance: Option<usize>,
     pub steps: usize,
 }
 
@@ -464,6 +477,7 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
                 .and_then(|all| Electrical::mean(&all)),
             falls: evals.iter().map(|e| e[k].falls).sum(),
             worlds_fallen: evals.iter().map(|e| e[k].worlds_fallen).sum(),
+            fall_tolerance: evals.iter().map(|e| e[k].fall_tolerance).sum(),
             steps: evals.iter().map(|e| e[k].steps).sum(),
         })
         .collect()
@@ -504,14 +518,20 @@ pub const SPEED_FLAG_FRACTION: f64 = 0.2;
 
 impl SpeedResult {
     /// Why this cell is not a fair Cost of Transport of the commanded speed, if it is not:
-    /// the measured speed off by more than 20 %, or falls during the measurement.
+    /// the measured speed off by more than 20 %, or falls during the measurement — any fall,
+    /// or where the protocol tolerates some (`fall_tolerance`), more fallen worlds than that.
     pub fn flag(&self) -> Option<String> {
         let mut why = Vec::new();
         if (self.mean_speed - self.speed).abs() > SPEED_FLAG_FRACTION * self.speed.abs() {
             why.push(format!("measured {:.2} m/s at {} m/s commanded", self.mean_speed, self.speed));
         }
-        if self.falls > 0 {
-            why.push(format!("{} falls", self.falls));
+        match (self.fall_tolerance, self.worlds_fallen) {
+            (Some(allowed), Some(fallen)) if fallen > allowed => {
+                why.push(format!("{} falls, {fallen} worlds fell (tolerated: {allowed})", self.falls))
+            }
+            (Some(_), Some(_)) => {}
+            _ if self.falls > 0 => why.push(format!("{} falls", self.falls)),
+            _ => {}
         }
         (!why.is_empty()).then(|| why.join(", "))
     }
@@ -729,6 +749,8 @@ pub fn evaluate(
         ));
         r.steps = m.steps as usize;
         r.worlds_fallen = Some(fallen.iter().filter(|f| **f).count());
+        let tolerated = (cfg.max_fallen_share * n as f64 + 1e-9).floor() as usize;
+        r.fall_tolerance = (tolerated > 0).then_some(tolerated);
         r.joint_torque_abs.iter_mut().for_each(|v| *v /= live_steps.max(1) as f64);
         r.mean_xi.iter_mut().zip(&xi_count).for_each(|(v, c)| *v /= (*c).max(1) as f64);
         (r.mean_xi_stance, r.mean_xi_swing, r.mean_xi_touchdown, r.duty_factor) = phases.means();

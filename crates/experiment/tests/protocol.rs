@@ -214,6 +214,9 @@ fn rough_evaluation_covers_every_level_and_type_and_is_deterministic() {
     let b = evaluate(&mut t.ppo.policy, &task, &protocol).unwrap();
     let json = |r: &Vec<SpeedResult>| serde_json::to_string(r).unwrap();
     assert_eq!(json(&a), json(&b), "same checkpoint and seed, same tables");
+    let tolerant = EvalConfig { max_fallen_share: 0.05, ..protocol.clone() };
+    let c = evaluate(&mut t.ppo.policy, &task, &tolerant).unwrap();
+    assert_eq!(c[0].fall_tolerance, Some(2), "5 % of 50 worlds, rounded down");
     let r = &a[0];
     // 50 worlds on 5 levels × 10 columns, from their tiles' centres: every (type, level)
     // is measured, and every measured world-step and fall is counted on one tile.
@@ -224,6 +227,7 @@ fn rough_evaluation_covers_every_level_and_type_and_is_deterministic() {
     }
     assert_eq!(r.tiles.iter().map(|x| x.steps).sum::<u64>(), r.steps as u64);
     assert_eq!(r.tiles.iter().map(|x| x.falls).sum::<usize>(), r.falls);
+    assert_eq!(r.fall_tolerance, None, "the default protocol tolerates no fall");
     let fallen = r.worlds_fallen.expect("counted");
     assert!(fallen <= r.falls.min(50) && (fallen > 0) == (r.falls > 0), "{fallen} of {} falls", r.falls);
     // The evaluation terrain: its own seed, and room to walk straight ahead from the top level.
@@ -297,4 +301,22 @@ fn averaging_checkpoints_keeps_a_tile_only_some_of_them_reached() {
         (s.tile_type.as_str(), s.level, s.cost_of_transport, s.steps, s.falls),
         ("stairs up", 3, 3.0, 10, 2)
     );
+}
+
+#[test]
+fn a_cell_is_flagged_for_falls_beyond_what_its_protocol_tolerates() {
+    let mut r = result(1.5, 2.0, 0.4);
+    assert!(r.flag().is_none());
+    r.falls = 1;
+    assert!(r.flag().unwrap().contains("1 falls"), "the flat protocol tolerates no fall");
+    // Rough: 5 % of 100 worlds over 3 averaged checkpoints, 15 fallen worlds tolerated.
+    (r.falls, r.worlds_fallen, r.fall_tolerance) = (20, Some(15), Some(15));
+    assert!(r.flag().is_none(), "{:?}", r.flag());
+    r.worlds_fallen = Some(16);
+    assert!(r.flag().unwrap().contains("16 worlds fell (tolerated: 15)"), "{:?}", r.flag());
+    // A record from before the worlds were counted: any fall flags.
+    r.worlds_fallen = None;
+    assert!(r.flag().unwrap().contains("20 falls"));
+    let bad = EvalConfig { max_fallen_share: 1.5, ..Default::default() };
+    assert!(bad.validate().unwrap_err().to_string().contains("eval.max_fallen_share"));
 }
