@@ -120,6 +120,12 @@ pub struct SpeedResult {
     pub joint_torque_abs: Vec<f64>,
     /// Mean over worlds of Σ|τ q̇| at each measured step, W.
     pub power_trace: Vec<f64>,
+    /// Peak mechanical power: the mean over worlds of each world's largest Σ|τ q̇| over the
+    /// measured control steps (each the mean over its physics steps), W — the paper's "peak
+    /// mechanical power" (Results, its power figure: traces of one robot; here 100 worlds).
+    /// `None` in records written before it was measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_power: Option<f64>,
     /// ξ of each foot of world 0 at each measured step.
     pub xi_trace: Vec<Vec<f64>>,
     /// Mean ξ per foot over worlds and steps.
@@ -458,6 +464,7 @@ pub fn average_results(evals: &[Vec<SpeedResult>]) -> Vec<SpeedResult> {
             speed_rmse: mean(&|e| e[k].speed_rmse),
             joint_torque_abs: mean_vec(k, &|r| &r.joint_torque_abs),
             power_trace: last[k].power_trace.clone(),
+            peak_power: evals.iter().map(|e| e[k].peak_power).sum::<Option<f64>>().map(|p| p / n),
             xi_trace: last[k].xi_trace.clone(),
             mean_xi: mean_vec(k, &|r| &r.mean_xi),
             mean_xi_stance: mean_vec(k, &|r| &r.mean_xi_stance),
@@ -687,6 +694,7 @@ pub fn evaluate(
         let mut last_contact: Vec<Vec<bool>> = (0..n).map(|i| env.tasks[i].metrics.contact.clone()).collect();
         let mut live_steps = 0usize;
         let mut fallen = vec![false; n];
+        let mut peak = vec![0.0_f64; n];
         for _ in 0..measure {
             let actions = policy.act_inference(env.observations(), n);
             env.step(&actions);
@@ -705,6 +713,7 @@ pub fn evaluate(
                 live += 1;
                 let m = &env.tasks[i].metrics;
                 p += m.power.abs;
+                peak[i] = peak[i].max(m.power.abs);
                 r.joint_torque_abs.iter_mut().zip(&m.torque_abs).for_each(|(a, b)| *a += b);
                 for (k, x) in m.xi.iter().enumerate().filter(|(_, x)| x.is_finite()) {
                     r.mean_xi[k] += x;
@@ -749,6 +758,7 @@ pub fn evaluate(
         ));
         r.steps = m.steps as usize;
         r.worlds_fallen = Some(fallen.iter().filter(|f| **f).count());
+        r.peak_power = Some(peak.iter().sum::<f64>() / n as f64);
         let tolerated = (cfg.max_fallen_share * n as f64 + 1e-9).floor() as usize;
         r.fall_tolerance = (tolerated > 0).then_some(tolerated);
         r.joint_torque_abs.iter_mut().for_each(|v| *v /= live_steps.max(1) as f64);

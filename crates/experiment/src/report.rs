@@ -27,13 +27,18 @@ pub enum Column {
     ElectricalCot(usize),
     /// The plastic impact loss per metre at speed `k` (`SpeedResult::impacts`).
     ImpactPerMetre(usize),
+    /// The peak mechanical power at speed `k` (`SpeedResult::peak_power`).
+    PeakPower(usize),
 }
 
 impl Column {
     /// A cell of one speed (a CoT, electrical CoT or impact loss): one of a pair's Holm family,
     /// with a detectable-effect line; the RMSE cells (means over speeds) are neither.
     pub fn is_per_speed(&self) -> bool {
-        matches!(self, Column::Cot(_) | Column::ElectricalCot(_) | Column::ImpactPerMetre(_))
+        matches!(
+            self,
+            Column::Cot(_) | Column::ElectricalCot(_) | Column::ImpactPerMetre(_) | Column::PeakPower(_)
+        )
     }
 }
 
@@ -50,6 +55,7 @@ impl PolicyResults {
                 Column::ImpactPerMetre(k) => {
                     speeds[k].impacts.as_ref().map_or(f64::NAN, |i| i.loss_per_metre)
                 }
+                Column::PeakPower(k) => speeds[k].peak_power.unwrap_or(f64::NAN),
             })
             .collect()
     }
@@ -60,7 +66,7 @@ impl PolicyResults {
         self.seeds
             .iter()
             .map(|speeds| match c {
-                Column::Cot(k) | Column::ElectricalCot(k) | Column::ImpactPerMetre(k) => {
+                Column::Cot(k) | Column::ElectricalCot(k) | Column::ImpactPerMetre(k) | Column::PeakPower(k) => {
                     speeds[k].flag().is_some()
                 }
                 Column::Rmse(_) => speeds.iter().any(|s| s.flag().is_some()),
@@ -106,6 +112,41 @@ pub fn impact_columns(speeds: &[f64]) -> Vec<(String, Column)> {
         .enumerate()
         .map(|(k, s)| (format!("impact loss per metre {s} m/s"), Column::ImpactPerMetre(k)))
         .collect()
+}
+
+/// The peak mechanical power per speed, for [`change_on`].
+pub fn peak_columns(speeds: &[f64]) -> Vec<(String, Column)> {
+    speeds.iter().enumerate().map(|(k, s)| (format!("peak power {s} m/s"), Column::PeakPower(k))).collect()
+}
+
+/// Peak against mean mechanical power, and the knees' mean |τ| (the joints whose name holds
+/// "knee"), per policy and speed, means over seeds: the paper's power and joint-torque
+/// figures (Results).
+pub fn peak_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]) -> String {
+    let knees: Vec<usize> = (0..joints.len()).filter(|&j| joints[j].contains("knee")).collect();
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| policy | speed | measured speed | Σ\\|τ q̇\\| [W] | peak Σ\\|τ q̇\\| [W] | {} |",
+        knees.iter().map(|&j| format!("{} \\|τ\\| [N m]", joints[j])).collect::<Vec<_>>().join(" | ")
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|{}", "---|".repeat(knees.len()));
+    for p in policies {
+        for (k, v) in speeds.iter().enumerate() {
+            let pick = |f: &dyn Fn(&SpeedResult) -> f64| mean(&p.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>());
+            let knee: Vec<String> = knees.iter().map(|&j| format!("{:.2}", pick(&|r| r.joint_torque_abs[j]))).collect();
+            let _ = writeln!(
+                s,
+                "| {} | {v} | {:.2} | {:.1} | {:.1} | {} |",
+                p.name,
+                pick(&|r| r.mean_speed),
+                pick(&|r| r.power_abs),
+                pick(&|r| r.peak_power.unwrap_or(f64::NAN)),
+                knee.join(" | ")
+            );
+        }
+    }
+    s
 }
 
 /// Whether there are policies and every result of every seed satisfies `has`.

@@ -13,7 +13,7 @@ use crate::plot::{Series, panels};
 use crate::protocol::{EvalConfig, SpeedResult};
 use crate::report::{
     Column, PolicyResults, change, change_on, electrical_columns, electrical_table, impact_columns,
-    impact_cot_correlation, impact_table, power_table, table, tile_table,
+    impact_cot_correlation, impact_table, peak_columns, peak_table, power_table, table, tile_table,
 };
 use crate::run::{Overrides, Resume, latest_checkpoint, train};
 use crate::{Error, Result};
@@ -758,7 +758,14 @@ fn extra_sections(
         columns: impact_columns(speeds),
         per_pair: Some(Box::new(|b, w| impact_cot_correlation(speeds, b, w))),
     };
-    [electrical, impacts].iter().map(|e| extra_section(present, by_structure, include_flagged, e)).collect()
+    let peak = ExtraFigures {
+        has: |r| r.peak_power.is_some(),
+        heading: "Peak mechanical power (the mean over worlds of each world's largest Σ|τ q̇| over the measured control steps) and the knees' mean |τ|, the paper's power and joint-torque figures; means over seeds:".into(),
+        table: Box::new(|all| peak_table(speeds, all, joints)),
+        columns: peak_columns(speeds),
+        per_pair: None,
+    };
+    [electrical, impacts, peak].iter().map(|e| extra_section(present, by_structure, include_flagged, e)).collect()
 }
 
 /// Mean ξ per foot (in the order of `feet`) at each speed, mean over seeds.
@@ -1000,15 +1007,25 @@ fn evaluate_final(run: &FinishedRun) -> Result<(EvalRecord, EvalRecord, f64)> {
 }
 
 /// Gives every finished run under `results` whose record lacks figures the evaluation
-/// measures now (the servos', `sim::servo`; the touchdowns', `sim::impacts`; its checkpoints
-/// not committed) its final policy's evaluation: the record gains `final_policy`, its
+/// measures now (the servos', `sim::servo`; the touchdowns', `sim::impacts`; the peak power;
+/// its checkpoints not committed) its final policy's evaluation (none for a run that ships no
+/// policy): the record gains `final_policy`, its
 /// recorded figures unchanged; `eval.json` and `eval.md` are written again. Returns one line
 /// per run.
 pub fn add_final_policy(results: &Path) -> Result<Vec<String>> {
     let mut done = Vec::new();
     for run in finished_runs(results)? {
-        if run.record.electrical_results().is_some() && run.record.impact_results().is_some() {
+        if run.record.electrical_results().is_some()
+            && run.record.impact_results().is_some()
+            && run.record.results_with(|s| s.peak_power.is_some()).is_some()
+        {
             done.push(format!("{}: has every figure", run.dir.display()));
+            continue;
+        }
+        if !run.dir.join("policy.safetensors").is_file() {
+            // The runs trained on the CC BY-NC dog clips ship no policy: what their record
+            // lacks stays unmeasured.
+            done.push(format!("{}: no policy.safetensors, figures measured later left out", run.dir.display()));
             continue;
         }
         let (_, live, max_relative_difference) = evaluate_final(&run)?;

@@ -2,7 +2,7 @@
 
 use experiment::config::ExperimentConfig;
 use experiment::protocol::{EvalConfig, SpeedResult, average_results, evaluate};
-use experiment::report::{PolicyResults, change, power_table, table};
+use experiment::report::{PolicyResults, change, change_on, peak_columns, peak_table, power_table, table};
 use experiment::trainer;
 use std::path::PathBuf;
 
@@ -51,6 +51,11 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
         let cot = r.power_abs / (6.7 * 9.81 * r.mean_speed);
         assert!((r.cost_of_transport - cot).abs() < 1e-9 * cot.abs(), "{} vs {cot}", r.cost_of_transport);
         assert!(r.power_positive <= r.power_abs + 1e-12 && r.power_signed.abs() <= r.power_abs + 1e-12);
+        // Peak power, the mean of each world's largest step: above the mean power and above
+        // the largest step of the worlds' mean trace (the worlds' peaks fall on other steps).
+        let peak = r.peak_power.expect("peak power");
+        let trace_max = r.power_trace.iter().copied().fold(0.0, f64::max);
+        assert!(peak > trace_max && trace_max > r.power_abs, "{peak} {trace_max} {}", r.power_abs);
         // The servos' supply pays at least the winding's heat; the shares are shares.
         let e = r.electrical.as_ref().expect("electrical figures");
         assert!(e.power > 0.0 && (0.0..=1.0).contains(&e.copper_share), "{e:?}");
@@ -77,8 +82,14 @@ fn evaluation_is_deterministic_and_measures_what_it_reports() {
             assert!((i.share_of_mechanical - sum / (r.power_abs * 6.0 * 0.4)).abs() < 1e-9, "{i:?}");
         }
     }
-    let other = EvalConfig { seed: 4, ..protocol };
+    let other = EvalConfig { seed: 4, ..protocol.clone() };
     assert_ne!(evaluate(&mut t.ppo.policy, &task, &other).unwrap(), a, "another seed, other worlds");
+    // One world: its peak is the largest step of its trace, exactly.
+    let one = EvalConfig { worlds: 1, ..protocol };
+    for r in evaluate(&mut t.ppo.policy, &task, &one).unwrap() {
+        let trace_max = r.power_trace.iter().copied().fold(0.0, f64::max);
+        assert_eq!(r.peak_power, Some(trace_max), "{} m/s", r.speed);
+    }
 }
 
 fn result(speed: f64, cot: f64, pitch: f64) -> SpeedResult {
@@ -136,6 +147,18 @@ fn report_tables_from_a_synthetic_result() {
     );
     let p = power_table(&speeds, std::slice::from_ref(&imf), &["FL_knee".into(), "FR_knee".into()]);
     assert!(p.contains("| Hand-crafted w/ IMF | 1 |") && p.contains("| 1.00 | 2.00 |"), "{p}");
+    // Peak power and the knees' |τ|; the pair's change on the peak, paired by seed.
+    let with_peak = |p: &PolicyResults, w: [f64; 2]| {
+        let mut p = p.clone();
+        p.seeds.iter_mut().for_each(|sd| (sd[0].peak_power, sd[1].peak_power) = (Some(w[0]), Some(w[1])));
+        p
+    };
+    let (pb, pi) = (with_peak(&base, [15.0, 30.0]), with_peak(&imf, [12.0, 27.0]));
+    let p = peak_table(&speeds, std::slice::from_ref(&pi), &["FL_hip".into(), "FL_knee".into()]);
+    assert!(p.contains("| FL_knee \\|τ\\| [N m] |") && !p.contains("FL_hip"), "{p}");
+    assert!(p.contains("| Hand-crafted w/ IMF | 1 | 1.00 | 0.0 | 12.0 | 2.00 |"), "{p}");
+    let c = change_on(&peak_columns(&speeds), &pb, &pi, false);
+    assert!(c.contains("| -20.0 % [-20.0, -20.0]") && c.contains("| -10.0 % [-10.0, -10.0]"), "{c}");
     // Falls summed over seeds; the worlds that fell where every seed's record counts them.
     let mut counted = imf;
     for (sd, (falls, worlds)) in counted.seeds.iter_mut().zip([(3, 2), (1, 1)]) {
@@ -161,6 +184,9 @@ fn averaging_checkpoints_means_every_figure_and_sums_falls() {
     b.power_trace = vec![9.0, 9.0];
     let m = average_results(&[vec![a.clone()], vec![b.clone()]]);
     assert_eq!(m.len(), 1);
+    assert_eq!(m[0].peak_power, None, "a record from before the peak has none");
+    (a.peak_power, b.peak_power) = (Some(10.0), Some(20.0));
+    assert_eq!(average_results(&[vec![a.clone()], vec![b.clone()]])[0].peak_power, Some(15.0));
     assert_eq!(m[0].worlds_fallen, None, "a record from before the count has none");
     (a.worlds_fallen, b.worlds_fallen) = (Some(1), Some(2));
     assert_eq!(average_results(&[vec![a], vec![b]])[0].worlds_fallen, Some(3));

@@ -540,6 +540,7 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
         assert!(r["electrical"]["power"].as_f64().unwrap() > 0.0);
         assert_eq!(r["electrical"]["outside_envelope"].as_array().unwrap().len(), 12);
         assert_eq!(r["impacts"]["touchdowns"].as_array().unwrap().len(), 4);
+        assert!(r["peak_power"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["speed"] == recorded["speed"]);
     }
     let report = std::fs::read_to_string(results.join("report.md")).unwrap();
@@ -568,6 +569,17 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
         |s: &str| text.lines().find(|l| l.contains(&format!("flat/tiny/{s} |"))).unwrap_or("").to_string();
     assert!(row("seed_2").ends_with("| no policy shipped | — |"), "{text}");
     assert!(row("seed_1").ends_with("| 0.0e0 |"), "{text}");
+    // Nor can --final-policy measure what such a run's record lacks: it says so, changes
+    // nothing, and goes on to the others.
+    let mut lacking = json(&seed_2.join("eval/eval.json"));
+    lacking.as_object_mut().unwrap().remove("final_policy");
+    std::fs::write(seed_2.join("eval/eval.json"), serde_json::to_string_pretty(&lacking).unwrap()).unwrap();
+    let before = std::fs::read(seed_2.join("eval/eval.json")).unwrap();
+    let out = imfloco(&["reproduce", "--report", "--results", results.to_str().unwrap(), "--final-policy"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stderr);
+    assert!(text.contains("seed_2: no policy.safetensors"), "{text}");
+    assert_eq!(std::fs::read(seed_2.join("eval/eval.json")).unwrap(), before);
 }
 
 #[test]
