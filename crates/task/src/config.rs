@@ -7,8 +7,9 @@ use sim::{DomainRandConfig, SimConfig, TerrainConfig};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// Sections of an experiment file that belong to the learner.
-pub const LEARNER_SECTIONS: [&str; 3] = ["ppo", "amp", "train"];
+/// Sections of an experiment file that are not the task's: the learner's and the evaluation
+/// protocol's (`experiment::config::ExperimentConfig` reads them).
+pub const NON_TASK_SECTIONS: [&str; 4] = ["ppo", "amp", "train", "eval"];
 
 /// The whole task configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -33,14 +34,14 @@ impl TaskConfig {
         Self::from_toml(&text).map_err(|e| ConfigError::InFile { path: at(), cause: Box::new(e) })
     }
 
-    /// Parses TOML text and checks every section. The learner's sections of an experiment
-    /// file (`[ppo]`, `[amp]`, `[train]`) are not the task's and are skipped here.
+    /// Parses TOML text and checks every section. An experiment file's sections that are not
+    /// the task's (`[ppo]`, `[amp]`, `[train]`, `[eval]`) are skipped here.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let mut table: toml::Table =
             text.parse().map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?;
         let amp =
             table.get("amp").and_then(|a| a.get("enabled")).and_then(toml::Value::as_bool).unwrap_or(false);
-        for key in LEARNER_SECTIONS {
+        for key in NON_TASK_SECTIONS {
             table.remove(key);
         }
         Self::from_table(table, amp)
