@@ -66,9 +66,10 @@ impl PolicyResults {
         self.seeds
             .iter()
             .map(|speeds| match c {
-                Column::Cot(k) | Column::ElectricalCot(k) | Column::ImpactPerMetre(k) | Column::PeakPower(k) => {
-                    speeds[k].flag().is_some()
-                }
+                Column::Cot(k)
+                | Column::ElectricalCot(k)
+                | Column::ImpactPerMetre(k)
+                | Column::PeakPower(k) => speeds[k].flag().is_some(),
                 Column::Rmse(_) => speeds.iter().any(|s| s.flag().is_some()),
             })
             .collect()
@@ -133,8 +134,11 @@ pub fn peak_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String])
     let _ = writeln!(s, "|---|---|---|---|---|{}", "---|".repeat(knees.len()));
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
-            let pick = |f: &dyn Fn(&SpeedResult) -> f64| mean(&p.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>());
-            let knee: Vec<String> = knees.iter().map(|&j| format!("{:.2}", pick(&|r| r.joint_torque_abs[j]))).collect();
+            let pick = |f: &dyn Fn(&SpeedResult) -> f64| {
+                mean(&p.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>())
+            };
+            let knee: Vec<String> =
+                knees.iter().map(|&j| format!("{:.2}", pick(&|r| r.joint_torque_abs[j]))).collect();
             let _ = writeln!(
                 s,
                 "| {} | {v} | {:.2} | {:.1} | {:.1} | {} |",

@@ -765,7 +765,10 @@ fn extra_sections(
         columns: peak_columns(speeds),
         per_pair: None,
     };
-    [electrical, impacts, peak].iter().map(|e| extra_section(present, by_structure, include_flagged, e)).collect()
+    [electrical, impacts, peak]
+        .iter()
+        .map(|e| extra_section(present, by_structure, include_flagged, e))
+        .collect()
 }
 
 /// Mean ξ per foot (in the order of `feet`) at each speed, mean over seeds.
@@ -1025,7 +1028,10 @@ pub fn add_final_policy(results: &Path) -> Result<Vec<String>> {
         if !run.dir.join("policy.safetensors").is_file() {
             // The runs trained on the CC BY-NC dog clips ship no policy: what their record
             // lacks stays unmeasured.
-            done.push(format!("{}: no policy.safetensors, figures measured later left out", run.dir.display()));
+            done.push(format!(
+                "{}: no policy.safetensors, figures measured later left out",
+                run.dir.display()
+            ));
             continue;
         }
         let (_, live, max_relative_difference) = evaluate_final(&run)?;
