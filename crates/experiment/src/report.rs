@@ -75,6 +75,11 @@ impl PolicyResults {
             .collect()
     }
 
+    /// The mean over seeds of `f` of the result at speed `k`.
+    pub fn seed_mean(&self, k: usize, f: &dyn Fn(&SpeedResult) -> f64) -> f64 {
+        mean(&self.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>())
+    }
+
     /// Every flag, as "seed k, v m/s: why" (k from `seed_ids`; "v m/s: why" without them).
     pub fn flags(&self) -> Vec<String> {
         self.seeds
@@ -134,9 +139,7 @@ pub fn peak_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String])
     let _ = writeln!(s, "|---|---|---|---|---|{}", "---|".repeat(knees.len()));
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
-            let pick = |f: &dyn Fn(&SpeedResult) -> f64| {
-                mean(&p.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>())
-            };
+            let pick = |f: &dyn Fn(&SpeedResult) -> f64| p.seed_mean(k, f);
             let knee: Vec<String> =
                 knees.iter().map(|&j| format!("{:.2}", pick(&|r| r.joint_torque_abs[j]))).collect();
             let _ = writeln!(
@@ -313,9 +316,7 @@ pub fn power_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]
     let _ = writeln!(s, "|---|---|---|---|---|---|---|{}", "---|".repeat(joints.len()));
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
-            let pick = |f: &dyn Fn(&SpeedResult) -> f64| {
-                mean(&p.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>())
-            };
+            let pick = |f: &dyn Fn(&SpeedResult) -> f64| p.seed_mean(k, f);
             let torques: Vec<String> =
                 (0..joints.len()).map(|j| format!("{:.2}", pick(&|r| r.joint_torque_abs[j]))).collect();
             let mut falls = p.seeds.iter().map(|sd| sd[k].falls).sum::<usize>().to_string();

@@ -817,9 +817,7 @@ fn phase_table(speeds: &[f64], all: &[PolicyResults], feet: &[String]) -> String
     s += &format!("\n|---|---|{}\n", "---|".repeat(nf));
     for p in all {
         for (k, v) in speeds.iter().enumerate() {
-            let m = |f: &dyn Fn(&SpeedResult) -> f64| {
-                crate::stats::mean(&p.seeds.iter().map(|sd| f(&sd[k])).collect::<Vec<_>>())
-            };
+            let m = |f: &dyn Fn(&SpeedResult) -> f64| p.seed_mean(k, f);
             let cells: Vec<String> = (0..nf)
                 .map(|f| {
                     format!(
