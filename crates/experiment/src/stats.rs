@@ -335,7 +335,8 @@ pub fn welch_change(reference: &[f64], other: &[f64]) -> WelchChange {
     let scale = 100.0 / mr;
     let mut out = WelchChange {
         runs: (nr, no),
-        mean_percent: (mo - mr) * scale,
+        // No run on one side (every one flagged): no change to give, not −100 %.
+        mean_percent: if nr == 0 || no == 0 { f64::NAN } else { (mo - mr) * scale },
         t_ci95: None,
         p_value: f64::NAN,
         dof: f64::NAN,

@@ -196,6 +196,9 @@ fn logged(runs: &[&FinishedRun], pointer: &str) -> Option<Vec<f64>> {
 }
 
 fn cell(w: &WelchChange, holm_p: Option<f64>) -> String {
+    if w.mean_percent.is_nan() {
+        return format!("– (no run left at {} / {} runs; the others flagged)", w.runs.0, w.runs.1);
+    }
     short_cell(w.mean_percent, w.t_ci95, w.p_value, holm_p).unwrap_or_else(|| {
         format!("{:+.1} % (no interval at {} / {} runs)", w.mean_percent, w.runs.0, w.runs.1)
     })

@@ -215,5 +215,8 @@ fn welchs_test_is_the_pooled_test_at_equal_spread_and_counts_satterthwaites_free
     assert!((w.dof - 5.882_353).abs() < 1e-6, "{}", w.dof);
     // One run on a side, or no spread: no interval, no test.
     assert!(experiment::stats::welch_change(&[1.0], &[2.0, 3.0]).t_ci95.is_none());
+    // No run on one side (all flagged): no change, not −100 %.
+    assert!(experiment::stats::welch_change(&[1.0, 2.0], &[]).mean_percent.is_nan());
+    assert!(experiment::stats::welch_change(&[], &[1.0, 2.0]).mean_percent.is_nan());
     assert!(experiment::stats::welch_change(&[1.0, 1.0], &[2.0, 2.0]).p_value.is_nan());
 }
