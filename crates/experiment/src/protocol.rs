@@ -120,8 +120,8 @@ pub struct SpeedResult {
     pub joint_torque_abs: Vec<f64>,
     /// Mean over worlds of Σ|τ q̇| at each measured step, W.
     pub power_trace: Vec<f64>,
-    /// Peak mechanical power: the mean over worlds of each world's largest Σ|τ q̇| over the
-    /// measured control steps (each the mean over its physics steps), W — the paper's "peak
+    /// Peak mechanical power: the mean over the measured worlds of each one's largest Σ|τ q̇|
+    /// over the measured control steps (each the mean over its physics steps), W — the paper's "peak
     /// mechanical power" (Results, its power figure: traces of one robot; here 100 worlds).
     /// `None` in records written before it was measured.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -694,7 +694,8 @@ pub fn evaluate(
         let mut last_contact: Vec<Vec<bool>> = (0..n).map(|i| env.tasks[i].metrics.contact.clone()).collect();
         let mut live_steps = 0usize;
         let mut fallen = vec![false; n];
-        let mut peak = vec![0.0_f64; n];
+        // Each world's largest step; −∞ for one that never had a live step (blown up at once).
+        let mut peak = vec![f64::NEG_INFINITY; n];
         for _ in 0..measure {
             let actions = policy.act_inference(env.observations(), n);
             env.step(&actions);
@@ -758,7 +759,8 @@ pub fn evaluate(
         ));
         r.steps = m.steps as usize;
         r.worlds_fallen = Some(fallen.iter().filter(|f| **f).count());
-        r.peak_power = Some(peak.iter().sum::<f64>() / n as f64);
+        let measured: Vec<f64> = peak.into_iter().filter(|p| p.is_finite()).collect();
+        r.peak_power = (!measured.is_empty()).then(|| measured.iter().sum::<f64>() / measured.len() as f64);
         let tolerated = (cfg.max_fallen_share * n as f64 + 1e-9).floor() as usize;
         r.fall_tolerance = (tolerated > 0).then_some(tolerated);
         r.joint_torque_abs.iter_mut().for_each(|v| *v /= live_steps.max(1) as f64);
