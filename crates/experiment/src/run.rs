@@ -259,9 +259,10 @@ pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) 
         .append(true)
         .open(&log_path)
         .map_err(Error::io("open", &log_path))?;
-    if trainer.iteration > 0 {
+    if trainer.iteration > 0 && trainer.iteration < total {
         // A resumed run restarts its worlds' episodes: it is not bit-identical to one that ran
-        // through, so the log says where it resumed.
+        // through, so the log says where it resumed. A finished run called again (a plan's
+        // job evaluated anew) trains nothing, and its log stays as it was.
         let event = serde_json::json!({"event": "resume", "at_iteration": trainer.iteration});
         writeln!(log, "{event}").map_err(Error::io("write", &log_path))?;
     }

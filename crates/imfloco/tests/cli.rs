@@ -202,6 +202,22 @@ fn train_resume_eval_render_and_export_end_to_end() {
         .collect();
     assert_eq!(resumes, [2, 3, 3], "{log}");
     assert_eq!(iterations(&run), [1, 2, 3, 4]);
+    // A finished run called again trains nothing and leaves its log as it was.
+    let finished = imfloco(&[
+        "train",
+        "--config",
+        c,
+        "--out",
+        r,
+        "--quiet",
+        "--resume",
+        "--iterations",
+        "4",
+        "--worlds",
+        "5",
+    ]);
+    assert!(finished.status.success(), "{}", String::from_utf8_lossy(&finished.stderr));
+    assert_eq!(std::fs::read_to_string(run.join("log.jsonl")).unwrap(), log);
     // A damaged newest checkpoint is refused, naming the newest sound one, and
     // --resume-from-last-good continues from that.
     let newest = run.join("checkpoints/iter_000004.safetensors");
