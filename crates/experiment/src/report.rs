@@ -341,7 +341,8 @@ pub fn power_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]
 /// The servos' side per policy and speed (`SpeedResult::electrical`), means over seeds: the
 /// supply's power and CoT next to Σ|τ q̇| of the same evaluations, the copper-loss share, the
 /// joint most often outside the torque–speed envelope with that share, and the largest joint
-/// speed against the no-load speed. Empty when a seed has no electrical figures.
+/// speed of any seed against the no-load speed (a maximum, not a mean: the envelope's worst
+/// case). Empty when a seed has no electrical figures.
 pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]) -> String {
     if !every_result(policies, |r| r.electrical.is_some()) {
         return String::new();
@@ -349,7 +350,7 @@ pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[St
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| policy | speed | supply power [W] | electrical CoT | Σ\\|τ q̇\\| [W] | copper share | most outside the envelope | largest \\|q̇\\| / no-load speed |"
+        "| policy | speed | supply power [W] | electrical CoT | Σ\\|τ q̇\\| [W] | copper share | most outside the envelope | largest \\|q̇\\| / no-load speed, any seed |"
     );
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
     for p in policies {
