@@ -161,35 +161,12 @@ fn train_resume_eval_render_and_export_end_to_end() {
     assert_eq!(iterations(&run), [1, 2, 3, 4]);
     // Resuming with another config is refused, naming the key, unless allowed (then logged).
     std::fs::remove_file(run.join("checkpoints/iter_000004.safetensors")).unwrap();
-    let other = imfloco(&[
-        "train",
-        "--config",
-        c,
-        "--out",
-        r,
-        "--quiet",
-        "--resume",
-        "--iterations",
-        "4",
-        "--worlds",
-        "5",
-    ]);
+    let to_4_at_5_worlds =
+        ["train", "--config", c, "--out", r, "--quiet", "--resume", "--iterations", "4", "--worlds", "5"];
+    let other = imfloco(&to_4_at_5_worlds);
     let err = String::from_utf8_lossy(&other.stderr);
     assert!(!other.status.success() && err.contains("env.num_worlds"), "{err}");
-    let allowed = imfloco(&[
-        "train",
-        "--config",
-        c,
-        "--out",
-        r,
-        "--quiet",
-        "--resume",
-        "--iterations",
-        "4",
-        "--worlds",
-        "5",
-        "--allow-config-change",
-    ]);
+    let allowed = imfloco(&[&to_4_at_5_worlds[..], &["--allow-config-change"]].concat());
     assert!(allowed.status.success(), "{}", String::from_utf8_lossy(&allowed.stderr));
     let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
     assert!(log.contains("\"event\":\"config_change\"") && log.contains("env.num_worlds"), "{log}");
@@ -203,19 +180,7 @@ fn train_resume_eval_render_and_export_end_to_end() {
     assert_eq!(resumes, [2, 3, 3], "{log}");
     assert_eq!(iterations(&run), [1, 2, 3, 4]);
     // A finished run called again trains nothing and leaves its log as it was.
-    let finished = imfloco(&[
-        "train",
-        "--config",
-        c,
-        "--out",
-        r,
-        "--quiet",
-        "--resume",
-        "--iterations",
-        "4",
-        "--worlds",
-        "5",
-    ]);
+    let finished = imfloco(&to_4_at_5_worlds);
     assert!(finished.status.success(), "{}", String::from_utf8_lossy(&finished.stderr));
     assert_eq!(std::fs::read_to_string(run.join("log.jsonl")).unwrap(), log);
     // A damaged newest checkpoint is refused, naming the newest sound one, and
