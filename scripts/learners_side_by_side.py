@@ -18,7 +18,10 @@ file after the same iterations, ``train_rsl_rl.py --export-every``), the last at
 2 m/s. "Walking" is ``time_to_walk.walks``: measured speed within 10 % of 1 m/s, v_x RMSE
 ≤ 0.15 m/s, no falls. Runs and evaluations already
 in OUT are kept (re-running continues where it stopped; a cut-off run restarts from scratch
-for rsl_rl, from its checkpoint for imfloco). Writes ``OUT/summary.json`` and prints the table.
+for rsl_rl, from its checkpoint for imfloco). Writes ``OUT/summary.json`` and prints the table,
+then, with both learners at two or more seeds, rsl_rl's change against imfloco's per measure:
+Welch's t over the seeds (the two learners' runs share no randomness, so nothing pairs them),
+Holm-adjusted over the measures (``imfloco.welch``, ``imfloco.holm``: the report's code).
 """
 
 import argparse
@@ -30,6 +33,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import imfloco
 from time_to_walk import walks  # the walking criterion of the AMP issue, one definition (scripts/)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -159,6 +163,58 @@ def main():
             summary["runs"][f"{learner}/seed_{seed}"] = summarise(run, learner)
             (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
     print_table(summary)
+    print_comparison(summary)
+
+
+def measures(run: dict) -> dict[str, float]:
+    """The compared figures of one run: first walking iteration (NaN if it never walked),
+    final CoT and v_x RMSE per speed, seconds per iteration."""
+    out = {"first walking iteration": float(run["first_walking"] or "nan")}
+    for r in run["final"]:
+        out[f"CoT {r['speed']:g} m/s"] = r["cot"]
+    for r in run["final"]:
+        out[f"v_x RMSE {r['speed']:g} m/s"] = r["rmse"]
+    out["s / iteration"] = run["timing"]["iteration_s"]
+    return out
+
+
+def comparison(summary: dict) -> list[tuple[str, list[float], list[float], dict, float]]:
+    """(measure, imfloco's values, rsl_rl's values, Welch's change of rsl_rl against imfloco,
+    its Holm-adjusted p) per measure; a run that never walked is left out of that measure."""
+    groups = {"imfloco": [], "rsl_rl": []}
+    for name, run in summary["runs"].items():
+        groups[name.split("/")[0]].append(measures(run))
+    if min(len(g) for g in groups.values()) < 2:
+        return []
+    rows = []
+    for key in groups["imfloco"][0]:
+        a, b = ([m[key] for m in groups[g] if m[key] == m[key]] for g in ("imfloco", "rsl_rl"))
+        rows.append((key, a, b, imfloco.welch(a, b)))
+    adjusted = imfloco.holm([w["p_value"] for *_, w in rows])
+    return [(*row, h) for row, h in zip(rows, adjusted)]
+
+
+def print_comparison(summary: dict) -> None:
+    rows = comparison(summary)
+    if not rows:
+        return
+    print("\n| measure | imfloco, mean ± sd | rsl_rl, mean ± sd | rsl_rl against imfloco: change "
+          "[95 % Welch t interval], p (Holm over the measures) |")
+    print("|---|---|---|---|")
+    def group(v: list[float]) -> str:
+        if not v:
+            return "– (0 runs)"
+        sd = f" ± {statistics.stdev(v):.2g}" if len(v) > 1 else ""
+        return f"{statistics.fmean(v):.3g}{sd} ({len(v)} runs)"
+
+    def change(w: dict, h: float) -> str:
+        if not w["t_ci95"]:
+            return "–" if w["mean_percent"] != w["mean_percent"] else f"{w['mean_percent']:+.1f} % (no interval)"
+        return "{:+.1f} % [{:+.1f}, {:+.1f}], p = {:.3f} (Holm {:.3f})".format(
+            w["mean_percent"], *w["t_ci95"], w["p_value"], h)
+
+    for key, a, b, w, h in rows:
+        print(f"| {key} | {group(a)} | {group(b)} | {change(w, h)} |")
 
 
 def print_table(summary: dict) -> None:

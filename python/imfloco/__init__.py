@@ -7,6 +7,7 @@
 - :class:`VecEnv` — the husky locomotion environment as a ``gymnasium.vector.VectorEnv``;
 - :func:`train`, :func:`evaluate`, :func:`policy_actions`, :func:`export_onnx` — the experiment
   API the ``imfloco`` command line uses;
+- :func:`welch`, :func:`holm` — the report's statistics for comparing groups of runs;
 - :mod:`imfloco.ray_study` — the study's plan on a Ray cluster;
 - :mod:`imfloco.rsl_rl` — rsl_rl's PPO on the same environment (``pip install "./python[rsl_rl]"``).
 """
@@ -23,7 +24,7 @@ import numpy as np
 from . import _imfloco
 
 __all__ = ["imf_from_matrices", "imf", "VecEnv", "train", "evaluate", "policy_actions", "export_onnx",
-           "DEFAULT_EPSILON"]
+           "welch", "holm", "DEFAULT_EPSILON"]
 
 DEFAULT_EPSILON: float = _imfloco.DEFAULT_EPSILON
 
@@ -202,3 +203,22 @@ def export_onnx(checkpoint: str | PathLike, out: str | PathLike) -> None:
     """The actor with its observation normaliser as ONNX (``imfloco export``); a ``.safetensors``
     ``out`` gets the weights-only policy file instead."""
     _imfloco.export_onnx(str(checkpoint), str(out))
+
+
+def welch(reference: Sequence[float], other: Sequence[float]) -> dict:
+    """Welch's unequal-variances t-test of ``other`` against ``reference``, two groups of
+    independent runs (e.g. two learners' seeds; the report's one-factor comparisons use the
+    same code): ``{"runs", "mean_percent", "t_ci95", "p_value", "dof"}`` — the change of the
+    mean in percent of the reference's mean, its 95 % Welch t interval (``None`` below two runs
+    a side or without spread), the two-sided p-value and the Welch–Satterthwaite degrees of
+    freedom (NaN where the interval is ``None``)."""
+    reference, other = [float(v) for v in reference], [float(v) for v in other]
+    mean_percent, t_ci95, p_value, dof = _imfloco.welch_change(reference, other)
+    return {"runs": (len(reference), len(other)), "mean_percent": mean_percent,
+            "t_ci95": None if t_ci95 is None else tuple(t_ci95), "p_value": p_value, "dof": dof}
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjustment (Holm 1979) of a family of p-values, in their order; a NaN
+    stays NaN and does not count in the family's size."""
+    return _imfloco.holm([float(p) for p in p_values])

@@ -294,3 +294,42 @@ def test_an_impossible_gemm_backend_is_an_error_in_python_too(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert r.returncode != 0 and 'IMFLOCO_GEMM="bogus"' in r.stderr, r.stderr[-2000:]
     assert not list((tmp_path / "run").glob("checkpoints/*.safetensors"))
+
+
+def _t_cdf_by_quadrature(t: float, dof: float) -> float:
+    """Student's t distribution function by the trapezoidal rule on its density (independent of
+    the Rust code's incomplete-beta route)."""
+    from math import gamma, pi, sqrt
+    x = np.linspace(0.0, abs(t), 200001)
+    c = gamma((dof + 1) / 2) / (sqrt(dof * pi) * gamma(dof / 2))
+    half = np.trapezoid(c * (1 + x * x / dof) ** (-(dof + 1) / 2), x)
+    return 0.5 + np.sign(t) * half
+
+
+def test_welch_and_holm_agree_with_hand_computed_cases():
+    # Two groups of 3 with sd 1: difference 1, se √(2/3), Welch–Satterthwaite dof exactly 4.
+    w = imfloco.welch([1.0, 2.0, 3.0], [2.0, 3.0, 4.0])
+    assert w["runs"] == (3, 3)
+    assert w["mean_percent"] == pytest.approx(50.0)
+    assert w["dof"] == pytest.approx(4.0)
+    se = (2.0 / 3.0) ** 0.5
+    assert w["p_value"] == pytest.approx(2 * (1 - _t_cdf_by_quadrature(1.0 / se, 4.0)), abs=1e-6)
+    lo, hi = w["t_ci95"]
+    # The interval's ends are where the t statistic reaches the 97.5 % point: F(half / se) = 0.975.
+    half = (hi - lo) / 2 / 50.0
+    assert (lo + hi) / 2 == pytest.approx(50.0)
+    assert _t_cdf_by_quadrature(half / se, 4.0) == pytest.approx(0.975, abs=1e-6)
+    # Unequal spreads and sizes: dof from the formula by hand.
+    a, b = [10.0, 12.0], [20.0, 26.0, 23.0, 29.0]
+    va, vb = np.var(a, ddof=1) / 2, np.var(b, ddof=1) / 4
+    dof = (va + vb) ** 2 / (va**2 / 1 + vb**2 / 3)
+    w = imfloco.welch(a, b)
+    assert w["dof"] == pytest.approx(dof)
+    assert w["mean_percent"] == pytest.approx(100 * (24.5 - 11.0) / 11.0)
+    # One run a side has no interval.
+    w = imfloco.welch([1.0], [2.0, 3.0])
+    assert w["t_ci95"] is None and np.isnan(w["p_value"])
+    # Holm: sorted 0.01, 0.03, 0.04 times 3, 2, 1 = 0.03, 0.06, 0.04, made non-decreasing.
+    assert imfloco.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    h = imfloco.holm([0.2, float("nan"), 0.9])
+    assert h[0] == pytest.approx(0.4) and np.isnan(h[1]) and h[2] == pytest.approx(0.9)

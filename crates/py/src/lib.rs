@@ -514,6 +514,23 @@ fn policy_actions<'py>(
     Ok(Array2::from_shape_vec((n, p.num_actions()), a).expect("n × actions").into_pyarray(py))
 }
 
+/// Welch's t of `other` against `reference`, independent runs (`experiment::stats::welch_change`,
+/// the report's one-factor comparisons): `(mean_percent, t_ci95, p_value, dof)`, the change and
+/// its 95 % interval in percent of the reference's mean; the interval `None` and p and the
+/// degrees of freedom NaN below two runs a side or without spread.
+#[pyfunction]
+fn welch_change(reference: Vec<f64>, other: Vec<f64>) -> (f64, Option<(f64, f64)>, f64, f64) {
+    let w = experiment::stats::welch_change(&reference, &other);
+    (w.mean_percent, w.t_ci95, w.p_value, w.dof)
+}
+
+/// Holm's step-down adjustment of a family's p-values (`experiment::stats::holm`), in the
+/// input's order; a NaN stays NaN and does not count.
+#[pyfunction]
+fn holm(p: Vec<f64>) -> Vec<f64> {
+    experiment::stats::holm(&p)
+}
+
 #[pymodule]
 fn _imfloco(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(imf_from_matrices, m)?)?;
@@ -524,6 +541,8 @@ fn _imfloco(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(effective_config, m)?)?;
     m.add_function(wrap_pyfunction!(write_policy, m)?)?;
     m.add_function(wrap_pyfunction!(policy_actions, m)?)?;
+    m.add_function(wrap_pyfunction!(welch_change, m)?)?;
+    m.add_function(wrap_pyfunction!(holm, m)?)?;
     m.add_class::<Env>()?;
     m.add("DEFAULT_EPSILON", imf::DEFAULT_EPSILON)?;
     Ok(())
