@@ -1,8 +1,11 @@
 #!/usr/bin/env python3
 """The top speed a policy tracks: `imfloco eval` of one checkpoint or `policy.safetensors` at a
-sweep of commanded speeds (straight ahead, the paper's protocol otherwise), and the highest
-commanded speed up to which every speed of the sweep meets the criterion of `time_to_walk.walks`
-(measured speed within 10 %, v_x RMSE ≤ 0.15 m/s, no falls; `--rough`: falls ≤ 5 % of worlds).
+sweep of commanded speeds (straight ahead, the paper's protocol otherwise), and the band it
+tracks: the highest commanded speed that meets the criterion of `time_to_walk.walks` (measured
+speed within 10 %, v_x RMSE ≤ 0.15 m/s, no falls; `--rough`: falls ≤ 5 % of worlds), and the
+slowest speed from which every speed of the sweep up to it does. (The band need not reach the
+slowest speed: 10 % of 0.25 m/s is 2.5 cm/s, which a policy trained for 0–2 m/s may miss while
+it tracks 1 m/s.)
 The energy issue's question for a robot under its servos' torque–speed limit (`sim.actuator =
 "dc_motor"`): which speeds can it walk at, so that its pair is evaluated there (`[eval] speeds`).
 
@@ -21,15 +24,19 @@ from time_to_walk import walks  # one walking criterion (scripts/)
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def top_speed(results, worlds, rough):
-    """The highest commanded speed below which (it included) every result walks; None if the
-    slowest does not."""
-    top = None
-    for r in sorted(results, key=lambda r: r["speed"]):
-        if not walks([r], worlds, rough):
-            break
-        top = r["speed"]
-    return top
+def tracked_band(results, worlds, rough):
+    """(slowest, highest) commanded speed of the band the policy tracks: the highest speed that
+    walks, and the slowest from which every speed of the sweep up to it walks; None if none
+    walks."""
+    ordered = sorted(results, key=lambda r: r["speed"])
+    ok = [walks([r], worlds, rough) for r in ordered]
+    if not any(ok):
+        return None
+    hi = max(i for i, w in enumerate(ok) if w)
+    lo = hi
+    while lo > 0 and ok[lo - 1]:
+        lo -= 1
+    return ordered[lo]["speed"], ordered[hi]["speed"]
 
 
 def main():
@@ -55,8 +62,9 @@ def main():
     for r in results:
         ok = walks([r], worlds, args.rough)
         print(f"| {r['speed']:g} | {r['mean_speed']:.2f} | {r['rmse'][0]:.3f} | {r['falls']} | {'yes' if ok else 'no'} |")
-    top = top_speed(results, worlds, args.rough)
-    print(f"\ntop speed tracked: {f'{top:g} m/s' if top is not None else 'none (not even the slowest)'}")
+    band = tracked_band(results, worlds, args.rough)
+    print("\ntop speed tracked: " + (f"{band[1]:g} m/s (every speed of the sweep from {band[0]:g} m/s up to it)"
+                                     if band else "none (no speed of the sweep)"))
 
 
 if __name__ == "__main__":
