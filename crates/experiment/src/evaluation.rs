@@ -25,8 +25,10 @@ pub struct EvalRecord {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub feet: Vec<String>,
     pub results: Vec<SpeedResult>,
-    /// Training budget of the checkpoint: environment steps and wall seconds.
+    /// Training budget of the checkpoint: environment steps and wall seconds (NaN, JSON
+    /// `null`, for a policy file, which carries no training log).
     pub train_env_steps: u64,
+    #[serde(deserialize_with = "crate::protocol::f64_or_nan")]
     pub train_wall_s: f64,
     /// The checkpoints whose evaluations `results` averages (empty: `checkpoint` alone).
     #[serde(default)]

@@ -105,9 +105,13 @@ impl Default for EvalConfig {
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct SpeedResult {
     pub speed: f64,
+    /// NaN (JSON `null`) where the measured speed is not positive (`task::metrics::cost_of_transport`).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub cost_of_transport: f64,
     /// CoT with the positive-only and the signed power (the paper's `τ·q̇`).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub cost_of_transport_positive: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub cost_of_transport_signed: f64,
     pub power_abs: f64,
     pub power_positive: f64,
@@ -129,6 +133,7 @@ pub struct SpeedResult {
     /// ξ of each foot of world 0 at each measured step.
     pub xi_trace: Vec<Vec<f64>>,
     /// Mean ξ per foot over worlds and steps.
+    #[serde(deserialize_with = "nan_from_null")]
     pub mean_xi: Vec<f64>,
     /// Mean ξ per foot by gait phase: in stance (foot in contact), in swing, and at
     /// touchdown (the first step of a contact: the impact the IMF is about).
@@ -432,7 +437,7 @@ impl ElectricalSums {
 }
 
 /// A number JSON holds as `null` when it was NaN (serde_json writes NaN so).
-fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+pub(crate) fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 

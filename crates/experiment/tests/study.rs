@@ -396,6 +396,31 @@ fn a_record_short_of_a_speed_is_an_error_not_a_panic() {
 }
 
 #[test]
+fn a_record_with_nan_figures_is_read_back_as_written() {
+    let dir = two_seed_pair("nan-record");
+    // What `imfloco eval` writes for a policy file (no training log: wall time NaN) that stood
+    // still at 2 m/s (measured speed 0: CoT NaN); serde_json writes each NaN as `null`.
+    edit_record(&dir, "flat/hand_crafted_imf/seed_2", |record| {
+        record.train_wall_s = f64::NAN;
+        let r = &mut record.results[2];
+        r.mean_speed = 0.0;
+        (r.cost_of_transport, r.cost_of_transport_positive, r.cost_of_transport_signed) =
+            (f64::NAN, f64::NAN, f64::NAN);
+        r.mean_xi[0] = f64::NAN;
+    });
+    let path = dir.join("flat/hand_crafted_imf/seed_2/eval/eval.json");
+    assert!(std::fs::read_to_string(&path).unwrap().contains("\"train_wall_s\":null"));
+    let report = study::report(&dir, None, false).unwrap();
+    let runs = study::finished_runs(&dir).unwrap();
+    let run = runs.iter().find(|r| r.structure == "hand_crafted_imf" && r.seed == 2).unwrap();
+    assert!(run.record.train_wall_s.is_nan());
+    assert!(run.record.results[2].cost_of_transport.is_nan() && run.record.results[2].mean_xi[0].is_nan());
+    assert_eq!(run.record.results[1].cost_of_transport, 0.9);
+    // The 2 m/s cell of that seed is flagged (it did not walk), the others still compared.
+    assert!(report.markdown.contains("seed 2, 2 m/s"), "{}", report.markdown);
+}
+
+#[test]
 fn an_amp_settings_report_gives_the_discriminator_at_the_end_of_training() {
     let dir = temp_dir("discriminator");
     for seed in 1..=2 {
