@@ -989,22 +989,33 @@ fn evaluate_final(run: &FinishedRun) -> Result<(EvalRecord, EvalRecord, f64)> {
         None => run.record.clone(),
     };
     let live = evaluate_policy(&policy, Some(recorded.terrain), &recorded.protocol)?;
-    let rel = |a: f64, b: f64| if a == b { 0.0 } else { (a - b).abs() / a.abs().max(b.abs()) };
     let max_relative_difference = recorded
         .results
         .iter()
         .zip(&live.results)
         .flat_map(|(a, b)| {
             [
-                rel(a.cost_of_transport, b.cost_of_transport),
-                rel(a.mean_speed, b.mean_speed),
-                rel(a.power_abs, b.power_abs),
+                relative_difference(a.cost_of_transport, b.cost_of_transport),
+                relative_difference(a.mean_speed, b.mean_speed),
+                relative_difference(a.power_abs, b.power_abs),
             ]
             .into_iter()
-            .chain(a.rmse.iter().zip(&b.rmse).map(|(x, y)| rel(*x, *y)))
+            .chain(a.rmse.iter().zip(&b.rmse).map(|(x, y)| relative_difference(*x, *y)))
         })
         .fold(if recorded.results.len() == live.results.len() { 0.0 } else { f64::INFINITY }, f64::max);
     Ok((recorded, live, max_relative_difference))
+}
+
+/// |a − b| over the larger magnitude; 0 where they are equal or both NaN (a figure with no
+/// value, e.g. the CoT of a policy that stood still), infinite where only one is NaN, so that
+/// `f64::max` over a record's figures cannot pass over a figure that appeared or vanished.
+fn relative_difference(a: f64, b: f64) -> f64 {
+    match (a.is_nan(), b.is_nan()) {
+        (true, true) => 0.0,
+        (true, false) | (false, true) => f64::INFINITY,
+        _ if a == b => 0.0,
+        _ => (a - b).abs() / a.abs().max(b.abs()),
+    }
 }
 
 /// Gives every finished run under `results` whose record lacks figures the evaluation
@@ -1053,4 +1064,21 @@ pub fn add_final_policy(results: &Path) -> Result<Vec<String>> {
         ));
     }
     Ok(done)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::relative_difference;
+
+    #[test]
+    fn a_figure_that_turned_nan_is_a_difference_not_none() {
+        assert_eq!(relative_difference(2.0, 2.0), 0.0);
+        assert!((relative_difference(2.0, 1.5) - 0.25).abs() < 1e-15);
+        assert_eq!(relative_difference(f64::NAN, f64::NAN), 0.0);
+        assert_eq!(relative_difference(f64::NAN, 1.0), f64::INFINITY);
+        assert_eq!(relative_difference(1.0, f64::NAN), f64::INFINITY);
+        // Folded as the final-policy check folds its figures: the NaN one is not passed over.
+        let largest = [0.0, relative_difference(1.0, f64::NAN), 0.1].into_iter().fold(0.0, f64::max);
+        assert_eq!(largest, f64::INFINITY);
+    }
 }
