@@ -236,6 +236,14 @@ pub fn section(
                     let adjusted = holms[f].next();
                     match &changes[f][i][k] {
                         None => "–".into(),
+                        Some(ch) if ch.seeds < d.runs.len() => {
+                            format!(
+                                "{} ({} of {} seeds paired)",
+                                compact(ch, adjusted),
+                                ch.seeds,
+                                d.runs.len()
+                            )
+                        }
                         Some(ch) => compact(ch, adjusted),
                     }
                 })

@@ -476,17 +476,24 @@ pub fn impact_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
 
 /// Per speed, seed by seed: does the change in impact loss per metre explain the change in
 /// CoT? Pearson's r between the two relative changes (IMF against its baseline, paired by
-/// seed), with the seeds it used.
+/// seed), over the seeds whose CoT cell is flagged in neither, as the CoT changes beside it.
 pub fn impact_cot_correlation(speeds: &[f64], baseline: &PolicyResults, with_imf: &PolicyResults) -> String {
     let n = baseline.seeds.len().min(with_imf.seeds.len());
     let cells: Vec<String> = (0..speeds.len())
         .map(|k| {
+            let (bf, wf) = (baseline.flagged(Column::Cot(k)), with_imf.flagged(Column::Cot(k)));
+            let kept: Vec<usize> = (0..n).filter(|&i| !(bf[i] || wf[i])).collect();
             let rel = |c: Column| -> Vec<f64> {
                 let (b, w) = (baseline.values(c), with_imf.values(c));
-                (0..n).map(|i| (w[i] - b[i]) / b[i]).collect()
+                kept.iter().map(|&i| (w[i] - b[i]) / b[i]).collect()
             };
             let (impact, cot) = (rel(Column::ImpactPerMetre(k)), rel(Column::Cot(k)));
-            format!("{} m/s: r = {} ({n} seeds)", speeds[k], fmt(crate::stats::pearson(&impact, &cot)))
+            let seeds = if kept.len() < n {
+                format!("{} of {n} seeds; others flagged", kept.len())
+            } else {
+                format!("{n} seeds")
+            };
+            format!("{} m/s: r = {} ({seeds})", speeds[k], fmt(crate::stats::pearson(&impact, &cot)))
         })
         .collect();
     format!(

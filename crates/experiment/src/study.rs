@@ -547,6 +547,18 @@ fn results_of(name: String, runs: &[&FinishedRun]) -> PolicyResults {
     }
 }
 
+/// How many checkpoints the runs' figures average, from their records (an evaluation of one
+/// checkpoint records none): "3 checkpoints", or the range where the runs differ.
+fn averaged_over<'a>(runs: impl Iterator<Item = &'a FinishedRun>) -> String {
+    let counts: Vec<usize> = runs.map(|r| r.record.averaged_checkpoints.len().max(1)).collect();
+    let (lo, hi) = (counts.iter().min().copied().unwrap_or(1), counts.iter().max().copied().unwrap_or(1));
+    match (lo, hi) {
+        (1, 1) => "checkpoint".into(),
+        (lo, hi) if lo == hi => format!("{lo} checkpoints"),
+        (lo, hi) => format!("{lo}–{hi} checkpoints (the runs differ; each record's `averaged_checkpoints`)"),
+    }
+}
+
 /// One terrain's part of the report.
 fn terrain_section(
     terrain: &str,
@@ -579,12 +591,12 @@ fn terrain_section(
         |s: &str| by_structure[s].iter().map(|r| r.seed.to_string()).collect::<Vec<_>>().join(", ");
     let title = setting_title(terrain);
     let mut md = format!(
-        "\n## {title}\n\nEvaluation: {} worlds at {:?} m/s, settle {} s, measure {} s, domain randomisation off; each run's figures are the mean over its last {} checkpoints. Seeds: {}.\n\nCost of Transport (Σ|τ q̇| over m g v with the measured speed) and velocity RMSE (rad/s; v_x in m/s), mean ± sd over seeds:\n\n",
+        "\n## {title}\n\nEvaluation: {} worlds at {:?} m/s, settle {} s, measure {} s, domain randomisation off; each run's figures are the mean over its last {}. Seeds: {}.\n\nCost of Transport (Σ|τ q̇| over m g v with the measured speed) and velocity RMSE (rad/s; v_x in m/s), mean ± sd over seeds:\n\n",
         protocol.worlds,
         speeds,
         protocol.settle_s,
         protocol.measure_s,
-        protocol.last_checkpoints,
+        averaged_over(present.iter().flat_map(|s| by_structure[s.as_str()].iter().copied())),
         present.iter().map(|s| format!("{} {}", pretty(s), seeds_of(s))).collect::<Vec<_>>().join("; ")
     );
     md += &table(speeds, &all);

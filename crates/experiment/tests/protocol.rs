@@ -1,8 +1,10 @@
 //! The evaluation protocol and the report tables.
 
 use experiment::config::ExperimentConfig;
-use experiment::protocol::{EvalConfig, SpeedResult, average_results, evaluate};
-use experiment::report::{PolicyResults, change, change_on, peak_columns, peak_table, power_table, table};
+use experiment::protocol::{EvalConfig, Impacts, SpeedResult, average_results, evaluate};
+use experiment::report::{
+    PolicyResults, change, change_on, impact_cot_correlation, peak_columns, peak_table, power_table, table,
+};
 use experiment::trainer;
 use std::path::PathBuf;
 
@@ -345,4 +347,27 @@ fn a_cell_is_flagged_for_falls_beyond_what_its_protocol_tolerates() {
     assert!(r.flag().unwrap().contains("20 falls"));
     let bad = EvalConfig { max_fallen_share: 1.5, ..Default::default() };
     assert!(bad.validate().unwrap_err().to_string().contains("eval.max_fallen_share"));
+}
+
+#[test]
+fn the_impact_cot_correlation_leaves_out_the_seeds_its_cot_cells_leave_out() {
+    let run = |cot: f64, loss: f64, measured: f64| {
+        let impacts = Impacts { loss_per_metre: loss, ..Default::default() };
+        vec![SpeedResult { mean_speed: measured, impacts: Some(impacts), ..result(1.0, cot, 0.1) }]
+    };
+    let policy = |seeds: Vec<Vec<SpeedResult>>| PolicyResults {
+        name: String::new(),
+        seed_ids: (1..=seeds.len() as u64).collect(),
+        seeds,
+    };
+    let base =
+        policy(vec![run(1.0, 10.0, 1.0), run(1.0, 10.0, 1.0), run(1.0, 10.0, 1.0), run(1.0, 10.0, 1.0)]);
+    // Seeds 1–3: impact loss −10 / −20 / −30 %, CoT −5 / −10 / −15 %: r = 1. Seed 4 walks at
+    // half the command (flagged) with impact −30 %, CoT +30 %: taken in, r would be −0.34.
+    let imf = policy(vec![run(0.95, 9.0, 1.0), run(0.90, 8.0, 1.0), run(0.85, 7.0, 1.0), run(1.3, 7.0, 0.5)]);
+    let line = impact_cot_correlation(&[1.0], &base, &imf);
+    assert!(line.contains("1 m/s: r = 1.000 (3 of 4 seeds; others flagged)"), "{line}");
+    let unflagged = policy(imf.seeds[..3].to_vec());
+    let line = impact_cot_correlation(&[1.0], &policy(base.seeds[..3].to_vec()), &unflagged);
+    assert!(line.contains("1 m/s: r = 1.000 (3 seeds)"), "{line}");
 }
