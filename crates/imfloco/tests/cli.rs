@@ -609,7 +609,7 @@ fn a_study_of_any_named_setting_plans_from_its_configs() {
     let dir = temp_dir("named-setting");
     let configs = dir.join("configs");
     std::fs::create_dir_all(&configs).unwrap();
-    let text = std::fs::read_to_string(tiny_config(&dir)).unwrap() + "\n[sim.servo]\nsupply_voltage = 14.8\n";
+    let text = std::fs::read_to_string(tiny_config(&dir)).unwrap() + "\n[sim.servo]\nregeneration = true\n";
     std::fs::write(configs.join("tiny_flat_dc.toml"), text).unwrap();
     let plan = dir.join("plan.jsonl");
     let out = imfloco(&[

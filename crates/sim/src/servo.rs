@@ -97,6 +97,20 @@ impl ServoConfig {
                 return Err(crate::SimError::Config(format!("sim.servo.{name} = {v} must be > 0")));
             }
         }
+        let d = Self::default();
+        let datasheet = (self.stall_torque, self.stall_current, self.no_load_speed);
+        if self.supply_voltage != d.supply_voltage
+            && datasheet == (d.stall_torque, d.stall_current, d.no_load_speed)
+        {
+            // The other figures are the default's 12 V ones: the model would be a 12 V servo
+            // driven at another voltage (its winding resistance V / I_s wrong), silently.
+            return Err(crate::SimError::Config(format!(
+                "sim.servo.supply_voltage = {} with the 12 V datasheet figures (stall_torque, stall_current, no_load_speed): give the servo's figures at that voltage too (XH540-W270 at 14.8 V: 11.7 N·m, 5.9 A, 46 rpm = {:.4} rad/s; at 11.1 V: 9.2 N·m, 4.5 A, 36 rpm = {:.4} rad/s)",
+                self.supply_voltage,
+                rpm(46.0),
+                rpm(36.0)
+            )));
+        }
         Ok(())
     }
 

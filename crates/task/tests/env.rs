@@ -444,6 +444,11 @@ fn the_papers_configs_parse_with_the_papers_weights() {
     }
     let err = TaskConfig::from_toml("[sim.servo]\nstall_current = 0.0\n").unwrap_err().to_string();
     assert!(err.contains("sim.servo.stall_current"), "{err}");
+    // A supply voltage changed alone would keep the 12 V datasheet's figures.
+    let err = TaskConfig::from_toml("[sim.servo]\nsupply_voltage = 14.8\n").unwrap_err().to_string();
+    assert!(err.contains("sim.servo.supply_voltage") && err.contains("11.7"), "{err}");
+    let full = "[sim.servo]\nsupply_voltage = 14.8\nstall_torque = 11.7\nstall_current = 5.9\nno_load_speed = 4.817\n";
+    assert!(TaskConfig::from_toml(full).is_ok());
     let err = TaskConfig::from_toml("[sim]\nactuator = \"dc\"\n").unwrap_err().to_string();
     assert!(err.contains("dc_motor"), "{err}");
 }
