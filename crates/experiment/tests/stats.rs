@@ -139,7 +139,7 @@ fn at_five_seeds_the_t_interval_covers_95_percent_and_the_bootstrap_does_not() {
         boot_cover += usize::from(lo <= mu && mu <= hi);
     }
     let (t_rate, boot_rate) = (t_cover as f64 / trials as f64, boot_cover as f64 / trials as f64);
-    // The README's coverage figures: `cargo test -p learn --test stats -- --nocapture at_five`.
+    // The README's coverage figures: `cargo test -p experiment --test stats -- --nocapture at_five`.
     eprintln!("coverage of the true mean at n = 5: t {t_rate}, bootstrap {boot_rate}");
     // Binomial sd of a 95 % rate over 1000 trials: 0.7 %; the bootstrap's is about 85 %
     // (the plug-in σ with n in place of n − 1, and z in place of t).
