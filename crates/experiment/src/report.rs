@@ -288,7 +288,8 @@ pub fn change_on(
         .filter_map(|((name, _), ch)| {
             let (ch, kept) = ch.as_ref()?;
             let mde = crate::stats::min_detectable_effect(ch.std_percent, *kept, 0.05, 0.8);
-            mde.is_finite().then(|| {
+            // Without spread there is no test, so no power to speak of.
+            (mde.is_finite() && ch.std_percent > 0.0).then(|| {
                 let need = crate::stats::seeds_needed(ch.std_percent, 3.0, 0.05, 0.8, 10_000)
                     .map_or("over 10,000".into(), |k| k.to_string());
                 format!("{name}: ±{mde:.1} % (sd {:.1} %; a 3 % change needs {need} seeds)", ch.std_percent)

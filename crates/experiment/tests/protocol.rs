@@ -142,11 +142,13 @@ fn report_tables_from_a_synthetic_result() {
         c.contains("| change, 2 seed(s) [95 % bootstrap CI] t [95 % Student-t CI], P(improvement), paired t-test p (Holm over the CoT cells) | -17.5 % [-25.0, -10.0] t [-112.8, +77.8], P = 1.00, p = 0.258 (Holm 0.258) | -25.0 % [-25.0, -25.0] t [-25.0, -25.0], P = 1.00, p = – |"),
         "{c}"
     );
-    // 2 seeds at sd 10.6 %: the 80 %-power line is there for the spread cell.
+    // 2 seeds at sd 10.6 %: the 80 %-power line is there for the spread cell, and not for the
+    // cell without spread (no test there, so no power).
     assert!(
         c.contains("Smallest CoT change these seeds detect with 80 % power") && c.contains("CoT 1 m/s: ±"),
         "{c}"
     );
+    assert!(!c.contains("CoT 2 m/s: ±"), "{c}");
     let p = power_table(&speeds, std::slice::from_ref(&imf), &["FL_knee".into(), "FR_knee".into()]);
     assert!(p.contains("| Hand-crafted w/ IMF | 1 |") && p.contains("| 1.00 | 2.00 |"), "{p}");
     // Peak power and the knees' |τ|; the pair's change on the peak, paired by seed.
