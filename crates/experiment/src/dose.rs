@@ -290,8 +290,7 @@ fn change_of(
     let b = policy(String::new(), &pick(baseline, &common), f.results)?;
     let w = policy(String::new(), &pick(runs, &common), f.results)?;
     let c = (f.column)(k);
-    let (bf, wf) = (b.flagged(c), w.flagged(c));
-    let keep: Vec<usize> = (0..common.len()).filter(|&i| include_flagged || !(bf[i] || wf[i])).collect();
+    let keep = crate::report::kept_pairs(&b, &w, c, include_flagged);
     let kept = |v: Vec<f64>| keep.iter().map(|&i| v[i]).collect::<Vec<f64>>();
     (!keep.is_empty()).then(|| paired_change(&kept(b.values(c)), &kept(w.values(c))))
 }

@@ -223,6 +223,23 @@ pub fn change(
     change_on(&columns(speeds), baseline, with_imf, include_flagged)
 }
 
+/// The seeds of a pair (`baseline` and `with_imf` paired by index) that column `c` keeps: those
+/// flagged in neither, or every one with `include_flagged`.
+pub fn kept_pairs(
+    baseline: &PolicyResults,
+    with_imf: &PolicyResults,
+    c: Column,
+    include_flagged: bool,
+) -> Vec<usize> {
+    let n = baseline.seeds.len().min(with_imf.seeds.len());
+    let (bf, wf) = (baseline.flagged(c), with_imf.flagged(c));
+    (0..n).filter(|&i| include_flagged || !(bf[i] || wf[i])).collect()
+}
+
+fn seeds_kept(kept: usize, n: usize) -> String {
+    format!("{kept} of {n} seeds; others flagged")
+}
+
 /// [`change`] on the columns `cols` (e.g. [`electrical_columns`]).
 pub fn change_on(
     cols: &[(String, Column)],
@@ -247,8 +264,7 @@ pub fn change_on(
     let changes: Vec<Option<(PairedChange, usize)>> = cols
         .iter()
         .map(|(_, c)| {
-            let (bf, wf) = (baseline.flagged(*c), with_imf.flagged(*c));
-            let keep: Vec<usize> = (0..n).filter(|&i| include_flagged || !(bf[i] || wf[i])).collect();
+            let keep = kept_pairs(baseline, with_imf, *c, include_flagged);
             let pick = |v: Vec<f64>| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
             (!keep.is_empty())
                 .then(|| (paired_change(&pick(baseline.values(*c)), &pick(with_imf.values(*c))), keep.len()))
@@ -271,7 +287,7 @@ pub fn change_on(
                 None => "– (every seed flagged)".into(),
                 Some((ch, kept)) => {
                     let cell = ch.cell(adjusted);
-                    if *kept < n { format!("{cell} ({kept} of {n} seeds; others flagged)") } else { cell }
+                    if *kept < n { format!("{cell} ({})", seeds_kept(*kept, n)) } else { cell }
                 }
             }
         })
@@ -482,18 +498,13 @@ pub fn impact_cot_correlation(speeds: &[f64], baseline: &PolicyResults, with_imf
     let n = baseline.seeds.len().min(with_imf.seeds.len());
     let cells: Vec<String> = (0..speeds.len())
         .map(|k| {
-            let (bf, wf) = (baseline.flagged(Column::Cot(k)), with_imf.flagged(Column::Cot(k)));
-            let kept: Vec<usize> = (0..n).filter(|&i| !(bf[i] || wf[i])).collect();
+            let kept = kept_pairs(baseline, with_imf, Column::Cot(k), false);
             let rel = |c: Column| -> Vec<f64> {
                 let (b, w) = (baseline.values(c), with_imf.values(c));
                 kept.iter().map(|&i| (w[i] - b[i]) / b[i]).collect()
             };
             let (impact, cot) = (rel(Column::ImpactPerMetre(k)), rel(Column::Cot(k)));
-            let seeds = if kept.len() < n {
-                format!("{} of {n} seeds; others flagged", kept.len())
-            } else {
-                format!("{n} seeds")
-            };
+            let seeds = if kept.len() < n { seeds_kept(kept.len(), n) } else { format!("{n} seeds") };
             format!("{} m/s: r = {} ({seeds})", speeds[k], fmt(crate::stats::pearson(&impact, &cot)))
         })
         .collect();

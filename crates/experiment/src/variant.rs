@@ -195,23 +195,17 @@ fn logged(runs: &[&FinishedRun], pointer: &str) -> Option<Vec<f64>> {
         .collect()
 }
 
-/// `cell`, with the runs it kept where flagged runs were left out of it (the row's label counts
-/// them all).
-fn with_runs(cell: String, w: &WelchChange, all: (usize, usize)) -> String {
-    if w.runs == all || w.mean_percent.is_nan() {
-        cell
-    } else {
-        format!("{cell} ({} / {} runs; others flagged)", w.runs.0, w.runs.1)
-    }
-}
-
-fn cell(w: &WelchChange, holm_p: Option<f64>) -> String {
+/// A Welch change's cell; where flagged runs were left out of it, the runs it kept (the row's
+/// label counts them all, `all`).
+fn cell(w: &WelchChange, holm_p: Option<f64>, all: (usize, usize)) -> String {
     if w.mean_percent.is_nan() {
         return format!("– (no run left at {} / {} runs; the others flagged)", w.runs.0, w.runs.1);
     }
-    short_cell(w.mean_percent, w.t_ci95, w.p_value, holm_p).unwrap_or_else(|| {
-        format!("{:+.1} % (no interval at {} / {} runs)", w.mean_percent, w.runs.0, w.runs.1)
-    })
+    match short_cell(w.mean_percent, w.t_ci95, w.p_value, holm_p) {
+        Some(c) if w.runs != all => format!("{c} ({} / {} runs; others flagged)", w.runs.0, w.runs.1),
+        Some(c) => c,
+        None => format!("{:+.1} % (no interval at {} / {} runs)", w.mean_percent, w.runs.0, w.runs.1),
+    }
 }
 
 fn comparison(
@@ -235,10 +229,9 @@ fn comparison(
     let rmse = welch_change(&of_speeds(&x, |s| s.rmse[0]), &of_speeds(&y, |s| s.rmse[0]));
     let mut cols: Vec<String> = speeds.iter().map(|s| format!("CoT {s} m/s")).collect();
     let all = (a.len(), b.len());
-    let mut cells: Vec<String> =
-        changes.iter().zip(&adjusted).map(|(c, h)| with_runs(cell(c, Some(*h)), c, all)).collect();
+    let mut cells: Vec<String> = changes.iter().zip(&adjusted).map(|(c, h)| cell(c, Some(*h), all)).collect();
     cols.push("v_x RMSE (mean over speeds)".into());
-    cells.push(with_runs(cell(&rmse, None), &rmse, all));
+    cells.push(cell(&rmse, None, all));
     let levels = |x: &[f64], y: &[f64]| format!("{:.3} → {:.3}", mean(x), mean(y));
     for (k, s) in speeds.iter().enumerate() {
         let speed =
