@@ -139,6 +139,7 @@ pub fn peak_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String])
     let _ = writeln!(s, "|---|---|---|---|---|{}", "---|".repeat(knees.len()));
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
+            let v = speed_cell(p, k, *v);
             let pick = |f: &dyn Fn(&SpeedResult) -> f64| p.seed_mean(k, f);
             let knee: Vec<String> =
                 knees.iter().map(|&j| format!("{:.2}", pick(&|r| r.joint_torque_abs[j]))).collect();
@@ -153,7 +154,26 @@ pub fn peak_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String])
             );
         }
     }
+    let note = flagged_rows_note(&s);
+    s.push_str(note);
     s
+}
+
+/// The speed cell of a per-speed table's row: `v`, marked ⚠ where the row's means over seeds
+/// include a seed whose cell at that speed is flagged (`SpeedResult::flag`; the CoT table lists
+/// why), as the CoT table marks its cells: the pairs' changes leave those seeds out, the means
+/// beside them do not.
+pub fn speed_cell(p: &PolicyResults, k: usize, v: f64) -> String {
+    if p.flagged(Column::Cot(k)).iter().any(|f| *f) { format!("{v} ⚠") } else { v.to_string() }
+}
+
+/// The line under a per-speed table that has a ⚠ row (none otherwise).
+pub fn flagged_rows_note(table: &str) -> &'static str {
+    if table.contains(" ⚠ |") {
+        "\n⚠ after a speed: the row's means over seeds include a seed flagged at that speed (the CoT table lists why); the pairs' changes leave such seeds out.\n"
+    } else {
+        ""
+    }
 }
 
 /// Whether there are policies and every result of every seed satisfies `has`.
@@ -333,6 +353,7 @@ pub fn power_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]
     let _ = writeln!(s, "|---|---|---|---|---|---|---|{}", "---|".repeat(joints.len()));
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
+            let v = speed_cell(p, k, *v);
             let pick = |f: &dyn Fn(&SpeedResult) -> f64| p.seed_mean(k, f);
             let torques: Vec<String> =
                 (0..joints.len()).map(|j| format!("{:.2}", pick(&|r| r.joint_torque_abs[j]))).collect();
@@ -352,6 +373,8 @@ pub fn power_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]
             );
         }
     }
+    let note = flagged_rows_note(&s);
+    s.push_str(note);
     s
 }
 
@@ -372,6 +395,7 @@ pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[St
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
+            let v = speed_cell(p, k, *v);
             let all: Vec<&crate::protocol::Electrical> =
                 p.seeds.iter().filter_map(|sd| sd[k].electrical.as_ref()).collect();
             let m = |f: &dyn Fn(&crate::protocol::Electrical) -> f64| {
@@ -398,6 +422,8 @@ pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[St
             );
         }
     }
+    let note = flagged_rows_note(&s);
+    s.push_str(note);
     s
 }
 
@@ -422,6 +448,7 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
     let _ = writeln!(s, "|---|---|---|{}", "---|".repeat(levels));
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
+            let v = speed_cell(p, k, *v);
             for kind in sim::terrain::TILE_TYPE_NAMES {
                 let cells: Vec<String> = (0..levels)
                     .map(|level| {
@@ -448,6 +475,8 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
             }
         }
     }
+    let note = flagged_rows_note(&s);
+    s.push_str(note);
     s
 }
 
@@ -467,6 +496,7 @@ pub fn impact_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
+            let v = speed_cell(p, k, *v);
             let all: Vec<&crate::protocol::Impacts> =
                 p.seeds.iter().filter_map(|sd| sd[k].impacts.as_ref()).collect();
             let m = |f: &dyn Fn(&crate::protocol::Impacts) -> f64| {
@@ -488,6 +518,8 @@ pub fn impact_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
             );
         }
     }
+    let note = flagged_rows_note(&s);
+    s.push_str(note);
     s
 }
 

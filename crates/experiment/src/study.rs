@@ -829,6 +829,7 @@ fn phase_table(speeds: &[f64], all: &[PolicyResults], feet: &[String]) -> String
     s += &format!("\n|---|---|{}\n", "---|".repeat(nf));
     for p in all {
         for (k, v) in speeds.iter().enumerate() {
+            let v = crate::report::speed_cell(p, k, *v);
             let m = |f: &dyn Fn(&SpeedResult) -> f64| p.seed_mean(k, f);
             let cells: Vec<String> = (0..nf)
                 .map(|f| {
@@ -844,6 +845,8 @@ fn phase_table(speeds: &[f64], all: &[PolicyResults], feet: &[String]) -> String
             s += &format!("| {} | {v} | {} |\n", p.name, cells.join(" | "));
         }
     }
+    let note = crate::report::flagged_rows_note(&s);
+    s.push_str(note);
     s
 }
 

@@ -170,6 +170,12 @@ fn report_tables_from_a_synthetic_result() {
     }
     let p = power_table(&speeds, &[counted.clone()], &["FL_knee".into(), "FR_knee".into()]);
     assert!(p.contains("| 4 (3 worlds) |"), "{p}");
+    // The flat protocol tolerates no fall: the 1 m/s row's means hold flagged seeds and say so,
+    // the 2 m/s row's do not; the line under the table says what the mark means.
+    assert!(p.contains("| Hand-crafted w/ IMF | 1 ⚠ |") && p.contains("| Hand-crafted w/ IMF | 2 |"), "{p}");
+    assert!(p.contains("include a seed flagged at that speed"), "{p}");
+    let clean = power_table(&speeds, std::slice::from_ref(&pi), &["FL_knee".into(), "FR_knee".into()]);
+    assert!(!clean.contains('⚠') && !clean.contains("flagged"), "{clean}");
     counted.seeds[1][0].worlds_fallen = None;
     let p = power_table(&speeds, &[counted], &["FL_knee".into(), "FR_knee".into()]);
     assert!(p.contains("| 4 |") && !p.contains("worlds)"), "{p}");
