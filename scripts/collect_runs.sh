@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Copies every finished run (one with eval/eval.json) under runs/results/ into results/, without
 # its checkpoints, so that it can be committed; runs already there with the same eval.json are
-# left alone. Then `imfloco reproduce --report --results results` joins them into the report.
+# left alone. Runs trained on the CC BY-NC dog clips (`*_dog` terrains) leave their policy out
+# too: they are not shipped (docs/learning.md). Then `imfloco reproduce --report --results results` joins them into the report.
 #
 #     scripts/collect_runs.sh [TERRAIN ...]     # default: every terrain under runs/results
 set -euo pipefail
@@ -16,7 +17,9 @@ for t in "${terrains[@]}"; do
     rel=${run#"$src"/}
     if cmp -s "$run/eval/eval.json" "results/$rel/eval/eval.json"; then continue; fi
     mkdir -p "results/$rel"
-    tar -C "$run" --exclude=./checkpoints -cf - . | tar -C "results/$rel" -xf -
+    skip=(--exclude=./checkpoints)
+    case $t in *_dog) skip+=(--exclude=./policy.safetensors) ;; esac
+    tar -C "$run" "${skip[@]}" -cf - . | tar -C "results/$rel" -xf -
     echo "collected $rel"
   done
 done
