@@ -555,6 +555,40 @@ fn nan_from_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::
     Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
 }
 
+/// Each world's foot contacts at the step before, for [`PhaseXi`]'s touchdowns (contact now,
+/// none before). After a world's reset a foot that is in the air lands once before its
+/// touchdowns count: that landing is the spawn drop (`task::env`'s spawn clearance), not a step
+/// of the gait, as `sim::impacts` treats it.
+struct FootContacts {
+    last: Vec<Vec<bool>>,
+    /// Per world and foot: whether it has touched the ground since the world's last reset.
+    armed: Vec<Vec<bool>>,
+}
+
+impl FootContacts {
+    fn new(contacts: Vec<Vec<bool>>) -> Self {
+        let armed = contacts.iter().map(|c| vec![true; c.len()]).collect();
+        Self { last: contacts, armed }
+    }
+
+    /// World `i`'s contacts before this step as touchdowns read them: a foot not yet landed since
+    /// a reset reads as in contact, so its spawn landing is no touchdown.
+    fn before(&self, i: usize) -> Vec<bool> {
+        self.last[i].iter().zip(&self.armed[i]).map(|(l, a)| *l || !*a).collect()
+    }
+
+    /// World `i`'s contacts after this step.
+    fn after(&mut self, i: usize, contact: &[bool]) {
+        self.last[i].copy_from_slice(contact);
+        self.armed[i].iter_mut().zip(contact).for_each(|(a, c)| *a |= *c);
+    }
+
+    /// World `i` was reset at this step (a fall or a timeout): its feet start a new episode.
+    fn reset(&mut self, i: usize) {
+        self.armed[i].fill(false);
+    }
+}
+
 /// Sums of ξ per foot by gait phase over worlds and steps.
 struct PhaseXi {
     /// Per foot: (sum, count) in stance, in swing, at touchdown; steps in contact, steps.
@@ -696,7 +730,7 @@ pub fn evaluate(
             Some((t.tile_types[column].index(), level))
         };
         let mut on_tile: Vec<Option<(usize, usize)>> = (0..n).map(|i| tile_of(&env, i)).collect();
-        let mut last_contact: Vec<Vec<bool>> = (0..n).map(|i| env.tasks[i].metrics.contact.clone()).collect();
+        let mut contacts = FootContacts::new((0..n).map(|i| env.tasks[i].metrics.contact.clone()).collect());
         let mut live_steps = 0usize;
         let mut fallen = vec![false; n];
         // Each world's largest step; −∞ for one that never had a live step (blown up at once).
@@ -708,7 +742,7 @@ pub fn evaluate(
             r.falls += fell.iter().filter(|f| **f).count();
             fallen.iter_mut().zip(&fell).for_each(|(a, f)| *a |= *f);
             let (mut p, mut live) = (0.0, 0usize);
-            for (i, last) in last_contact.iter_mut().enumerate() {
+            for i in 0..n {
                 if env.tasks[i].blew_up {
                     // No state to measure: its metrics are the step before (a fall all the same).
                     if let Some((k, level)) = on_tile[i] {
@@ -725,13 +759,14 @@ pub fn evaluate(
                     r.mean_xi[k] += x;
                     xi_count[k] += 1;
                 }
-                phases.add(&m.xi, &m.contact, last);
+                phases.add(&m.xi, &m.contact, &contacts.before(i));
                 servos.add(&m.servo);
                 if let Some((k, level)) = on_tile[i] {
                     tiles.add(k, level, m, fell[i]);
                 }
-                last.copy_from_slice(&m.contact);
+                contacts.after(i, &m.contact);
             }
+            env.dones().iter().enumerate().filter(|(_, d)| **d).for_each(|(i, _)| contacts.reset(i));
             r.power_trace.push(p / live.max(1) as f64);
             live_steps += live;
             on_tile.iter_mut().enumerate().for_each(|(i, t)| *t = tile_of(&env, i));
@@ -778,7 +813,25 @@ pub fn evaluate(
 
 #[cfg(test)]
 mod tests {
-    use super::PhaseXi;
+    use super::{FootContacts, PhaseXi};
+
+    #[test]
+    fn the_spawn_landing_after_a_reset_is_no_touchdown() {
+        // One world, one foot, ξ = 1 at every step: in stance, the world falls and is reset
+        // (spawned in the air), lands (the spawn drop), swings, touches down (a step).
+        let (mut p, mut c) = (PhaseXi::new(1), FootContacts::new(vec![vec![true]]));
+        let steps =
+            [(true, false), (true, true), (false, false), (true, false), (false, false), (true, false)];
+        for (contact, reset) in steps {
+            p.add(&[1.0], &[contact], &c.before(0));
+            c.after(0, &[contact]);
+            if reset {
+                c.reset(0);
+            }
+        }
+        let touchdowns = p.touchdown[0].1;
+        assert_eq!(touchdowns, 1, "the landing at step 4 is the spawn drop; step 6 is a touchdown");
+    }
 
     #[test]
     fn xi_is_split_by_stance_swing_and_touchdown() {

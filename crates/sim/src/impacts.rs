@@ -54,6 +54,10 @@ pub struct ImpactTracker {
     window: usize,
     min_air: usize,
     air: Vec<usize>,
+    /// Per foot: whether it has touched the ground since the world's last reset; a foot that was
+    /// in the air at a reset lands once before its touchdowns count (that landing is the spawn
+    /// drop, not a step).
+    armed: Vec<bool>,
     /// Each foot's body and frame point.
     feet: Vec<(usize, crate::robot::FramePoint)>,
     in_contact: Vec<bool>,
@@ -70,6 +74,7 @@ impl ImpactTracker {
             window: window.max(1),
             min_air,
             air: vec![0; nf],
+            armed: vec![true; nf],
             feet: robot.feet.iter().map(|f| (f.body, f.point)).collect(),
             in_contact: vec![false; nf],
             normal_force: vec![0.0; nf],
@@ -78,12 +83,21 @@ impl ImpactTracker {
         }
     }
 
-    /// Forgets open windows and takes the contacts of the current state (after a reset).
-    pub fn reset<M: ModelType>(&mut self, dynamics: &Dynamics<M>) {
+    /// Forgets open windows and takes the contacts of the current state, where measuring
+    /// starts: every foot's next landing is a touchdown.
+    pub fn start<M: ModelType>(&mut self, dynamics: &Dynamics<M>) {
         self.open.clear();
         self.contacts(dynamics.data());
         self.in_contact.iter_mut().zip(&self.normal_force).for_each(|(c, f)| *c = *f > 0.0);
         self.air.fill(0);
+        self.armed.fill(true);
+    }
+
+    /// As [`Self::start`], after the world was reset to a new episode's state: a foot in the air
+    /// there is falling from its spawn height, and its first landing is no touchdown.
+    pub fn reset<M: ModelType>(&mut self, dynamics: &Dynamics<M>) {
+        self.start(dynamics);
+        self.armed.copy_from_slice(&self.in_contact);
     }
 
     /// The touchdowns measured since the last call.
@@ -120,8 +134,9 @@ impl ImpactTracker {
         self.contacts(dynamics.data());
         let touching: Vec<bool> = self.normal_force.iter().map(|f| *f > 0.0).collect();
         let new: Vec<usize> = (0..touching.len())
-            .filter(|&k| touching[k] && !self.in_contact[k] && self.air[k] >= self.min_air)
+            .filter(|&k| touching[k] && !self.in_contact[k] && self.air[k] >= self.min_air && self.armed[k])
             .collect();
+        self.armed.iter_mut().zip(&touching).for_each(|(a, t)| *a |= *t);
         for (a, t) in self.air.iter_mut().zip(&touching) {
             *a = if *t { 0 } else { *a + 1 };
         }

@@ -219,7 +219,7 @@ impl World {
     /// physics steps; `take_touchdowns` returns them.
     pub fn track_impacts(&mut self, robot: &Robot, window: usize, min_air: usize) {
         let mut t = ImpactTracker::new(robot, window, min_air);
-        t.reset(&self.dynamics);
+        t.start(&self.dynamics);
         self.impacts = Some(t);
     }
 

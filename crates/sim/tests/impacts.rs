@@ -7,11 +7,16 @@ fn data(name: &str) -> String {
     format!("{}/tests/data/{name}", env!("CARGO_MANIFEST_DIR"))
 }
 
-/// Drops the model from rest and returns its first touchdown (window: 20 physics steps).
-fn first_touchdown(model: &str) -> sim::impacts::Touchdown {
+/// One world of the model at 1 ms physics steps, 10 a control step.
+fn one_world(model: &str) -> Worlds {
     let robot = Robot::load(data(model), &RobotOptions::default()).unwrap();
     let sim = SimConfig { timestep: 0.001, decimation: 10, threads: 1, ..Default::default() };
-    let mut worlds = Worlds::new(robot, 1, sim, DomainRandConfig::default(), 0).unwrap();
+    Worlds::new(robot, 1, sim, DomainRandConfig::default(), 0).unwrap()
+}
+
+/// Drops the model from rest and returns its first touchdown (window: 20 physics steps).
+fn first_touchdown(model: &str) -> sim::impacts::Touchdown {
+    let mut worlds = one_world(model);
     let Worlds { robot, worlds, .. } = &mut worlds;
     let w = &mut worlds[0];
     let (qpos, qvel) = (w.dynamics.data().qpos().to_vec(), vec![0.0; robot.nv()]);
@@ -63,9 +68,7 @@ fn locking_the_leg_is_the_rigid_leg_and_free_joints_lose_less() {
 #[test]
 fn measuring_impacts_leaves_the_trajectory_as_it_was() {
     let run = |track: bool| {
-        let robot = Robot::load(data("leg.xml"), &RobotOptions::default()).unwrap();
-        let sim = SimConfig { timestep: 0.001, decimation: 10, threads: 1, ..Default::default() };
-        let mut worlds = Worlds::new(robot, 1, sim, DomainRandConfig::default(), 0).unwrap();
+        let mut worlds = one_world("leg.xml");
         let Worlds { robot, worlds, .. } = &mut worlds;
         let w = &mut worlds[0];
         if track {
@@ -87,9 +90,7 @@ fn measuring_impacts_leaves_the_trajectory_as_it_was() {
 fn a_short_hop_is_a_touchdown_only_after_the_minimum_air_time() {
     // Resting on the ground, kicked up at 0.3 m/s: 2 v / g = 61 ms in the air.
     let hop = |min_air: usize| {
-        let robot = Robot::load(data("ball.xml"), &RobotOptions::default()).unwrap();
-        let sim = SimConfig { timestep: 0.001, decimation: 10, threads: 1, ..Default::default() };
-        let mut worlds = Worlds::new(robot, 1, sim, DomainRandConfig::default(), 0).unwrap();
+        let mut worlds = one_world("ball.xml");
         let Worlds { robot, worlds, .. } = &mut worlds;
         let w = &mut worlds[0];
         let mut qpos = w.dynamics.data().qpos().to_vec();
@@ -105,4 +106,38 @@ fn a_short_hop_is_a_touchdown_only_after_the_minimum_air_time() {
     };
     assert_eq!(hop(10), 1, "a 61 ms hop is a touchdown at a 10 ms minimum");
     assert_eq!(hop(100), 0, "and not at 100 ms");
+}
+
+#[test]
+fn the_landing_after_a_reset_into_the_air_is_no_touchdown() {
+    // A world reset to a state in the air (a new episode's spawn) falls onto the ground: that
+    // landing is no step of a gait. A reset that leaves the body on the ground, then a hop, is
+    // one touchdown as before.
+    let mut worlds = one_world("ball.xml");
+    let Worlds { robot, worlds, .. } = &mut worlds;
+    let w = &mut worlds[0];
+    let mut qpos = w.dynamics.data().qpos().to_vec();
+    let count = |w: &mut sim::World, steps: usize| -> usize {
+        (0..steps)
+            .map(|_| {
+                w.step_control(&[], 10).unwrap();
+                w.take_touchdowns().len()
+            })
+            .sum()
+    };
+    qpos[2] = 0.0499;
+    w.reset(&qpos, &[0.0; 6]);
+    w.track_impacts(robot, 5, 10);
+    qpos[2] = 0.0999;
+    w.reset(&qpos, &[0.0; 6]);
+    assert_eq!(count(w, 30), 0, "a 5 cm spawn drop");
+    qpos[2] = 0.0499;
+    w.reset(&qpos, &[0.0, 0.0, 0.3, 0.0, 0.0, 0.0]);
+    assert_eq!(count(w, 30), 1, "a hop from the ground after a reset");
+    // Measuring from a state in the air (not a reset) counts the first landing, as the drop
+    // tests above do.
+    qpos[2] = 0.0999;
+    w.reset(&qpos, &[0.0; 6]);
+    w.track_impacts(robot, 5, 10);
+    assert_eq!(count(w, 30), 1, "measuring starts in the air");
 }
