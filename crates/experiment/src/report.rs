@@ -1,7 +1,7 @@
 //! Tables of evaluation results, shaped like the paper's Table II, and the IMF-vs-baseline
 //! comparison with its spread over seeds.
 
-use crate::protocol::SpeedResult;
+use crate::protocol::{SpeedResult, TileResult};
 use std::fmt::Write as _;
 
 /// One policy's results: a name (e.g. "Hand-crafted w/ IMF") and, per seed, one result per speed.
@@ -429,7 +429,8 @@ pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[St
 
 /// Rough ground, per tile type and level (`SpeedResult::tiles`): CoT, measured speed and the
 /// falls on that kind of tile, per policy and commanded speed; means over seeds, falls summed.
-/// Empty unless every seed has per-tile figures.
+/// The first group pools a type's levels: CoT and speed weighted by the world-steps measured on
+/// each level ([`pooled_levels`]). Empty unless every seed has per-tile figures.
 pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
     if !every_result(policies, |r| !r.tiles.is_empty()) {
         return String::new();
@@ -442,17 +443,17 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| policy | speed | tile type | {} |",
+        "| policy | speed | tile type | all levels: CoT, m/s, falls | {} |",
         (0..levels).map(|l| format!("level {l}: CoT, m/s, falls")).collect::<Vec<_>>().join(" | ")
     );
-    let _ = writeln!(s, "|---|---|---|{}", "---|".repeat(levels));
+    let _ = writeln!(s, "|---|---|---|---|{}", "---|".repeat(levels));
     for p in policies {
         for (k, v) in speeds.iter().enumerate() {
             let v = speed_cell(p, k, *v);
             for kind in sim::terrain::TILE_TYPE_NAMES {
                 let cells: Vec<String> = (0..levels)
                     .map(|level| {
-                        let of: Vec<&crate::protocol::TileResult> = p
+                        let of: Vec<&TileResult> = p
                             .seeds
                             .iter()
                             .filter_map(|sd| {
@@ -462,7 +463,7 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
                         if of.is_empty() {
                             return "–".into();
                         }
-                        let m = |f: &dyn Fn(&crate::protocol::TileResult) -> f64| {
+                        let m = |f: &dyn Fn(&TileResult) -> f64| {
                             mean(&of.iter().map(|t| f(t)).collect::<Vec<_>>())
                         };
                         let falls: usize = of.iter().map(|t| t.falls).sum();
@@ -470,7 +471,15 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
                     })
                     .collect();
                 if cells.iter().any(|c| c != "–") {
-                    let _ = writeln!(s, "| {} | {v} | {kind} | {} |", p.name, cells.join(" | "));
+                    let pooled: Vec<(f64, f64, usize)> =
+                        p.seeds.iter().filter_map(|sd| pooled_levels(&sd[k].tiles, kind)).collect();
+                    let all = format!(
+                        "{}, {:.2}, {}",
+                        fmt(mean(&pooled.iter().map(|t| t.0).collect::<Vec<_>>())),
+                        mean(&pooled.iter().map(|t| t.1).collect::<Vec<_>>()),
+                        pooled.iter().map(|t| t.2).sum::<usize>()
+                    );
+                    let _ = writeln!(s, "| {} | {v} | {kind} | {all} | {} |", p.name, cells.join(" | "));
                 }
             }
         }
@@ -478,6 +487,22 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
     let note = flagged_rows_note(&s);
     s.push_str(note);
     s
+}
+
+/// One seed's tiles of type `kind` over every level: CoT and measured speed weighted by the
+/// world-steps on each level (a level whose CoT is undefined, its world standing still, counts
+/// for the speed only), falls summed; `None` where the type was not walked on.
+pub fn pooled_levels(tiles: &[TileResult], kind: &str) -> Option<(f64, f64, usize)> {
+    let of: Vec<&TileResult> = tiles.iter().filter(|t| t.tile_type == kind).collect();
+    let steps: u64 = of.iter().map(|t| t.steps).sum();
+    if steps == 0 {
+        return None;
+    }
+    let finite: Vec<&&TileResult> = of.iter().filter(|t| t.cost_of_transport.is_finite()).collect();
+    let cot_steps: u64 = finite.iter().map(|t| t.steps).sum();
+    let cot = finite.iter().map(|t| t.steps as f64 * t.cost_of_transport).sum::<f64>() / cot_steps as f64;
+    let speed = of.iter().map(|t| t.steps as f64 * t.mean_speed).sum::<f64>() / steps as f64;
+    Some((cot, speed, of.iter().map(|t| t.falls).sum()))
 }
 
 /// The touchdowns per policy and speed (`SpeedResult::impacts`), means over seeds: how fast

@@ -3,7 +3,8 @@
 use experiment::config::ExperimentConfig;
 use experiment::protocol::{EvalConfig, Impacts, SpeedResult, average_results, evaluate};
 use experiment::report::{
-    PolicyResults, change, change_on, impact_cot_correlation, peak_columns, peak_table, power_table, table,
+    PolicyResults, change, change_on, impact_cot_correlation, peak_columns, peak_table, pooled_levels,
+    power_table, table, tile_table,
 };
 use experiment::trainer;
 use std::path::PathBuf;
@@ -179,6 +180,38 @@ fn report_tables_from_a_synthetic_result() {
     counted.seeds[1][0].worlds_fallen = None;
     let p = power_table(&speeds, &[counted], &["FL_knee".into(), "FR_knee".into()]);
     assert!(p.contains("| 4 |") && !p.contains("worlds)"), "{p}");
+}
+
+#[test]
+fn the_tile_table_pools_a_types_levels_by_world_steps() {
+    use experiment::protocol::TileResult;
+    let tile = |kind: &str, level: usize, steps: u64, cot: f64, speed: f64, falls: usize| TileResult {
+        tile_type: kind.into(),
+        level,
+        steps,
+        power_abs: 50.0,
+        mean_speed: speed,
+        cost_of_transport: cot,
+        rmse_vx: 0.1,
+        falls,
+    };
+    let mut r = result(1.5, 2.0, 0.4);
+    r.tiles = vec![
+        tile("slope", 0, 10, 1.0, 1.0, 0),
+        tile("slope", 1, 30, 2.0, 0.6, 2),
+        tile("stairs up", 1, 5, f64::NAN, 0.0, 1),
+    ];
+    // 10 steps at CoT 1 and 30 at CoT 2: (10 + 60) / 40 = 1.75; speed (10 + 18) / 40 = 0.7.
+    let (cot, speed, falls) = pooled_levels(&r.tiles, "slope").unwrap();
+    assert!((cot - 1.75).abs() < 1e-12 && (speed - 0.7).abs() < 1e-12 && falls == 2);
+    assert!(pooled_levels(&r.tiles, "obstacles").is_none(), "not walked on");
+    // Standing still: no CoT, the speed and the falls still count.
+    let (cot, speed, falls) = pooled_levels(&r.tiles, "stairs up").unwrap();
+    assert!(cot.is_nan() && speed == 0.0 && falls == 1);
+    let p = PolicyResults { name: "P".into(), seeds: vec![vec![r.clone()], vec![r]], seed_ids: vec![1, 2] };
+    let t = tile_table(&[1.5], &[p]);
+    assert!(t.contains("| P | 1.5 | slope | 1.750, 0.70, 4 | 1.000, 1.00, 0 | 2.000, 0.60, 4 |"), "{t}");
+    assert!(t.contains("| P | 1.5 | stairs up | –, 0.00, 2 | – | –, 0.00, 2 |"), "{t}");
 }
 
 #[test]
