@@ -41,8 +41,9 @@ pub fn cpu_name() -> String {
         .unwrap_or_else(|| "unknown CPU".into())
 }
 
-/// This machine in a few words: cores and CPU.
+/// This machine in a few words: cores, CPU and the learner's GEMM backend (a run's numbers
+/// repeat bit for bit on the same three).
 pub fn machine() -> String {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    format!("{cores} cores, {}", cpu_name())
+    format!("{cores} cores, {}, {}", cpu_name(), learn::blas::backend().short())
 }

@@ -10,7 +10,8 @@
 //!   set to `AUTO`: the same inputs give the same bits run after run on one machine, whatever
 //!   the alignment of the buffers.
 //! - **`gemm`** (the pure-Rust crate, with its AVX-512 `x86-v4` kernels, also dispatched at run
-//!   time), where MKL is absent or `IMFLOCO_GEMM=gemm` asks for it.
+//!   time), where MKL is absent, on CPUs other than Intel's (where oneMKL's kernels measured
+//!   1.5–2× slower: [`choose`]), or where `IMFLOCO_GEMM=gemm` asks for it.
 //!
 //! - **bf16 on oneMKL** ([`Precision::Bf16`], an option, off by default): both operands rounded
 //!   to bfloat16 (round to nearest even), products accumulated in f32 by
@@ -18,7 +19,7 @@
 //!   and later) and on AVX512-BF16 or an emulation elsewhere. The master weights, the
 //!   gradients and Adam stay f32 (mixed precision as in PyTorch's `torch.autocast(dtype=bfloat16)`).
 //!
-//! `IMFLOCO_GEMM=mkl|gemm` forces a backend (`mkl` fails loudly where it cannot load);
+//! `IMFLOCO_GEMM=mkl|gemm|auto` forces a backend (`mkl` fails loudly where it cannot load);
 //! `IMFLOCO_MKL_DIR` names the folder holding `libmkl_rt.so.3` (default: the `vendor/` folder
 //! this build was made in, then the loader's search path). Results are bit-identical for one
 //! backend, machine and thread count; they differ in the last bits between backends.
@@ -39,6 +40,14 @@ impl Backend {
     pub fn name(self) -> &'static str {
         match self {
             Backend::Mkl => "oneMKL (sequential, rows split over the rayon pool)",
+            Backend::Gemm => "gemm crate",
+        }
+    }
+
+    /// A word or two, for records of where a run ran.
+    pub fn short(self) -> &'static str {
+        match self {
+            Backend::Mkl => "oneMKL",
             Backend::Gemm => "gemm crate",
         }
     }
@@ -156,26 +165,63 @@ fn chosen() -> &'static Chosen {
     static CHOSEN: OnceLock<Chosen> = OnceLock::new();
     CHOSEN.get_or_init(|| {
         let want = std::env::var("IMFLOCO_GEMM").unwrap_or_default();
-        let fallback =
-            |note: String, error: Option<String>| Chosen { backend: Backend::Gemm, mkl: None, note, error };
-        match want.as_str() {
-            "gemm" => fallback("IMFLOCO_GEMM=gemm".into(), None),
-            "" | "auto" | "mkl" => match load_mkl() {
-                Ok(m) => Chosen { backend: Backend::Mkl, note: m.version.clone(), mkl: Some(m), error: None },
-                Err(e) if want == "mkl" => fallback(
-                    format!("oneMKL not found ({e})"),
-                    Some(format!(
-                        "IMFLOCO_GEMM=mkl, but oneMKL did not load: {e} (run scripts/setup_mkl.sh)"
-                    )),
-                ),
-                Err(e) => fallback(format!("oneMKL not found ({e}); scripts/setup_mkl.sh installs it"), None),
+        let vendor = cpu_vendor();
+        match (choose(&want, &vendor), load_mkl()) {
+            (Err(error), _) => Chosen {
+                backend: Backend::Gemm,
+                mkl: None,
+                note: "IMFLOCO_GEMM not understood".into(),
+                error: Some(error),
             },
-            other => fallback(
-                "IMFLOCO_GEMM not understood".into(),
-                Some(format!("IMFLOCO_GEMM={other:?}: expected \"mkl\", \"gemm\" or \"auto\"")),
-            ),
+            (Ok((Backend::Mkl, _)), Ok(m)) => {
+                Chosen { backend: Backend::Mkl, note: m.version.clone(), mkl: Some(m), error: None }
+            }
+            (Ok((Backend::Mkl, _)), Err(e)) => Chosen {
+                backend: Backend::Gemm,
+                mkl: None,
+                note: format!("oneMKL not found ({e}); scripts/setup_mkl.sh installs it"),
+                error: (want == "mkl").then(|| {
+                    format!("IMFLOCO_GEMM=mkl, but oneMKL did not load: {e} (run scripts/setup_mkl.sh)")
+                }),
+            },
+            // oneMKL stays loaded where it is there: bf16 products and `gemm_on` still use it.
+            (Ok((Backend::Gemm, why)), mkl) => {
+                Chosen { backend: Backend::Gemm, mkl: mkl.ok(), note: why.to_string(), error: None }
+            }
         }
     })
+}
+
+/// The backend `IMFLOCO_GEMM` (`want`) asks for on a CPU of `vendor` (CPUID's vendor string),
+/// with the reason where it is the `gemm` crate. Unset or `auto`: oneMKL on Intel CPUs, the
+/// `gemm` crate elsewhere, where oneMKL's kernels measured 1.5–2× slower than the crate's
+/// (AMD EPYC, 2026-12-24; docs/learner_bench.md).
+pub fn choose(want: &str, vendor: &str) -> Result<(Backend, &'static str), String> {
+    match want {
+        "mkl" => Ok((Backend::Mkl, "")),
+        "gemm" => Ok((Backend::Gemm, "IMFLOCO_GEMM=gemm")),
+        "" | "auto" if vendor == "GenuineIntel" => Ok((Backend::Mkl, "")),
+        "" | "auto" => Ok((
+            Backend::Gemm,
+            "not an Intel CPU: oneMKL's kernels are slower here (docs/learner_bench.md); IMFLOCO_GEMM=mkl forces them",
+        )),
+        other => Err(format!("IMFLOCO_GEMM={other:?}: expected \"mkl\", \"gemm\" or \"auto\"")),
+    }
+}
+
+/// The CPU's vendor string from CPUID leaf 0 ("GenuineIntel", "AuthenticAMD", …); empty off
+/// x86-64.
+pub fn cpu_vendor() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: CPUID leaf 0 exists on every x86-64 CPU.
+        #[allow(unused_unsafe)]
+        let r = unsafe { std::arch::x86_64::__cpuid(0) };
+        let bytes: Vec<u8> = [r.ebx, r.edx, r.ecx].iter().flat_map(|v| v.to_le_bytes()).collect();
+        String::from_utf8_lossy(&bytes).into_owned()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    String::new()
 }
 
 /// What the GEMM backend cannot do that was asked of it.

@@ -148,3 +148,19 @@ fn bf16_products_are_the_f32_accumulated_products_of_rounded_operands() {
         }
     }
 }
+
+#[test]
+fn the_backend_follows_imfloco_gemm_and_the_cpu_vendor() {
+    use learn::blas::choose;
+    let backend = |want: &str, vendor: &str| choose(want, vendor).unwrap().0;
+    assert_eq!(backend("", "GenuineIntel"), Backend::Mkl);
+    assert_eq!(backend("auto", "GenuineIntel"), Backend::Mkl);
+    assert_eq!(backend("", "AuthenticAMD"), Backend::Gemm);
+    assert_eq!(backend("mkl", "AuthenticAMD"), Backend::Mkl, "asked for, on any CPU");
+    assert_eq!(backend("gemm", "GenuineIntel"), Backend::Gemm);
+    assert!(choose("openblas", "GenuineIntel").unwrap_err().contains("IMFLOCO_GEMM=\"openblas\""));
+    // CPUID's vendor is a twelve-byte string on x86-64.
+    if cfg!(target_arch = "x86_64") {
+        assert_eq!(learn::blas::cpu_vendor().len(), 12, "{:?}", learn::blas::cpu_vendor());
+    }
+}
