@@ -219,7 +219,7 @@ impl RawWorlds {
 /// The learner's rates (samples/s) at the paper's sizes: the actor's update step at
 /// minibatch 4096, the discriminator's step with gradient penalty on 4096 + 4096 pairs, and the
 /// actor's rollout forward pass at `worlds` rows.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 struct LearnRates {
     actor_step: f64,
     disc_step: f64,
@@ -314,6 +314,74 @@ fn rate_line(what: &str, ours: f64, peer: Option<f64>) {
     }
 }
 
+/// The median over rounds of each rate.
+fn median_rates(rounds: &[LearnRates]) -> LearnRates {
+    let median = |f: fn(&LearnRates) -> f64| {
+        let mut v: Vec<f64> = rounds.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    LearnRates {
+        actor_step: median(|r| r.actor_step),
+        disc_step: median(|r| r.disc_step),
+        inference: median(|r| r.inference),
+    }
+}
+
+/// `bench learn --rates-only`: the learner's rates as one JSON line, for [`learn_backends`].
+pub fn learn_rates_json(worlds: usize, precision: Precision) -> Result<()> {
+    learn::blas::check().map_err(anyhow::Error::msg)?;
+    println!("{}", serde_json::to_string(&learn_rates(worlds, precision))?);
+    Ok(())
+}
+
+/// `bench learn --backends`: the learner's rates on oneMKL and on the `gemm` crate, rounds
+/// alternating, each in a child process of this binary under `IMFLOCO_GEMM` (a process picks
+/// its backend once), as ratios gemm / oneMKL: the measurement behind `IMFLOCO_GEMM=auto`'s
+/// choice by CPU vendor (`learn::blas::choose`).
+pub fn learn_backends(worlds: usize) -> Result<()> {
+    anyhow::ensure!(
+        learn::blas::mkl_available(),
+        "--backends: oneMKL did not load here (scripts/setup_mkl.sh)"
+    );
+    let exe = std::env::current_exe().context("--backends: this binary's path")?;
+    let child = |backend: &str| -> Result<LearnRates> {
+        let out = std::process::Command::new(&exe)
+            .args(["bench", "learn", "--rates-only", "--worlds", &worlds.to_string()])
+            .env("IMFLOCO_GEMM", backend)
+            .output()
+            .context("--backends: cannot run this binary again")?;
+        let text = String::from_utf8_lossy(&out.stdout);
+        anyhow::ensure!(
+            out.status.success(),
+            "--backends: IMFLOCO_GEMM={backend} exited with {}: {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+        let line = text.lines().rev().find(|l| l.starts_with('{')).unwrap_or_default();
+        serde_json::from_str(line).with_context(|| format!("--backends: unreadable rates: {text}"))
+    };
+    let (mut mkl, mut crate_) = (Vec::new(), Vec::new());
+    for _ in 0..ROUNDS {
+        mkl.push(child("mkl")?);
+        crate_.push(child("gemm")?);
+    }
+    let (m, g) = (median_rates(&mkl), median_rates(&crate_));
+    println!(
+        "bench learn --backends: {}, {} threads, median of {SAMPLES} samples × {ROUNDS} rounds alternating, f32",
+        experiment::cpu_name(),
+        rayon::current_num_threads()
+    );
+    let line = |what: &str, m: f64, g: f64| {
+        println!("  {what}: oneMKL {m:9.0}  gemm crate {g:9.0}  samples/s  = {:.2}x", g / m);
+    };
+    line("actor update step, minibatch 4096", m.actor_step, g.actor_step);
+    line("discriminator step, 4096 + 4096", m.disc_step, g.disc_step);
+    line(&format!("actor inference, batch {worlds}"), m.inference, g.inference);
+    println!("  IMFLOCO_GEMM unset here: {}", learn::blas::describe());
+    Ok(())
+}
+
 /// Samples per second of the learner at the paper's sizes against a PyTorch peer run right
 /// after it on the same machine (`peer`: a Python with torch), and one training iteration of
 /// `config` split into simulation, inference and update.
@@ -335,11 +403,7 @@ pub fn learn(configs: &[PathBuf], worlds: usize, peer: Option<&Path>, precision:
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    let ours = LearnRates {
-        actor_step: median(ours.iter().map(|r| r.actor_step).collect()),
-        disc_step: median(ours.iter().map(|r| r.disc_step).collect()),
-        inference: median(ours.iter().map(|r| r.inference).collect()),
-    };
+    let ours = median_rates(&ours);
     let theirs = (!theirs.is_empty()).then(|| PeerRates {
         actor_step: median(theirs.iter().map(|r| r.actor_step).collect()),
         disc_step: median(theirs.iter().map(|r| r.disc_step).collect()),

@@ -133,6 +133,13 @@ enum BenchWhat {
         /// also replaces the config's `[ppo]` and `[amp]` precision in the iteration's split.
         #[arg(long, value_enum, default_value = "f32")]
         precision: PrecisionArg,
+        /// Instead: the learner's rates on oneMKL against the `gemm` crate, rounds alternating
+        /// in child processes (the measurement behind `IMFLOCO_GEMM=auto`'s choice), f32.
+        #[arg(long, conflicts_with_all = ["peer", "precision"])]
+        backends: bool,
+        /// Prints the learner's rates as one JSON line and stops (for `--backends`).
+        #[arg(long, hide = true)]
+        rates_only: bool,
     },
     /// Control steps per second of the environment against raw physics stepping.
     Env {
@@ -176,7 +183,13 @@ fn main() -> ExitCode {
         Command::Bench { what: BenchWhat::Imf { model, iters } } => {
             bench::imf(&model, iters).map(|_| ExitCode::SUCCESS)
         }
-        Command::Bench { what: BenchWhat::Learn { config, worlds, peer, precision } } => {
+        Command::Bench { what: BenchWhat::Learn { rates_only: true, worlds, precision, .. } } => {
+            bench::learn_rates_json(worlds, precision.into()).map(|_| ExitCode::SUCCESS)
+        }
+        Command::Bench { what: BenchWhat::Learn { backends: true, worlds, .. } } => {
+            bench::learn_backends(worlds).map(|_| ExitCode::SUCCESS)
+        }
+        Command::Bench { what: BenchWhat::Learn { config, worlds, peer, precision, .. } } => {
             bench::learn(&config, worlds, peer.as_deref(), precision.into()).map(|_| ExitCode::SUCCESS)
         }
         Command::Bench { what: BenchWhat::Env { config, worlds, steps } } => {
