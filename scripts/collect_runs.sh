@@ -17,7 +17,7 @@ for t in "${terrains[@]}"; do
     rel=${run#"$src"/}
     if cmp -s "$run/eval/eval.json" "results/$rel/eval/eval.json"; then continue; fi
     mkdir -p "results/$rel"
-    skip=(--exclude=./checkpoints)
+    skip=(--exclude=./checkpoints --exclude=./.lock)
     case $t in *_dog) skip+=(--exclude=./policy.safetensors) ;; esac
     tar -C "$run" "${skip[@]}" -cf - . | tar -C "results/$rel" -xf -
     echo "collected $rel"

@@ -208,8 +208,37 @@ fn refuse_finished(out: &Path, log_path: &Path, save_interval: usize) -> Result<
     Ok(())
 }
 
+/// An exclusive lock on a run folder while it lives: `<out>/.lock`, taken with `flock(2)`
+/// (std's `File::try_lock`), released when the process ends however it ends. Two processes
+/// training one run would cut each other's log back at their resumes and write over each
+/// other's checkpoints.
+#[derive(Debug)]
+pub struct RunLock(#[allow(dead_code)] std::fs::File);
+
+/// Locks `out` for training, or says that another process holds it.
+pub fn lock_run(out: &Path) -> Result<RunLock> {
+    std::fs::create_dir_all(out).map_err(Error::io("create", out))?;
+    let path = out.join(".lock");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(Error::io("open", &path))?;
+    match file.try_lock() {
+        Ok(()) => Ok(RunLock(file)),
+        Err(std::fs::TryLockError::WouldBlock) => Err(Error::Run(format!(
+            "{}: another process is training this run (it holds {}); two would cut each other's log and overwrite each other's checkpoints",
+            out.display(),
+            path.display()
+        ))),
+        Err(std::fs::TryLockError::Error(e)) => Err(Error::io("lock", &path)(e)),
+    }
+}
+
 /// Trains into `out`; returns the final checkpoint's path.
 pub fn train(cfg: ExperimentConfig, out: &Path, resume: Resume, progress: bool) -> Result<PathBuf> {
+    let _lock = lock_run(out)?;
     std::fs::create_dir_all(out.join("checkpoints")).map_err(Error::io("create", out))?;
     let total = cfg.train.iterations;
     let config_path = out.join("config.toml");

@@ -905,15 +905,15 @@ pub fn reproduce(
 }
 
 /// Runs the jobs on this machine, `parallel` at a time in plan order, each on as many threads as
-/// its plan line gives (`cores`: its learner's and its worlds'). One at a time (`parallel` 1),
-/// the first failure stops the rest; with more, a failed job is named on stderr when it fails,
-/// the others go on, and the error names every job that failed. Progress bars are drawn one at
-/// a time only. A job's figures do not depend on what runs beside it or on its thread count:
+/// its plan line gives (`cores`: its learner's and its worlds'). A failed job (another process
+/// training its run, a bad config) is named on stderr when it fails, the others go on, and the
+/// error names every job that failed. Progress bars are drawn one at a time only. A job's figures do not depend on what runs beside it or on its thread count:
 /// the same config and seed give the same numbers.
 pub fn run_jobs(jobs: &[Job], parallel: usize, progress: bool) -> Result<()> {
-    if parallel <= 1 {
-        return jobs.iter().try_for_each(|job| run_named(job, progress).map(drop));
-    }
+    // One at a time the jobs still each run: a job that fails (another process training its
+    // run, say) is named at the end and does not stop the ones after it.
+    let progress = progress && parallel <= 1;
+    let parallel = parallel.max(1);
     let next = std::sync::atomic::AtomicUsize::new(0);
     let failed = std::sync::Mutex::new(Vec::new());
     std::thread::scope(|scope| {
@@ -922,7 +922,7 @@ pub fn run_jobs(jobs: &[Job], parallel: usize, progress: bool) -> Result<()> {
                 loop {
                     let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     let Some(job) = jobs.get(k) else { break };
-                    if let Err(e) = run_named(job, false) {
+                    if let Err(e) = run_named(job, progress) {
                         eprintln!("{e}");
                         failed.lock().unwrap_or_else(|p| p.into_inner()).push(k);
                     }

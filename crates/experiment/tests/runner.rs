@@ -331,3 +331,23 @@ fn an_edited_header_is_refused_and_an_old_file_loads_with_a_warning() {
     assert!(integrity.warning(&old).unwrap().contains("not the header"));
     assert!(load_policy(&old).is_ok());
 }
+
+#[test]
+fn a_run_being_trained_by_another_process_is_refused_untouched() {
+    use experiment::run::{Resume, lock_run, train};
+    let dir = std::env::temp_dir().join(format!("imfloco-runner-lock-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut cfg = tiny("hand_crafted_flat");
+    cfg.train.iterations = 1;
+    cfg.train.save_interval = 1;
+    // What another process holds: flock(2) locks belong to an open file, so a second open in
+    // this process conflicts as another process's would.
+    let held = lock_run(&dir).unwrap();
+    let err = train(cfg.clone(), &dir, Resume::No, false).unwrap_err().to_string();
+    assert!(err.contains("another process is training this run"), "{err}");
+    assert!(!dir.join("log.jsonl").exists() && !dir.join("checkpoints").exists(), "nothing written");
+    drop(held);
+    train(cfg, &dir, Resume::No, false).unwrap();
+    assert!(dir.join("checkpoints").read_dir().unwrap().next().is_some());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -96,8 +96,8 @@ pub struct ReproduceArgs {
     #[arg(long, default_value_t = default_cores())]
     pub cores_per_job: usize,
     /// Jobs run at once on this machine, each on its plan line's cores (e.g. `--parallel 2
-    /// --cores-per-job 1` on 2 cores: one run per core). With 1, the first failure stops the
-    /// rest; with more, a failed job does not stop the others.
+    /// --cores-per-job 1` on 2 cores: one run per core). A failed job does not stop the
+    /// others; the exit status says that some failed, naming them.
     #[arg(long, default_value_t = 1)]
     pub parallel: usize,
     /// Write the study as a plan (one job per JSON line) to this file and stop.
