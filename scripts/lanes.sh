@@ -9,7 +9,8 @@
 # eval/eval.json; those are left out. The jobs that have a checkpoint already come first, then
 # the rest in the plan's order, dealt to the lanes in turn: runs/lane_<i>.jsonl. Each lane is
 # `imfloco reproduce --jobs runs/lane_<i>.jsonl --parallel 1`, logging to runs/lane_<i>.out.
-# Never start it twice on the same plan: two processes would train one run.
+# Never start it twice on the same plan: each run folder is locked while it trains (<run>/.lock), so a
+# second lane reaching a run another trains fails that job (named at its end) and goes on.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 plan=${1:?usage: scripts/lanes.sh PLAN [LANES] [BIN]}
