@@ -154,8 +154,7 @@ pub fn peak_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String])
             );
         }
     }
-    let note = flagged_rows_note(&s);
-    s.push_str(note);
+    s.push_str(flagged_rows_note(&s));
     s
 }
 
@@ -373,8 +372,7 @@ pub fn power_table(speeds: &[f64], policies: &[PolicyResults], joints: &[String]
             );
         }
     }
-    let note = flagged_rows_note(&s);
-    s.push_str(note);
+    s.push_str(flagged_rows_note(&s));
     s
 }
 
@@ -422,8 +420,7 @@ pub fn electrical_table(speeds: &[f64], policies: &[PolicyResults], joints: &[St
             );
         }
     }
-    let note = flagged_rows_note(&s);
-    s.push_str(note);
+    s.push_str(flagged_rows_note(&s));
     s
 }
 
@@ -484,8 +481,7 @@ pub fn tile_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
             }
         }
     }
-    let note = flagged_rows_note(&s);
-    s.push_str(note);
+    s.push_str(flagged_rows_note(&s));
     s
 }
 
@@ -543,8 +539,7 @@ pub fn impact_table(speeds: &[f64], policies: &[PolicyResults]) -> String {
             );
         }
     }
-    let note = flagged_rows_note(&s);
-    s.push_str(note);
+    s.push_str(flagged_rows_note(&s));
     s
 }
 

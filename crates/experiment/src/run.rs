@@ -213,7 +213,9 @@ fn refuse_finished(out: &Path, log_path: &Path, save_interval: usize) -> Result<
 /// training one run would cut each other's log back at their resumes and write over each
 /// other's checkpoints.
 #[derive(Debug)]
-pub struct RunLock(#[allow(dead_code)] std::fs::File);
+pub struct RunLock {
+    _file: std::fs::File,
+}
 
 /// Locks `out` for training, or says that another process holds it.
 pub fn lock_run(out: &Path) -> Result<RunLock> {
@@ -226,7 +228,7 @@ pub fn lock_run(out: &Path) -> Result<RunLock> {
         .open(&path)
         .map_err(Error::io("open", &path))?;
     match file.try_lock() {
-        Ok(()) => Ok(RunLock(file)),
+        Ok(()) => Ok(RunLock { _file: file }),
         Err(std::fs::TryLockError::WouldBlock) => Err(Error::Run(format!(
             "{}: another process is training this run (it holds {}); two would cut each other's log and overwrite each other's checkpoints",
             out.display(),

@@ -845,8 +845,7 @@ fn phase_table(speeds: &[f64], all: &[PolicyResults], feet: &[String]) -> String
             s += &format!("| {} | {v} | {} |\n", p.name, cells.join(" | "));
         }
     }
-    let note = crate::report::flagged_rows_note(&s);
-    s.push_str(note);
+    s.push_str(crate::report::flagged_rows_note(&s));
     s
 }
 
@@ -907,11 +906,10 @@ pub fn reproduce(
 /// Runs the jobs on this machine, `parallel` at a time in plan order, each on as many threads as
 /// its plan line gives (`cores`: its learner's and its worlds'). A failed job (another process
 /// training its run, a bad config) is named on stderr when it fails, the others go on, and the
-/// error names every job that failed. Progress bars are drawn one at a time only. A job's figures do not depend on what runs beside it or on its thread count:
-/// the same config and seed give the same numbers.
+/// error names every job that failed. Progress bars are drawn one at a time only. A job's
+/// figures do not depend on what runs beside it or on its thread count: the same config and
+/// seed give the same numbers.
 pub fn run_jobs(jobs: &[Job], parallel: usize, progress: bool) -> Result<()> {
-    // One at a time the jobs still each run: a job that fails (another process training its
-    // run, say) is named at the end and does not stop the ones after it.
     let progress = progress && parallel <= 1;
     let parallel = parallel.max(1);
     let next = std::sync::atomic::AtomicUsize::new(0);

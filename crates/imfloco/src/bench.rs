@@ -316,15 +316,10 @@ fn rate_line(what: &str, ours: f64, peer: Option<f64>) {
 
 /// The median over rounds of each rate.
 fn median_rates(rounds: &[LearnRates]) -> LearnRates {
-    let median = |f: fn(&LearnRates) -> f64| {
-        let mut v: Vec<f64> = rounds.iter().map(f).collect();
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     LearnRates {
-        actor_step: median(|r| r.actor_step),
-        disc_step: median(|r| r.disc_step),
-        inference: median(|r| r.inference),
+        actor_step: median(rounds.iter().map(|r| r.actor_step).collect()),
+        disc_step: median(rounds.iter().map(|r| r.disc_step).collect()),
+        inference: median(rounds.iter().map(|r| r.inference).collect()),
     }
 }
 
@@ -399,10 +394,6 @@ pub fn learn(configs: &[PathBuf], worlds: usize, peer: Option<&Path>, precision:
             theirs.push(peer_rates(p, threads, worlds, precision)?);
         }
     }
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     let ours = median_rates(&ours);
     let theirs = (!theirs.is_empty()).then(|| PeerRates {
         actor_step: median(theirs.iter().map(|r| r.actor_step).collect()),

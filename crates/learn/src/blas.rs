@@ -166,7 +166,14 @@ fn chosen() -> &'static Chosen {
     CHOSEN.get_or_init(|| {
         let want = std::env::var("IMFLOCO_GEMM").unwrap_or_default();
         let vendor = cpu_vendor();
-        match (choose(&want, &vendor), load_mkl()) {
+        // `IMFLOCO_GEMM=gemm` asks for no oneMKL at all; otherwise it loads where it is there,
+        // for bf16 products and `gemm_on`, whichever backend the f32 products take.
+        let mkl = if want == "gemm" {
+            Err(BackendError::Unavailable("IMFLOCO_GEMM=gemm".into()))
+        } else {
+            load_mkl()
+        };
+        match (choose(&want, &vendor), mkl) {
             (Err(error), _) => Chosen {
                 backend: Backend::Gemm,
                 mkl: None,
@@ -184,7 +191,6 @@ fn chosen() -> &'static Chosen {
                     format!("IMFLOCO_GEMM=mkl, but oneMKL did not load: {e} (run scripts/setup_mkl.sh)")
                 }),
             },
-            // oneMKL stays loaded where it is there: bf16 products and `gemm_on` still use it.
             (Ok((Backend::Gemm, why)), mkl) => {
                 Chosen { backend: Backend::Gemm, mkl: mkl.ok(), note: why.to_string(), error: None }
             }
