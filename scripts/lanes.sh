@@ -6,7 +6,8 @@
 #
 # First the runs carried in wip/ are copied into runs/ (a local copy with newer checkpoints is
 # kept). A job is finished where its run folder, under runs/ or committed under results/, has
-# eval/eval.json; those are left out. The jobs that have a checkpoint already come first, then
+# eval/eval.json of a run trained to the job's budget; those are left out (a shorter run's
+# job extends it from its newest checkpoint). The jobs that have a checkpoint already come first, then
 # the rest in the plan's order, dealt to the lanes in turn: runs/lane_<i>.jsonl. Each lane is
 # `imfloco reproduce --jobs runs/lane_<i>.jsonl --parallel 1`, logging to runs/lane_<i>.out.
 # Never start it twice on the same plan: each run folder is locked while it trains (<run>/.lock), so a
@@ -32,8 +33,11 @@ def committed(run_dir):
     # runs/results/<terrain>/... is committed as results/<terrain>/...
     parts = run_dir.split("/")
     return os.path.join(*parts[1:]) if parts[0] == "runs" else run_dir
+def trained_to(path, budget):
+    # a record short of the job's budget is a run the job extends (study::finished)
+    return os.path.isfile(path) and json.load(open(path)).get("train_env_steps", 0) >= budget
 def finished(j):
-    return any(os.path.isfile(os.path.join(d, "eval", "eval.json")) for d in (j["run_dir"], committed(j["run_dir"])))
+    return any(trained_to(os.path.join(d, "eval", "eval.json"), j["budget"]) for d in (j["run_dir"], committed(j["run_dir"])))
 def started(j):
     c = os.path.join(j["run_dir"], "checkpoints")
     return os.path.isdir(c) and any(f.endswith(".safetensors") for f in os.listdir(c))

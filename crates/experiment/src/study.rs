@@ -352,9 +352,17 @@ fn train_and_evaluate(job: &Job, progress: bool) -> Result<EvalRecord> {
     eval_run(&job.run_dir, &protocol)
 }
 
-/// The job's evaluation, if it finished.
+/// The job's evaluation, if it finished: a record of a run trained to the job's budget. A
+/// record short of it is a run the job extends (rsl_rl's `--resume` with more iterations): the
+/// job resumes from the run's newest checkpoint and evaluates the longer run.
 pub fn finished(job: &Job) -> Result<Option<EvalRecord>> {
-    read_record(&job.eval_path())
+    Ok(read_record(&job.eval_path())?.filter(|r| reaches_budget(r, job.budget)))
+}
+
+/// Whether a record's training reached `budget` environment steps (a run's steps are whole
+/// iterations, so at least the budget it was planned with).
+pub fn reaches_budget(record: &EvalRecord, budget: u64) -> bool {
+    record.train_env_steps >= budget
 }
 
 fn read_record(path: &Path) -> Result<Option<EvalRecord>> {
@@ -456,8 +464,13 @@ pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Re
     let mut runs = every.clone();
     let mut missing = Vec::new();
     if let Some(jobs) = plan {
+        // A run counts where the plan has it, trained to the plan's budget.
         runs.retain(|r| {
-            jobs.iter().any(|j| j.terrain == r.terrain && j.structure == r.structure && j.seed == r.seed)
+            let mut its = jobs
+                .iter()
+                .filter(|j| j.terrain == r.terrain && j.structure == r.structure && j.seed == r.seed)
+                .peekable();
+            its.peek().is_some() && its.all(|j| reaches_budget(&r.record, j.budget))
         });
         for j in jobs {
             if !runs.iter().any(|r| r.terrain == j.terrain && r.structure == j.structure && r.seed == j.seed)
@@ -559,6 +572,28 @@ fn averaged_over<'a>(runs: impl Iterator<Item = &'a FinishedRun>) -> String {
     }
 }
 
+/// The training budgets of a setting's structures, in million environment steps: one figure
+/// where every run has it, else each structure's (its runs' range), with the warning that the
+/// pairs then compare runs of different budgets.
+fn budgets(present: &[&String], by_structure: &BTreeMap<&str, Vec<&FinishedRun>>) -> String {
+    let millions = |runs: &[&FinishedRun]| {
+        let steps: Vec<u64> = runs.iter().map(|r| r.record.train_env_steps).collect();
+        let (lo, hi) = (steps.iter().min().copied().unwrap_or(0), steps.iter().max().copied().unwrap_or(0));
+        let m = |s: u64| if s >= 1_000_000 { format!("{:.1} M", s as f64 / 1e6) } else { s.to_string() };
+        if lo == hi { m(lo) } else { format!("{}–{}", m(lo), m(hi)) }
+    };
+    let each: Vec<(String, String)> =
+        present.iter().map(|s| (pretty(s), millions(&by_structure[s.as_str()]))).collect();
+    if each.iter().all(|(_, b)| *b == each[0].1) {
+        return format!("Training: {} environment steps a run.", each[0].1);
+    }
+    let list: Vec<String> = each.iter().map(|(s, b)| format!("{s} {b}")).collect();
+    format!(
+        "Training (environment steps a run): {}. The budgets differ: a pair below compares runs trained for different budgets.",
+        list.join("; ")
+    )
+}
+
 /// One terrain's part of the report.
 fn terrain_section(
     terrain: &str,
@@ -591,7 +626,8 @@ fn terrain_section(
         |s: &str| by_structure[s].iter().map(|r| r.seed.to_string()).collect::<Vec<_>>().join(", ");
     let title = setting_title(terrain);
     let mut md = format!(
-        "\n## {title}\n\nEvaluation: {} worlds at {:?} m/s, settle {} s, measure {} s, domain randomisation off; each run's figures are the mean over its last {}. Seeds: {}.\n\nCost of Transport (Σ|τ q̇| over m g v with the measured speed) and velocity RMSE (rad/s; v_x in m/s), mean ± sd over seeds:\n\n",
+        "\n## {title}\n\n{}\nEvaluation: {} worlds at {:?} m/s, settle {} s, measure {} s, domain randomisation off; each run's figures are the mean over its last {}. Seeds: {}.\n\nCost of Transport (Σ|τ q̇| over m g v with the measured speed) and velocity RMSE (rad/s; v_x in m/s), mean ± sd over seeds:\n\n",
+        budgets(&present, by_structure),
         protocol.worlds,
         speeds,
         protocol.settle_s,

@@ -450,3 +450,42 @@ fn an_amp_settings_report_gives_the_discriminator_at_the_end_of_training() {
     let md = study::report(&dir, None, false).unwrap().markdown;
     assert_eq!(md.matches("The discriminator at the end of training").count(), 1, "{md}");
 }
+
+#[test]
+fn a_plan_at_a_larger_budget_extends_a_finished_run_instead_of_counting_it() {
+    let dir = temp_dir("extend");
+    let mut s = spec(&dir);
+    finished_run(&s.out, "tiny", 1, &[1.0, 1.1, 1.2]);
+    finished_run(&s.out, "tiny", 2, &[1.0, 1.1, 1.2]);
+    // The records say 1,000 steps: the plan at 1,000 has them finished.
+    let jobs = study::plan(&s).unwrap();
+    assert!(study::finished(&jobs[0]).unwrap().is_some());
+    assert!(study::report(&s.out, Some(&jobs), false).unwrap().missing.is_empty());
+    // At twice the budget seed 1 is a run to extend (its record short of the budget), seed 2
+    // reached it already.
+    s.budget = 2000;
+    let jobs = study::plan(&s).unwrap();
+    assert!(study::finished(&jobs[0]).unwrap().is_none());
+    edit_record(&s.out, "flat/tiny/seed_2", |r| r.train_env_steps = 2016);
+    assert!(study::finished(&jobs[1]).unwrap().is_some());
+    let r = study::report(&s.out, Some(&jobs), false).unwrap();
+    assert_eq!(r.missing, ["tiny, flat, seed 1 (not started)"]);
+    assert!(r.markdown.contains("Seeds: tiny 2."), "{}", r.markdown);
+}
+
+#[test]
+fn the_report_states_each_structures_budget_where_a_pair_mixes_budgets() {
+    let dir = two_seed_pair("budgets");
+    let r = study::report(&dir, None, false).unwrap();
+    assert!(r.markdown.contains("Training: 1000 environment steps a run."), "{}", r.markdown);
+    for seed in 1..=2 {
+        edit_record(&dir, &format!("flat/hand_crafted_imf/seed_{seed}"), |r| r.train_env_steps = 40_009_728);
+        edit_record(&dir, &format!("flat/hand_crafted/seed_{seed}"), |r| r.train_env_steps = 20_004_864);
+    }
+    let r = study::report(&dir, None, false).unwrap();
+    assert!(
+        r.markdown.contains("Hand-crafted w/o IMF 20.0 M; Hand-crafted w/ IMF 40.0 M. The budgets differ"),
+        "{}",
+        r.markdown
+    );
+}
