@@ -4,7 +4,7 @@
 # log.jsonl and newest checkpoint go to wip/runs/results/<terrain>/<structure>/seed_<k>/,
 # replacing what an earlier carry left there. Runs trained on the CC BY-NC dog clips
 # (`*_dog` terrains) are not carried. A carried run whose results are committed under
-# results/ is removed from wip/. Prints what it did; `git add wip` is left to you.
+# results/ at its budget is removed from wip/. Prints what it did; `git add wip` is left to you.
 #
 #     scripts/carry_wip.sh [RUNS_RESULTS_DIR]     # default runs/results
 set -euo pipefail
@@ -17,7 +17,15 @@ if [ -d "$dst" ]; then
   for run in "$dst"/*/*/seed_*; do
     [ -d "$run" ] || continue
     rel=${run#"$dst"/}
-    if [ -f "results/$rel/eval/eval.json" ]; then
+    # Landed: a committed record of the carried run's budget (its config's train.iterations);
+    # a run carried while it extends a committed one to a larger budget has not landed.
+    if [ -f "results/$rel/eval/eval.json" ] && python3 - "results/$rel/eval/eval.json" "$run/config.toml" <<'EOF'
+import json, re, sys, tomllib
+record = int(re.search(r"iter_(\d+)", json.load(open(sys.argv[1]))["checkpoint"]).group(1))
+budget = tomllib.load(open(sys.argv[2], "rb"))["train"]["iterations"]
+sys.exit(0 if record >= budget else 1)
+EOF
+    then
       rm -rf "$run"
       echo "removed $run (its results are in results/$rel)"
     fi

@@ -16,6 +16,9 @@ for t in "${terrains[@]}"; do
     [ -f "$run/eval/eval.json" ] || continue
     rel=${run#"$src"/}
     if cmp -s "$run/eval/eval.json" "results/$rel/eval/eval.json"; then continue; fi
+    # The run's evaluation replaces the committed one whole (a run extended to a larger budget
+    # evaluates other checkpoints than the record it replaces).
+    rm -rf "results/$rel/eval"
     mkdir -p "results/$rel"
     skip=(--exclude=./checkpoints --exclude=./.lock)
     case $t in *_dog) skip+=(--exclude=./policy.safetensors) ;; esac
