@@ -129,6 +129,16 @@ def last_iteration(run_dir: Path) -> int | None:
     return None
 
 
+def finished(dest: Path, job: dict) -> bool:
+    """Whether `dest` holds the job's evaluation at the job's budget: a record short of it is a
+    run the job extends (`study::finished`, the same rule)."""
+    try:
+        record = json.loads((dest / "eval" / "eval.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return int(record.get("train_env_steps", 0)) >= int(job.get("budget", 0))
+
+
 def pack(run_dir: Path) -> bytes:
     buf = io.BytesIO()
     with tarfile.open(fileobj=buf, mode="w:gz") as tar:
@@ -246,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     done = failed = 0
     for job in jobs:
         dest = dests[job_id(job)]
-        if (dest / "eval" / "eval.json").is_file():
+        if finished(dest, job):
             done += 1
             continue
         ref = run_job.options(

@@ -146,3 +146,16 @@ def test_bad_plans_and_impossible_requests_fail_in_one_line(plan, tmp_path):
     out = driver("--plan", str(plan_path), "--results", str(tmp_path / "r"), "--num-cpus", "1")
     assert out.returncode != 0 and "asks for 2 cores" in out.stderr and "Traceback" not in out.stderr, out.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_a_record_short_of_the_jobs_budget_is_not_finished(plan, tmp_path):
+    from imfloco.ray_study import finished
+
+    _, plan_path = plan
+    job = json.loads(plan_path.read_text().splitlines()[0])
+    run = tmp_path / "run"
+    assert not finished(run, job)
+    (run / "eval").mkdir(parents=True)
+    for steps, done in ((job["budget"] // 2, False), (job["budget"], True), (job["budget"] + 8, True)):
+        (run / "eval" / "eval.json").write_text(json.dumps({"train_env_steps": steps}))
+        assert finished(run, job) is done, steps
