@@ -750,3 +750,63 @@ fn eval_follows_the_policys_config_protocol_and_its_flags_win() {
     let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
     assert!(!log.contains("config_change"), "{log}");
 }
+
+#[test]
+fn a_plan_at_twice_the_budget_extends_the_finished_run_from_its_last_checkpoint() {
+    let dir = temp_dir("extend");
+    let _ = std::fs::remove_dir_all(dir.join("results"));
+    let configs = dir.join("configs");
+    std::fs::create_dir_all(&configs).unwrap();
+    std::fs::copy(tiny_config(&dir), configs.join("tiny_flat.toml")).unwrap();
+    let results = dir.join("results");
+    // 4 worlds x 4 steps an iteration: 32 steps are 2 iterations, 64 are 4.
+    let run_seed_1 = |budget: &str| {
+        let plan = dir.join(format!("plan_{budget}.jsonl"));
+        let out = imfloco(&[
+            "reproduce",
+            "--structures",
+            "tiny",
+            "--budget",
+            budget,
+            "--eval-worlds",
+            "2",
+            "--last-checkpoints",
+            "1",
+            "--configs",
+            configs.to_str().unwrap(),
+            "--out",
+            results.to_str().unwrap(),
+            "--plan",
+            plan.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let job: serde_json::Value =
+            serde_json::from_str(std::fs::read_to_string(&plan).unwrap().lines().next().unwrap()).unwrap();
+        let command = job["command"].as_str().unwrap().replacen("imfloco", env!("CARGO_BIN_EXE_imfloco"), 1);
+        let run = Command::new("sh")
+            .arg("-c")
+            .arg(format!("{command} --quiet"))
+            .current_dir(ROOT)
+            .output()
+            .unwrap();
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    };
+    let seed_1 = results.join("flat/tiny/seed_1");
+    let record = || -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(seed_1.join("eval/eval.json")).unwrap()).unwrap()
+    };
+    run_seed_1("32");
+    assert_eq!(record()["train_env_steps"], 32);
+    let first: Vec<String> =
+        std::fs::read_to_string(seed_1.join("log.jsonl")).unwrap().lines().map(str::to_string).collect();
+    run_seed_1("64");
+    let r = record();
+    assert_eq!(r["train_env_steps"], 64);
+    assert!(r["checkpoint"].as_str().unwrap().ends_with("iter_000004.safetensors"), "{r}");
+    // The extension continued the log from iteration 2 (its rows kept as they were), saying so.
+    let log: Vec<String> =
+        std::fs::read_to_string(seed_1.join("log.jsonl")).unwrap().lines().map(str::to_string).collect();
+    assert_eq!(log[..first.len()], first[..]);
+    assert_eq!(log[first.len()], r#"{"at_iteration":2,"event":"resume"}"#);
+    assert_eq!(log.iter().filter(|l| l.contains("\"iteration\"")).count(), 4);
+}
