@@ -422,42 +422,59 @@ fn an_unknown_gemm_backend_is_an_error() {
     assert!(out.status.code() == Some(1) && err.contains("IMFLOCO_GEMM=\"blis\""), "{err}");
 }
 
-#[test]
-fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_same_again() {
-    let dir = temp_dir("plan");
-    let _ = std::fs::remove_dir_all(dir.join("results"));
+/// A plan of the tiny config (`tiny_flat.toml` in `dir/configs`) into `dir/results`, written to
+/// `plan`: its jobs.
+fn tiny_plan(
+    dir: &Path,
+    plan: &Path,
+    seeds: &str,
+    budget: &str,
+    eval_worlds: &str,
+    last: &str,
+) -> Vec<serde_json::Value> {
     let configs = dir.join("configs");
     std::fs::create_dir_all(&configs).unwrap();
-    std::fs::copy(tiny_config(&dir), configs.join("tiny_flat.toml")).unwrap();
-    let (plan, results) = (dir.join("plan.jsonl"), dir.join("results"));
+    std::fs::copy(tiny_config(dir), configs.join("tiny_flat.toml")).unwrap();
     let out = imfloco(&[
         "reproduce",
         "--structures",
         "tiny",
         "--seeds",
-        "2",
+        seeds,
         "--budget",
-        "32",
+        budget,
         "--eval-worlds",
-        "4",
+        eval_worlds,
         "--last-checkpoints",
-        "2",
+        last,
         "--configs",
         configs.to_str().unwrap(),
         "--out",
-        results.to_str().unwrap(),
+        dir.join("results").to_str().unwrap(),
         "--plan",
         plan.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let jobs: Vec<serde_json::Value> =
-        std::fs::read_to_string(&plan).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    assert_eq!(jobs.len(), 2);
-    // The plan's command, as another machine would run it (with this build's binary).
-    let command = jobs[0]["command"].as_str().unwrap().replacen("imfloco", env!("CARGO_BIN_EXE_imfloco"), 1);
+    std::fs::read_to_string(plan).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+/// Runs a plan's job from its own command line, as another machine would (with this build's
+/// binary).
+fn run_job_command(job: &serde_json::Value) {
+    let command = job["command"].as_str().unwrap().replacen("imfloco", env!("CARGO_BIN_EXE_imfloco"), 1);
     let run =
         Command::new("sh").arg("-c").arg(format!("{command} --quiet")).current_dir(ROOT).output().unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+}
+
+#[test]
+fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_same_again() {
+    let dir = temp_dir("plan");
+    let _ = std::fs::remove_dir_all(dir.join("results"));
+    let (plan, results) = (dir.join("plan.jsonl"), dir.join("results"));
+    let jobs = tiny_plan(&dir, &plan, "2", "32", "4", "2");
+    assert_eq!(jobs.len(), 2);
+    run_job_command(&jobs[0]);
     let seed_1 = results.join("flat/tiny/seed_1");
     assert!(seed_1.join("policy.safetensors").is_file() && seed_1.join("eval/eval.json").is_file());
     let record: serde_json::Value =
@@ -482,10 +499,7 @@ fn a_planned_job_runs_from_its_own_command_line_and_its_policy_evaluates_the_sam
     assert!(row.ends_with("| 0.0e0 |"), "{row}");
     assert!(results.join("report.md").is_file() && results.join("runs.md").is_file());
     // With the second job run too, --verify-seeds 1 re-evaluates seed 1 only.
-    let command = jobs[1]["command"].as_str().unwrap().replacen("imfloco", env!("CARGO_BIN_EXE_imfloco"), 1);
-    let run =
-        Command::new("sh").arg("-c").arg(format!("{command} --quiet")).current_dir(ROOT).output().unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    run_job_command(&jobs[1]);
     let verified = |extra: &[&str]| {
         let mut a = vec!["reproduce", "--report", "--results", results.to_str().unwrap(), "--verify"];
         a.extend_from_slice(extra);
@@ -755,41 +769,11 @@ fn eval_follows_the_policys_config_protocol_and_its_flags_win() {
 fn a_plan_at_twice_the_budget_extends_the_finished_run_from_its_last_checkpoint() {
     let dir = temp_dir("extend");
     let _ = std::fs::remove_dir_all(dir.join("results"));
-    let configs = dir.join("configs");
-    std::fs::create_dir_all(&configs).unwrap();
-    std::fs::copy(tiny_config(&dir), configs.join("tiny_flat.toml")).unwrap();
     let results = dir.join("results");
     // 4 worlds x 4 steps an iteration: 32 steps are 2 iterations, 64 are 4.
     let run_seed_1 = |budget: &str| {
-        let plan = dir.join(format!("plan_{budget}.jsonl"));
-        let out = imfloco(&[
-            "reproduce",
-            "--structures",
-            "tiny",
-            "--budget",
-            budget,
-            "--eval-worlds",
-            "2",
-            "--last-checkpoints",
-            "1",
-            "--configs",
-            configs.to_str().unwrap(),
-            "--out",
-            results.to_str().unwrap(),
-            "--plan",
-            plan.to_str().unwrap(),
-        ]);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let job: serde_json::Value =
-            serde_json::from_str(std::fs::read_to_string(&plan).unwrap().lines().next().unwrap()).unwrap();
-        let command = job["command"].as_str().unwrap().replacen("imfloco", env!("CARGO_BIN_EXE_imfloco"), 1);
-        let run = Command::new("sh")
-            .arg("-c")
-            .arg(format!("{command} --quiet"))
-            .current_dir(ROOT)
-            .output()
-            .unwrap();
-        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        let jobs = tiny_plan(&dir, &dir.join(format!("plan_{budget}.jsonl")), "1", budget, "2", "1");
+        run_job_command(&jobs[0]);
     };
     let seed_1 = results.join("flat/tiny/seed_1");
     let record = || -> serde_json::Value {
