@@ -359,9 +359,14 @@ pub fn finished(job: &Job) -> Result<Option<EvalRecord>> {
     Ok(read_record(&job.eval_path())?.filter(|r| reaches_budget(r, job.budget)))
 }
 
+/// Whether a finished run is the one a job trains (its setting, structure and seed).
+fn is_run_of(run: &FinishedRun, job: &Job) -> bool {
+    run.terrain == job.terrain && run.structure == job.structure && run.seed == job.seed
+}
+
 /// Whether a record's training reached `budget` environment steps (a run's steps are whole
 /// iterations, so at least the budget it was planned with).
-pub fn reaches_budget(record: &EvalRecord, budget: u64) -> bool {
+fn reaches_budget(record: &EvalRecord, budget: u64) -> bool {
     record.train_env_steps >= budget
 }
 
@@ -466,18 +471,19 @@ pub fn report(results: &Path, plan: Option<&[Job]>, include_flagged: bool) -> Re
     if let Some(jobs) = plan {
         // A run counts where the plan has it, trained to the plan's budget.
         runs.retain(|r| {
-            let mut its = jobs
-                .iter()
-                .filter(|j| j.terrain == r.terrain && j.structure == r.structure && j.seed == r.seed)
-                .peekable();
+            let mut its = jobs.iter().filter(|j| is_run_of(r, j)).peekable();
             its.peek().is_some() && its.all(|j| reaches_budget(&r.record, j.budget))
         });
         for j in jobs {
-            if !runs.iter().any(|r| r.terrain == j.terrain && r.structure == j.structure && r.seed == j.seed)
-            {
-                let state = latest_checkpoint(&j.run_dir)
-                    .and_then(|c| c.file_stem()?.to_str().map(str::to_string))
-                    .map_or("not started".to_string(), |c| format!("stopped at {c}"));
+            if !runs.iter().any(|r| is_run_of(r, j)) {
+                let checkpoint =
+                    latest_checkpoint(&j.run_dir).and_then(|c| c.file_stem()?.to_str().map(str::to_string));
+                let short = every.iter().find(|r| is_run_of(r, j)).map(|r| r.record.train_env_steps);
+                let state = match (checkpoint, short) {
+                    (Some(c), _) => format!("stopped at {c}"),
+                    (None, Some(steps)) => format!("its record at {steps} of {} steps, to extend", j.budget),
+                    (None, None) => "not started".to_string(),
+                };
                 missing.push(format!("{}, {}, seed {} ({state})", j.structure, j.terrain, j.seed));
             }
         }

@@ -469,7 +469,7 @@ fn a_plan_at_a_larger_budget_extends_a_finished_run_instead_of_counting_it() {
     edit_record(&s.out, "flat/tiny/seed_2", |r| r.train_env_steps = 2016);
     assert!(study::finished(&jobs[1]).unwrap().is_some());
     let r = study::report(&s.out, Some(&jobs), false).unwrap();
-    assert_eq!(r.missing, ["tiny, flat, seed 1 (not started)"]);
+    assert_eq!(r.missing, ["tiny, flat, seed 1 (its record at 1000 of 2000 steps, to extend)"]);
     assert!(r.markdown.contains("Seeds: tiny 2."), "{}", r.markdown);
 }
 
